@@ -104,8 +104,7 @@ class CurveRollout:
         fyx_min, fyx_sum, beta_max, n = math.inf, 0.0, 0.0, 0
         series = []
         while True:
-            B[core.B_ACT0], B[core.B_ACT1] = a0, a1
-            core.env_step(B, C, env._PATH, env._P, env._W, env._out, env._obs)
+            core.env_step(B, C, env._PATH, env._P, env._W, env._out, env._obs, a0, a1)
             f = B[core.B_FYX]
             fyx_min = min(fyx_min, f)
             fyx_sum += f

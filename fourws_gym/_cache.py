@@ -13,7 +13,7 @@ import hashlib
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parent
-_SOURCES = ("fastmath.py", "_mf_lanes.py", "tires.py", "kernel.py", "envs/path.py", "envs/core.py")
+_SOURCES = ("fastmath.py", "tires.py", "kernel.py", "envs/path.py", "envs/core.py")
 _STAMP = _ROOT / "__pycache__" / "numba_sources.sha256"
 
 

@@ -17,6 +17,12 @@ import numba as nb
 #: LLVM fast-math flags safe for this code (no "nnan"/"ninf": NaN must propagate).
 FM = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
+#: numba options of the hot path's compiled functions, which never allocate: no reference
+#: counting. Where a function's control flow branches, numba's refcount pruning leaves
+#: its array arguments' incref / decref in place: non-inlined calls with an atomic add,
+#: about 330 per env step (tens of percent of the step) without this.
+NO_NRT = {"_nrt": False}
+
 _P0, _P1, _P2, _P3, _P4 = (
     -8.750608600031904122785e-01, -1.615753718733365076637e1, -7.500855792314704667340e1,
     -1.228866684490136173410e2, -6.485021904942025371773e1,
@@ -42,45 +48,68 @@ _FOPI = 1.27323954473516268615  # 4 / pi
 
 @nb.njit(cache=True, fastmath=FM, error_model="numpy", inline="always")
 def fatan(x):
-    """arctan(x), all finite x; NaN propagates."""
+    """arctan(x), all finite x; NaN propagates.
+
+    Branch-free (one-level selects only), so that a loop over the four wheels of a car
+    compiles to SIMD: Cephes' three ranges are chosen by selects, not by jumps.
+    """
     ax = abs(x)
-    if ax > _T3P8:
-        y, extra, z = 0.5 * math.pi, _MOREBITS, -1.0 / ax
-    elif ax > 0.66:
-        y, extra, z = 0.25 * math.pi, 0.5 * _MOREBITS, (ax - 1.0) / (ax + 1.0)
-    else:
-        y, extra, z = 0.0, 0.0, ax
+    big = ax > _T3P8
+    mid = ax > 0.66
+    num = ax - 1.0 if mid else ax
+    num = -1.0 if big else num
+    den = ax + 1.0 if mid else 1.0
+    den = ax if big else den
+    y = 0.25 * math.pi if mid else 0.0
+    y = 0.5 * math.pi if big else y
+    extra = 0.5 * _MOREBITS if mid else 0.0
+    extra = _MOREBITS if big else extra
+    z = num / den
     zz = z * z
     p = (((_P0 * zz + _P1) * zz + _P2) * zz + _P3) * zz + _P4
     q = ((((zz + _Q0) * zz + _Q1) * zz + _Q2) * zz + _Q3) * zz + _Q4
     r = y + (z * zz * p / q + z + extra)
-    return r if x >= 0.0 else -r
+    return math.copysign(r, x)
 
 
 @nb.njit(cache=True, fastmath=FM, error_model="numpy", inline="always")
 def fsincos(x):
     """(sin x, cos x) for |x| < 1e8 (Cephes' reduction holds to ~1e9); NaN propagates.
 
-    Cephes' reduction to |z| <= pi/4 by an even multiple y of pi/4, done in floating
-    point (no integer conversion, which costs more than the polynomials here).
+    Cephes' reduction to |z| <= pi/4 by the even multiple y of pi/4 next above
+    floor(4|x|/pi), done in floating point (no integer conversion, which costs more than
+    the polynomials here); the octant is picked by selects (branch-free, as :func:`fatan`).
     """
     ax = abs(x)
-    y = math.floor(ax * _FOPI)
-    y += y % 2.0  # even multiple of pi/4
+    y = 2.0 * math.floor(0.5 * (ax * _FOPI) + 0.5)  # even multiple of pi/4
     q = y - 8.0 * math.floor(y * 0.125)  # octant 0, 2, 4 or 6
     z = ((ax - y * _DP1) - y * _DP2) - y * _DP3
     zz = z * z
     ps = z + z * zz * (((((_S0 * zz + _S1) * zz + _S2) * zz + _S3) * zz + _S4) * zz + _S5)
-    pc = 1.0 - 0.5 * zz + zz * zz * (
-        ((((_C0 * zz + _C1) * zz + _C2) * zz + _C3) * zz + _C4) * zz + _C5
+    pc = (
+        1.0
+        - 0.5 * zz
+        + zz * zz * (((((_C0 * zz + _C1) * zz + _C2) * zz + _C3) * zz + _C4) * zz + _C5)
     )
     # octant 0: (ps, pc); 2: (pc, -ps); 4: (-ps, -pc); 6: (-pc, ps)
-    if q == 0.0:
-        s, c = ps, pc
-    elif q == 2.0:
-        s, c = pc, -ps
-    elif q == 4.0:
-        s, c = -ps, -pc
-    else:
-        s, c = -pc, ps
-    return (s if x >= 0.0 else -s), c
+    swap = (q == 2.0) | (q == 6.0)
+    neg_c = (q == 2.0) | (q == 4.0)
+    s = pc if swap else ps
+    c = ps if swap else pc
+    s = -s if q >= 4.0 else s
+    c = -c if neg_c else c
+    return (-s if x < 0.0 else s), c
+
+
+@nb.njit(cache=True, fastmath=FM, error_model="numpy", inline="always")
+def fcos(x):
+    """cos x as :func:`fsincos`, with a short path for |x| <= pi/4 (a body roll angle):
+    there the polynomial applies to x itself, without the reduction's latency."""
+    if abs(x) <= 0.25 * math.pi:
+        zz = x * x
+        return (
+            1.0
+            - 0.5 * zz
+            + zz * zz * (((((_C0 * zz + _C1) * zz + _C2) * zz + _C3) * zz + _C4) * zz + _C5)
+        )
+    return fsincos(x)[1]

@@ -28,10 +28,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ._mf_lanes import mf_lanes
 from .fastmath import FM as _FM
-from .fastmath import fatan, fsincos
-from .tires import MAGIC, TIRE_NCOEF, tire_eval
+from .fastmath import NO_NRT, fatan, fcos, fsincos
+from .tires import MAGIC, TIRE_NCOEF, mf52, tire_eval
 
 # --- state ---------------------------------------------------------------------------------
 STATE_FIELDS = ("V", "p", "r", "phi", "X", "Y", "psi")
@@ -76,7 +75,16 @@ _PARAM_FIELDS = (
 ) = range(len(_PARAM_FIELDS))  # fmt: skip
 P_TIRE_F = len(_PARAM_FIELDS)
 P_TIRE_R = P_TIRE_F + TIRE_NCOEF
-N_PARAM = P_TIRE_R + TIRE_NCOEF
+# Wheel table: row k of wheel j (0 front left, 1 front right, 2 rear left, 3 rear right)
+# at P[P_WHEEL + 4 k + j], so that the kernel's loop over the wheels reads each row as one
+# 4-wide vector. Rows: front axle (1/0), side (-1 left, +1 right: the sign of the load
+# transfer), x of the axle (a, -b), signed half track (the U -/+ t r of eqs 26-29), static
+# load, offset of the tyre's block in P, then the tyre's TIRE_NCOEF coefficients.
+_WHEEL_ROWS = ("front", "side", "x_axle", "track", "fz_static", "tire_offset")
+W_FRONT, W_SIDE, W_X, W_TRACK, W_FZS, W_OFF = range(len(_WHEEL_ROWS))
+W_TIRE = len(_WHEEL_ROWS)
+P_WHEEL = P_TIRE_R + TIRE_NCOEF
+N_PARAM = P_WHEEL + 4 * (W_TIRE + TIRE_NCOEF)
 
 
 def pack_params(params, n_newton: int = 1) -> np.ndarray:
@@ -103,13 +111,94 @@ def pack_params(params, n_newton: int = 1) -> np.ndarray:
     P[P_INV_MH] = 1.0 / (p.m_s * p.h_ra)
     P[P_TIRE_F : P_TIRE_F + TIRE_NCOEF] = p.tire_front.kernel_coeffs()
     P[P_TIRE_R : P_TIRE_R + TIRE_NCOEF] = p.tire_rear.kernel_coeffs()
+    wheel = P[P_WHEEL:].reshape(W_TIRE + TIRE_NCOEF, 4)  # a view: row k, wheel j
+    wheel[W_FRONT] = (1.0, 1.0, 0.0, 0.0)
+    wheel[W_SIDE] = (-1.0, 1.0, -1.0, 1.0)
+    wheel[W_X] = (p.a, p.a, -p.b, -p.b)
+    wheel[W_TRACK] = (-p.t_f, p.t_f, -p.t_r, p.t_r)
+    wheel[W_FZS] = (p.fz_static_front,) * 2 + (p.fz_static_rear,) * 2
+    wheel[W_OFF] = (P_TIRE_F,) * 2 + (P_TIRE_R,) * 2
+    for j, off in enumerate((P_TIRE_F, P_TIRE_F, P_TIRE_R, P_TIRE_R)):
+        wheel[W_TIRE:, j] = P[off : off + TIRE_NCOEF]
     return P
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM)
-def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out):
-    """Time derivative at the state ``x + c * W[k_in]``, written to ``W[k_out]``, and the
-    outputs ``out`` there (the RK4 stages need no temporary state vector or array views).
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+def _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu):
+    """Wheel ``j`` of Model III at the lateral acceleration ``ay``.
+
+    Slip angle, eqs (26)-(29); normal load, eqs (39)-(42) with the transfer ``wf``, ``wr``
+    per unit a_y; tyre force F and its a_y sensitivity g = dF/dF_z * dF_z/da_y (zero for a
+    lifted wheel). Returns (alpha, F_z, F, g). ``generic`` selects the tyre by its code
+    (:func:`tire_eval`); otherwise the tyre is Magic Formula, read from the wheel table.
+    """
+    t = P_WHEEL + j
+    front = P[t + 4 * W_FRONT]
+    rear = 1.0 - front
+    side = P[t + 4 * W_SIDE]
+    alpha = front * df + rear * dr - fatan((V + P[t + 4 * W_X] * r) / (U + P[t + 4 * W_TRACK] * r))
+    dfz = side * (front * wf + rear * wr)
+    fz = P[t + 4 * W_FZS] + dfz * ay
+    if generic:
+        F, dF = tire_eval(P, int(P[t + 4 * W_OFF]), alpha, max(fz, 0.0), mu)
+    else:
+        F, dF = mf52(P, t + 4 * W_TIRE, 4, alpha, fz, mu)
+    return alpha, fz, F, (dfz * dF if fz > 0.0 else 0.0)
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+def _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu):
+    """Axle sums over the four wheels of :func:`_wheel`: (F_front, F_rear, right - left
+    F_front, right - left F_rear) and the same four of g. A loop over the wheels with
+    only reductions (no stores), which the compiler turns into 4-lane SIMD."""
+    ff = fr = xf = xr = gf = gr = yf = yr = 0.0
+    for j in range(4):
+        F, g = _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu)[2:]
+        front = P[P_WHEEL + 4 * W_FRONT + j]
+        rear = 1.0 - front
+        side = P[P_WHEEL + 4 * W_SIDE + j]
+        ff += front * F
+        fr += rear * F
+        xf += front * side * F
+        xr += rear * side * F
+        gf += front * g
+        gr += rear * g
+        yf += front * side * g
+        yr += rear * side * g
+    return ff, fr, xf, xr, gf, gr, yf, yr
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+def _solve_roll(P, s0, s1, ay_lin, smx):
+    """Eqs (19, 20) with Sum F_y = s0 + s1 (a_y - a_y*), solved for (a_y, dp/dt)."""
+    m, Ixs = P[P_M], P[P_IXS]
+    mh = P[P_MS] * P[P_HRA]
+    rhs1 = s0 - s1 * ay_lin
+    inv_det = 1.0 / ((m - s1) * Ixs - mh * mh)
+    return (rhs1 * Ixs + mh * smx) * inv_det, ((m - s1) * smx + mh * rhs1) * inv_det
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+def _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
+    """The weight-transfer loop of Model III (module doc): ``n_newton`` Newton steps on
+    a_y from ``ay``. Returns (a_y, dp/dt, a_y* of the last step, the wheel sums there).
+    The first step is written out: the default single step runs no loop."""
+    ay_lin = ay
+    ff, fr, xf, xr, gf, gr, yf, yr = _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu)
+    # Sum F_y, eq (23), and its a_y sensitivity
+    ay, dp = _solve_roll(P, ff * cdf + fr * cdr, gf * cdf + gr * cdr, ay_lin, smx)
+    for _ in range(int(P[P_NNEWTON]) - 1):
+        ay_lin = ay
+        ff, fr, xf, xr, gf, gr, yf, yr = _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu)
+        ay, dp = _solve_roll(P, ff * cdf + fr * cdr, gf * cdf + gr * cdr, ay_lin, smx)
+    return ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out, full):
+    """Time derivative at the state ``x + c * W[k_in]``, written to ``W[k_out]`` (the RK4
+    stages need no temporary state vector or array views); with ``full``, also the
+    outputs ``out`` there (an RK4 stage needs none of them).
 
     ``model`` is 1, 2 or 3 (:data:`MODELS`); ``df``, ``dr`` front / rear wheel steer (rad)
     with their cosines and sines ``cdf, sdf, cdr, sdr`` (computed once per steer value by
@@ -125,7 +214,8 @@ def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out):
     m, ms, hra, Ixs = P[P_M], P[P_MS], P[P_HRA], P[P_IXS]
     a, b = P[P_A], P[P_B]
     mh = ms * hra
-    out[O_LIFT] = 0.0
+    lifted = False
+    af = ar = Ff = Fr = 0.0  # per-axle values of Models I, II (outputs)
     if model == 1:
         # Model I, eqs (1)-(6): linear bicycle, axle stiffnesses, small angles.
         af = df - (V + a * r) / U
@@ -136,13 +226,8 @@ def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out):
         smz = a * Ff - b * Fr
         fyx = -(Ff * df + Fr * dr)
         ay = sfy / m
-        dV = ay - U * r
         dp = 0.0
         smx = 0.0
-        for j in range(4):
-            out[O_ALPHA + j] = af if j < 2 else ar
-            out[O_FY + j] = 0.5 * (Ff if j < 2 else Fr)
-            out[O_FZ + j] = P[P_FZSF] if j < 2 else P[P_FZSR]
     else:
         # Roll moment, eq (24) (= right side of eq 12).
         smx = (P[P_MSGH] - P[P_KROLL]) * phi - P[P_DROLL] * p
@@ -152,92 +237,54 @@ def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out):
             ar = dr - fatan((V - b * r) / U)
             Ff = 2.0 * tire_eval(P, P_TIRE_F, af, P[P_FZSF], mu)[0]
             Fr = 2.0 * tire_eval(P, P_TIRE_R, ar, P[P_FZSR], mu)[0]
-            s0 = Ff * cdf + Fr * cdr
+            sfy = Ff * cdf + Fr * cdr
             smz = a * Ff * cdf - b * Fr * cdr
             fyx = -(Ff * sdf + Fr * sdr)
-            sfy = s0
-            for j in range(4):
-                out[O_ALPHA + j] = af if j < 2 else ar
-                out[O_FY + j] = 0.5 * (Ff if j < 2 else Fr)
-                out[O_FZ + j] = P[P_FZSF] if j < 2 else P[P_FZSR]
             det = m * Ixs - mh * mh
-            ay = (s0 * Ixs + mh * smx) / det
-            dp = (m * smx + mh * s0) / det
+            ay = (sfy * Ixs + mh * smx) / det
+            dp = (m * smx + mh * sfy) / det
         else:
-            # Model III. Wheel slip angles, eqs (26)-(29).
+            # Model III: four wheels, lateral load transfer per unit a_y, eqs (31)-(38);
+            # left wheels unload in a left turn.
             tf, tr = P[P_TF], P[P_TR]
-            # (U -/+ t r > 0 while the run is valid: see ``spin_out`` in the env)
-            a1 = df - fatan((V + a * r) / (U - tf * r))
-            a2 = df - fatan((V + a * r) / (U + tf * r))
-            a3 = dr + fatan((b * r - V) / (U - tr * r))
-            a4 = dr + fatan((b * r - V) / (U + tr * r))
-            out[O_ALPHA + 0], out[O_ALPHA + 1] = a1, a2
-            out[O_ALPHA + 2], out[O_ALPHA + 3] = a3, a4
-            cphi = fsincos(phi)[1]
-            # Lateral transfer per unit a_y, eqs (31)-(38); left wheels unload in a left turn.
+            cphi = fcos(phi)
             wf = P[P_WF_PHI] * cphi + P[P_WF_0]
             wr = P[P_WR_PHI] * cphi + P[P_WR_0]
             # Newton start: a_y carried by the suspension, quasi-static eq (20) (dp/dt = 0)
             ay = -smx * P[P_INV_MH]
             dp = 0.0
-            nn = int(P[P_NNEWTON])
-            both_mf = P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC
-            F1 = F2 = F3 = F4 = g1 = g2 = g3 = g4 = s0 = 0.0
-            ay_lin = ay
-            for _ in range(nn):
-                ay_lin = ay
-                # Normal loads, eqs (39)-(42) with W_L = 0 (A_x = 0 at constant U, eq 30).
-                fz1 = P[P_FZSF] - wf * ay_lin
-                fz2 = P[P_FZSF] + wf * ay_lin
-                fz3 = P[P_FZSR] - wr * ay_lin
-                fz4 = P[P_FZSR] + wr * ay_lin
-                if both_mf:  # four wheels in lanes (fourws_gym.mf_template)
-                    F1, F2, F3, F4, d1, d2, d3, d4 = mf_lanes(
-                        P, P_TIRE_F, P_TIRE_F, P_TIRE_R, P_TIRE_R, a1, a2, a3, a4,
-                        fz1, fz2, fz3, fz4, mu,
-                    )  # fmt: skip
-                else:
-                    F1, d1 = tire_eval(P, P_TIRE_F, a1, max(fz1, 0.0), mu)
-                    F2, d2 = tire_eval(P, P_TIRE_F, a2, max(fz2, 0.0), mu)
-                    F3, d3 = tire_eval(P, P_TIRE_R, a3, max(fz3, 0.0), mu)
-                    F4, d4 = tire_eval(P, P_TIRE_R, a4, max(fz4, 0.0), mu)
-                # dF_j/da_y through the loads (zero for a lifted wheel, clamped at F_z = 0)
-                g1 = -d1 * wf if fz1 > 0.0 else 0.0
-                g2 = d2 * wf if fz2 > 0.0 else 0.0
-                g3 = -d3 * wr if fz3 > 0.0 else 0.0
-                g4 = d4 * wr if fz4 > 0.0 else 0.0
-                # Sum F_y, eq (23), and its a_y sensitivity
-                s0 = (F1 + F2) * cdf + (F3 + F4) * cdr
-                s1 = (g1 + g2) * cdf + (g3 + g4) * cdr
-                # Eqs (19, 20) with Sum F_y = s0 + s1 (a_y - a_y*), solved for (a_y, dp/dt).
-                rhs1 = s0 - s1 * ay_lin
-                inv_det = 1.0 / ((m - s1) * Ixs - mh * mh)
-                ay = (rhs1 * Ixs + mh * smx) * inv_det
-                dp = ((m - s1) * smx + mh * rhs1) * inv_det
+            # Wheel slip angles (26)-(29), loads (39)-(42) (W_L = 0: A_x = 0 at constant U,
+            # eq 30), forces; eqs (19, 20) resolved for (a_y, dp/dt) by Newton steps.
+            generic = not (P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC)
+            if generic:
+                ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr = _newton(
+                    P, True, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx
+                )
+            else:
+                ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr = _newton(
+                    P, False, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx
+                )
             # Forces at the resolved a_y (first order in a_y - a_y*).
             dlt = ay - ay_lin
-            F1 += g1 * dlt
-            F2 += g2 * dlt
-            F3 += g3 * dlt
-            F4 += g4 * dlt
-            s0 = (F1 + F2) * cdf + (F3 + F4) * cdr
-            # Sum M_z, eq (25) (per-axle track terms, MODEL.md §4); F_yx, eq (22)
-            smz = a * (F1 + F2) * cdf - b * (F3 + F4) * cdr
-            smz += tf * (F1 - F2) * sdf + tr * (F3 - F4) * sdr
-            fyx = -((F1 + F2) * sdf + (F3 + F4) * sdr)
-            out[O_FY + 0], out[O_FY + 1] = F1, F2
-            out[O_FY + 2], out[O_FY + 3] = F3, F4
-            sfy = s0
-            # loads at the resolved a_y (reported; clamped at lift-off)
-            fz1 = P[P_FZSF] - wf * ay
-            fz2 = P[P_FZSF] + wf * ay
-            fz3 = P[P_FZSR] - wr * ay
-            fz4 = P[P_FZSR] + wr * ay
-            lifted = fz1 <= 0.0 or fz2 <= 0.0 or fz3 <= 0.0 or fz4 <= 0.0
-            out[O_LIFT] = 1.0 if lifted else 0.0
-            out[O_FZ + 0], out[O_FZ + 1] = max(fz1, 0.0), max(fz2, 0.0)
-            out[O_FZ + 2], out[O_FZ + 3] = max(fz3, 0.0), max(fz4, 0.0)
-        dV = ay - U * r
+            ff += gf * dlt
+            fr += gr * dlt
+            xf += yf * dlt
+            xr += yr * dlt
+            sfy = ff * cdf + fr * cdr
+            # Sum M_z, eq (25) (per-axle track terms, MODEL.md §4; x = right - left);
+            # F_yx, eq (22)
+            smz = a * ff * cdf - b * fr * cdr - tf * xf * sdf - tr * xr * sdr
+            fyx = -(ff * sdf + fr * sdr)
+            if full:  # per-wheel outputs; loads at the resolved a_y, clamped at lift-off
+                for j in range(4):
+                    alpha, fz, F, g = _wheel(P, j, generic, V, r, U, df, dr, ay_lin, wf, wr, mu)
+                    dfz = P[P_WHEEL + 4 * W_SIDE + j] * (wf if j < 2 else wr)
+                    fz += dfz * dlt
+                    lifted = lifted or fz <= 0.0
+                    out[O_ALPHA + j] = alpha
+                    out[O_FY + j] = F + g * dlt
+                    out[O_FZ + j] = max(fz, 0.0)
+    dV = ay - U * r
     dr_ = smz * P[P_INV_IZ]  # eq (2) / (11) / (21)
     spsi, cpsi = fsincos(psi)
     W[k_out, S_V] = dV
@@ -247,6 +294,14 @@ def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out):
     W[k_out, S_X] = U * cpsi - V * spsi
     W[k_out, S_Y] = U * spsi + V * cpsi
     W[k_out, S_PSI] = r
+    if not full:
+        return
+    if model != 3:  # one slip angle and force per axle (at the static loads)
+        for j in range(4):
+            out[O_ALPHA + j] = af if j < 2 else ar
+            out[O_FY + j] = 0.5 * (Ff if j < 2 else Fr)
+            out[O_FZ + j] = P[P_FZSF] if j < 2 else P[P_FZSR]
+    out[O_LIFT] = 1.0 if lifted else 0.0
     out[O_BETA] = fatan(V / U)
     out[O_AY] = ay
     out[O_FYX] = fyx
@@ -260,15 +315,15 @@ def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out):
     out[O_DR] = dr_
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM)
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def _rhs_at(model, x, df, dr, U, mu, P, W, out):
     """:func:`rhs` at ``x`` itself (derivative in ``W[0]``), steer trigonometry done here."""
     sf, cf = fsincos(df)
     sr, cr = fsincos(dr)
-    rhs(model, x, W, 0, 0.0, 0, df, dr, cf, sf, cr, sr, U, mu, P, out)
+    rhs(model, x, W, 0, 0.0, 0, df, dr, cf, sf, cr, sr, U, mu, P, out, True)
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM)
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def rk4_step(model, x, df0, dfm, df1, dr0, drm, dr1, U, mu, P, h, W, out):
     """One classical RK4 step of size ``h``, in place on ``x``.
 
@@ -278,21 +333,21 @@ def rk4_step(model, x, df0, dfm, df1, dr0, drm, dr1, U, mu, P, h, W, out):
     """
     s0, c0 = fsincos(df0)
     s1, c1 = fsincos(dr0)
-    rhs(model, x, W, 0, 0.0, 0, df0, dr0, c0, s0, c1, s1, U, mu, P, out)
+    rhs(model, x, W, 0, 0.0, 0, df0, dr0, c0, s0, c1, s1, U, mu, P, out, False)
     if dfm != df0 or drm != dr0:
         s0, c0 = fsincos(dfm)
         s1, c1 = fsincos(drm)
-    rhs(model, x, W, 0, 0.5 * h, 1, dfm, drm, c0, s0, c1, s1, U, mu, P, out)
-    rhs(model, x, W, 1, 0.5 * h, 2, dfm, drm, c0, s0, c1, s1, U, mu, P, out)
+    rhs(model, x, W, 0, 0.5 * h, 1, dfm, drm, c0, s0, c1, s1, U, mu, P, out, False)
+    rhs(model, x, W, 1, 0.5 * h, 2, dfm, drm, c0, s0, c1, s1, U, mu, P, out, False)
     if df1 != dfm or dr1 != drm:
         s0, c0 = fsincos(df1)
         s1, c1 = fsincos(dr1)
-    rhs(model, x, W, 2, h, 3, df1, dr1, c0, s0, c1, s1, U, mu, P, out)
+    rhs(model, x, W, 2, h, 3, df1, dr1, c0, s0, c1, s1, U, mu, P, out, False)
     for i in range(N_STATE):
         x[i] += h / 6.0 * (W[0, i] + 2.0 * W[1, i] + 2.0 * W[2, i] + W[3, i])
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM)
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def step(model, x, df, dr, U, mu, P, h, n_sub, W, out):
     """``n_sub`` RK4 steps of size ``h`` with steer held (one env control period).
 
@@ -303,7 +358,7 @@ def step(model, x, df, dr, U, mu, P, h, n_sub, W, out):
     _rhs_at(model, x, df, dr, U, mu, P, W, out)
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM)
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def step_batch(model, X, DF, DR, U, MU, P, h, n_sub, W, OUT):
     """:func:`step` for N vehicles: rows of ``X`` (N, N_STATE), ``OUT`` (N, N_OUT)."""
     for i in range(X.shape[0]):

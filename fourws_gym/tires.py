@@ -21,9 +21,8 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 
-from ._mf_lanes import mf_lanes
 from .fastmath import FM as _FM
-from .fastmath import fsincos
+from .fastmath import NO_NRT, fatan, fsincos
 
 #: Length of a tyre's coefficient block in the kernel's parameter vector.
 TIRE_NCOEF = 16
@@ -33,7 +32,58 @@ LINEAR, MAGIC, CALSPAN = 0, 1, 2
 LBF = 4.4482216152605  # N per lbf (exact)
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM)
+@nb.njit(cache=True, fastmath=_FM, error_model="numpy", inline="always")
+def mf52(coef, base, stride, alpha, fz, mu):
+    """Magic Formula 5.2, pure lateral slip: (F_y, dF_y/dF_z) of one tyre, project sign.
+
+    The one definition of the MF equations (Pacejka 2006, §4.3.2, camber zero), with the
+    project's slip sign alpha_mf = -alpha (MODEL.md §1). Coefficient k of the tyre is
+    ``coef[base + k * stride]`` (layout: :meth:`MagicFormulaTire.kernel_coeffs`; 1 -> 1/F_z0',
+    2 C, 3 PDY1, 4 PDY2, 5 LMUY, 6 PEY1, 7 PEY2, 8 PEY3, 9 PKY1 F_z0' LKY, 10 1/(PKY2 F_z0'),
+    11 PHY1, 12 PHY2, 13 PVY1, 14 PVY2, scaling factors folded in): stride 1 reads one
+    tyre's block, stride 4 one column of the kernel's wheel table, so that a loop over
+    the four wheels compiles to SIMD lanes. Branch-free. A tyre with F_z <= 0 gives
+    F_y = 0 and dF_y/dF_z = 0. The load sensitivity resolves the weight-transfer loop.
+    """
+    c1 = coef[base + stride]
+    C = coef[base + 2 * stride]
+    f = fz if fz > 0.0 else 0.0
+    dfz = f * c1 - 1.0  # (F_z - F_z0') / F_z0'
+    lmu = coef[base + 5 * stride] * mu
+    pdy2 = coef[base + 4 * stride]
+    pey2 = coef[base + 7 * stride]
+    phy2 = coef[base + 12 * stride]
+    pvy2 = coef[base + 14 * stride]
+    x = coef[base + 11 * stride] + phy2 * dfz - alpha  # alpha_y = alpha_mf + S_Hy
+    muy = (coef[base + 3 * stride] + pdy2 * dfz) * lmu
+    D = muy * f
+    dD = pdy2 * c1 * lmu * f + muy
+    ea = 1.0 - math.copysign(coef[base + 8 * stride], x)  # 1 - PEY3 sgn(alpha_y)
+    E = (coef[base + 6 * stride] + pey2 * dfz) * ea
+    dE = pey2 * c1 * ea if E <= 1.0 else 0.0
+    E = E if E <= 1.0 else 1.0
+    q = f * coef[base + 10 * stride]
+    iq = 1.0 / (1.0 + q * q)
+    pky1 = coef[base + 9 * stride]
+    Ky = pky1 * 2.0 * q * iq  # PKY1 F_z0' sin(2 atan(F_z / (PKY2 F_z0')))
+    dKy = pky1 * 2.0 * (1.0 - q * q) * iq * iq * coef[base + 10 * stride]
+    icd = 1.0 / (C * D - 1e-300)
+    B = Ky * icd
+    dB = (dKy - B * C * dD) * icd
+    u = B * x
+    du = dB * x + B * phy2 * c1
+    au = fatan(u)
+    w = u - E * (u - au)
+    dw = du - dE * (u - au) - E * du * u * u / (1.0 + u * u)
+    sp, cp = fsincos(C * fatan(w))
+    svf = (coef[base + 13 * stride] + pvy2 * dfz) * lmu  # S_Vy / F_z
+    F = D * sp + f * svf
+    dF = dD * sp + D * cp * C * dw / (1.0 + w * w) + svf + f * pvy2 * c1 * lmu
+    on = fz > 0.0
+    return (F if on else 0.0), (dF if on else 0.0)
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def tire_eval(coef, off, alpha, fz, mu):
     """Lateral force of one tyre and its load sensitivity, in the project's sign.
 
@@ -48,9 +98,8 @@ def tire_eval(coef, off, alpha, fz, mu):
     (used to resolve the weight-transfer loop of MODEL.md §4 by a Newton step).
     """
     code = int(coef[off])
-    if code == MAGIC:  # MF 5.2: the single definition is mf_template.TEMPLATE
-        r = mf_lanes(coef, off, off, off, off, alpha, 0.0, 0.0, 0.0, fz, 0.0, 0.0, 0.0, mu)
-        return r[0], r[4]
+    if code == MAGIC:
+        return mf52(coef, off, 1, alpha, fz, mu)
     if code == LINEAR:
         return coef[off + 1] * alpha, 0.0
     if fz <= 0.0:
@@ -80,18 +129,7 @@ def tire_eval(coef, off, alpha, fz, mu):
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM)
 def _tire_force_array(coef, alpha, fz, mu, out):
-    n = alpha.size
-    i = 0
-    if int(coef[0]) == MAGIC:  # four at a time through the lane form
-        while i + 4 <= n:
-            r = mf_lanes(coef, 0, 0, 0, 0, alpha[i], alpha[i + 1], alpha[i + 2], alpha[i + 3],
-                         fz[i], fz[i + 1], fz[i + 2], fz[i + 3], mu[i])  # fmt: skip
-            if mu[i + 1] == mu[i] and mu[i + 2] == mu[i] and mu[i + 3] == mu[i]:
-                out[i], out[i + 1], out[i + 2], out[i + 3] = r[0], r[1], r[2], r[3]
-                i += 4
-            else:
-                break
-    for k in range(i, n):
+    for k in range(alpha.size):
         out[k] = tire_eval(coef, 0, alpha[k], fz[k], mu[k])[0]
 
 

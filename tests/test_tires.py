@@ -137,22 +137,36 @@ def test_zero_load_gives_zero_force():
     assert CalspanTire.szostak_155sr13().lateral_force(0.1, 0.0) == 0.0
 
 
-def test_generated_mf_lanes_is_current():
-    """fourws_gym/_mf_lanes.py is generated from mf_template.TEMPLATE (one definition)."""
-    from fourws_gym import mf_template
+def test_kernel_wheel_table_equals_one_tyre_at_a_time():
+    """The kernel's 4-wheel SIMD loop (MF read from the wheel table) equals tire_eval per
+    tyre (each tyre's own block), with different front / rear tyres and a lifted wheel."""
+    import dataclasses
 
-    assert mf_template.TARGET.read_text() == mf_template.render()
+    from fourws_gym import VehicleParams
+    from fourws_gym import kernel as K
 
-
-def test_mf_lanes_equal_one_tyre_at_a_time():
-    from fourws_gym._mf_lanes import mf_lanes
-
-    asym = MagicFormulaTire.pacejka_205_60r15(False)
-    c = np.concatenate([MF.kernel_coeffs(), asym.kernel_coeffs()])
-    r = mf_lanes(c, 0, 16, 0, 16, 0.05, -0.1, 0.3, 0.0, 3000.0, 4500.0, 0.0, 2000.0, 0.8)
-    for lane, (off, a, fz) in enumerate([(0, 0.05, 3000.0), (16, -0.1, 4500.0), (0, 0.3, 0.0),
-                                          (16, 0.0, 2000.0)]):  # fmt: skip
-        f, d = tire_eval(c, off, a, fz, 0.8)
-        assert r[lane] == pytest.approx(f, rel=1e-14, abs=1e-12)
-        assert r[4 + lane] == pytest.approx(d, rel=1e-14, abs=1e-12)
-    assert r[2] == 0.0 and r[6] == 0.0  # lifted wheel
+    p = dataclasses.replace(
+        VehicleParams.reference(), tire_rear=MagicFormulaTire.pacejka_205_60r15(False)
+    )
+    P = K.pack_params(p)
+    V, r, U, df, dr, wf, wr, mu = 0.4, 0.3, 20.0, 0.05, -0.02, 700.0, 650.0, 0.8
+    for ay in (0.0, 4.0, -9.0, 14.0):  # 14 m/s^2 lifts the inner wheels
+        simd = K._wheel_sums(P, False, V, r, U, df, dr, ay, wf, wr, mu)
+        generic = K._wheel_sums(P, True, V, r, U, df, dr, ay, wf, wr, mu)
+        F, g = [], []
+        for j, (off, x, t, side) in enumerate([
+            (K.P_TIRE_F, p.a, -p.t_f, -1), (K.P_TIRE_F, p.a, p.t_f, 1),
+            (K.P_TIRE_R, -p.b, -p.t_r, -1), (K.P_TIRE_R, -p.b, p.t_r, 1),
+        ]):  # fmt: skip
+            alpha = (df if j < 2 else dr) - math.atan((V + x * r) / (U + t * r))
+            w = wf if j < 2 else wr
+            fz = (p.fz_static_front if j < 2 else p.fz_static_rear) + side * w * ay
+            f, d = tire_eval(P, off, alpha, max(fz, 0.0), mu)
+            F.append(f)
+            g.append(side * w * d if fz > 0 else 0.0)
+        ref = [F[0] + F[1], F[2] + F[3], F[1] - F[0], F[3] - F[2],
+               g[0] + g[1], g[2] + g[3], g[1] - g[0], g[3] - g[2]]  # fmt: skip
+        np.testing.assert_allclose(simd, ref, rtol=1e-13, atol=1e-9)
+        np.testing.assert_allclose(generic, ref, rtol=1e-13, atol=1e-9)
+        if ay == 14.0:
+            assert F[0] == 0.0 and g[0] == 0.0  # the lifted front left wheel

@@ -16,18 +16,18 @@ import numba as nb
 import numpy as np
 
 from .. import kernel as K
+from ..fastmath import NO_NRT
 from .path import N_BREAK, dkappa_ds, kappa_at, project
 
 # --- per-car row B -------------------------------------------------------------------------
 _B_FIELDS = (
     "V", "p", "r", "phi", "X", "Y", "psi",           # vehicle state (kernel layout)
-    "act0", "act1",                                  # action in [-1, 1] (written by Python)
-    "delta_f", "delta_r", "theta_s", "dtheta_s", "k1r", "k2r", "ddelta_r",
-    "s", "seg", "e_y", "e_psi", "t",
+    # the step's info block, contiguous (one conversion per step): INFO_FIELDS
+    "beta", "F_yx", "e_y", "delta_f", "delta_r", "a_y", "s", "lift_off",
+    "rw_beta", "rw_drag", "rw_error", "rw_rate", "reward", "terminated", "truncated", "reason",
+    "act0", "act1",                                  # the action applied, in [-1, 1]
+    "theta_s", "dtheta_s", "k1r", "k2r", "ddelta_r", "seg", "e_psi", "t",
     "U", "mu", "n_path", "s_end", "fb_prev", "e_y_int",
-    "beta", "F_yx", "a_y", "lift_off",
-    "rw_beta", "rw_drag", "rw_error", "rw_rate", "reward",
-    "terminated", "truncated", "reason",
     "sum_beta2", "drag_work", "max_abs_ey", "n_steps",
 )  # fmt: skip
 _B = {name: i for i, name in enumerate(_B_FIELDS)}
@@ -44,6 +44,8 @@ B_RWB, B_RWF, B_RWE, B_RWD, B_REWARD = (
 )  # fmt: skip
 B_TERM, B_TRUNC, B_REASON = _B["terminated"], _B["truncated"], _B["reason"]
 B_SB2, B_DRAG, B_MAXEY, B_NSTEPS = _B["sum_beta2"], _B["drag_work"], _B["max_abs_ey"], _B["n_steps"]
+B_INFO, B_INFO_END = _B["beta"], _B["reason"] + 1
+INFO_FIELDS = _B_FIELDS[B_INFO:B_INFO_END]
 B_SB = len(_B_FIELDS)  # curvature breakpoints: arc lengths ...
 B_KB = B_SB + N_BREAK  # ... and curvatures
 N_B = B_KB + N_BREAK
@@ -84,12 +86,12 @@ MODE_GAINS, MODE_DELTA_R = 0, 1
 DRIVER_KINEMATIC, DRIVER_PREVIEW = 0, 1
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", **NO_NRT)
 def _clip(v, lo, hi):
     return lo if v < lo else (hi if v > hi else v)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", **NO_NRT)
 def _driver(B, C):
     """theta_s and its rate from the path (MODEL.md §7): eq (45) with zero slip and
     delta_r = 0 at a preview point U * preview_time ahead, tan delta_f = L kappa,
@@ -121,7 +123,7 @@ def _driver(B, C):
     B[B_DTHETA] = dtheta
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", **NO_NRT)
 def _observe(B, C, PATH, obs):
     SB, KB = B[B_SB : B_SB + N_BREAK], B[B_KB : B_KB + N_BREAK]
     s = B[B_S]
@@ -140,7 +142,7 @@ def _observe(B, C, PATH, obs):
         i += 1
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", **NO_NRT)
 def env_observe(B, C, PATH, P, W, out, obs):
     """Project the car on the path, run the driver, and write the observation (reset)."""
     x = B[B_STATE : B_STATE + K.N_STATE]
@@ -154,15 +156,16 @@ def env_observe(B, C, PATH, P, W, out, obs):
     _observe(B, C, PATH, obs)
 
 
-@nb.njit(cache=True, error_model="numpy")
-def env_step(B, C, PATH, P, W, out, obs):
-    """One control period of one car. Reads the action from ``B[act0], B[act1]``."""
+@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+def env_step(B, C, PATH, P, W, out, obs, act0, act1):
+    """One control period of one car under the action (``act0``, ``act1``)."""
     x = B[B_STATE : B_STATE + K.N_STATE]
     T = C[C_DT] * C[C_NSUB]
     U = B[B_U]
     # Rear steer command (eq 44, or delta_r directly), then the actuator limits.
-    a0 = _clip(B[B_ACT0], -1.0, 1.0)
-    a1 = _clip(B[B_ACT1], -1.0, 1.0)
+    a0 = _clip(act0, -1.0, 1.0)
+    a1 = _clip(act1, -1.0, 1.0)
+    B[B_ACT0], B[B_ACT1] = a0, a1
     if C[C_MODE] == MODE_GAINS:
         k1r = C[C_K1R_LO] + 0.5 * (a0 + 1.0) * (C[C_K1R_HI] - C[C_K1R_LO])
         k2r = C[C_K2R_LO] + 0.5 * (a1 + 1.0) * (C[C_K2R_HI] - C[C_K2R_LO])
@@ -229,8 +232,21 @@ def env_step(B, C, PATH, P, W, out, obs):
     _observe(B, C, PATH, obs)
 
 
-@nb.njit(cache=True)
-def env_step_batch(BB, C, PATHS, P, W, out, OBS):
-    """:func:`env_step` for every row of ``BB`` (N, N_B), paths (N, rows, capacity)."""
+@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+def env_step_info(B, C, PATH, P, W, out, obs, act0, act1):
+    """:func:`env_step`, returning the row's info block (``INFO_FIELDS``) as a tuple: the
+    single env's path (one boxed tuple is cheaper than a slice and ``tolist``)."""
+    env_step(B, C, PATH, P, W, out, obs, act0, act1)
+    return (
+        B[B_BETA], B[B_FYX], B[B_EY], B[B_DF], B[B_DR], B[B_AY], B[B_S], B[B_LIFT],
+        B[B_RWB], B[B_RWF], B[B_RWE], B[B_RWD], B[B_REWARD], B[B_TERM], B[B_TRUNC],
+        B[B_REASON],
+    )  # fmt: skip
+
+
+@nb.njit(cache=True, **NO_NRT)
+def env_step_batch(BB, C, PATHS, P, W, out, OBS, ACT):
+    """:func:`env_step` for every row of ``BB`` (N, N_B), paths (N, rows, capacity),
+    actions ``ACT`` (N, 2)."""
     for i in range(BB.shape[0]):
-        env_step(BB[i], C, PATHS[i], P, W, out, OBS[i])
+        env_step(BB[i], C, PATHS[i], P, W, out, OBS[i], ACT[i, 0], ACT[i, 1])

@@ -37,26 +37,37 @@ def episode_info(B) -> dict:
     }
 
 
-def step_info(B) -> dict:
-    """Per-step ``info``: reward terms and raw physics of row ``B``."""
-    b = B.tolist()  # one conversion, then plain Python floats
-    return {
-        "rewards": {
-            "beta": b[core.B_RWB],
-            "drag": b[core.B_RWF],
-            "error": b[core.B_RWE],
-            "rate": b[core.B_RWD],
-        },
-        "beta": b[core.B_BETA],
-        "F_yx": b[core.B_FYX],
-        "lateral_error": b[core.B_EY],
-        "delta_f": b[core.B_DF],
-        "delta_r": b[core.B_DR],
-        "a_y": b[core.B_AY],
-        "s": b[core.B_S],
-        "lift_off": b[core.B_LIFT] > 0.5,
-        "termination": core.REASONS[int(b[core.B_REASON])],
+def step_result(values) -> tuple[float, bool, bool, dict]:
+    """(reward, terminated, truncated, info) from a row's info block (``core.INFO_FIELDS``:
+    ``B[B_INFO:B_INFO_END]`` as floats): ``info`` holds the reward terms and raw physics."""
+    (beta, fyx, ey, df, dr, ay, s, lift, rwb, rwf, rwe, rwd, reward, _, trunc, reason) = values
+    info = {
+        "rewards": {"beta": rwb, "drag": rwf, "error": rwe, "rate": rwd},
+        "beta": beta,
+        "F_yx": fyx,
+        "lateral_error": ey,
+        "delta_f": df,
+        "delta_r": dr,
+        "a_y": ay,
+        "s": s,
+        "lift_off": lift > 0.5,
+        "termination": core.REASONS[int(reason)],
     }
+    return reward, reason > 0.5, trunc > 0.5, info
+
+
+def parse_action(action) -> tuple[float, float]:
+    """The two action values as Python floats; ValueError unless 2 finite numbers."""
+    try:
+        if type(action) is np.ndarray and action.shape == (2,):
+            a0, a1 = action.tolist()
+        else:
+            a0, a1 = (float(v) for v in action)
+    except (TypeError, ValueError):
+        raise ValueError(f"action must be 2 numbers, got {action!r}") from None
+    if not (math.isfinite(a0) and math.isfinite(a1)):
+        raise ValueError(f"action must be finite, got {action!r}")
+    return a0, a1
 
 
 class FourWSCurveEnv(gym.Env):
@@ -181,24 +192,19 @@ class FourWSCurveEnv(gym.Env):
 
     def step(self, action):
         B = self._B
-        try:
-            a0, a1 = float(action[0]), float(action[1])
-        except (TypeError, IndexError, ValueError):
-            raise ValueError(f"action must be 2 numbers, got {action!r}") from None
-        if not (math.isfinite(a0) and math.isfinite(a1)):
-            raise ValueError(f"action must be finite, got {action!r}")
-        B[core.B_ACT0], B[core.B_ACT1] = a0, a1
-        core.env_step(B, self._C, self._PATH, self._P, self._W, self._out, self._obs)
-        info = step_info(B)
-        terminated = info["termination"] != ""
-        truncated = bool(B[core.B_TRUNC] > 0.5)
+        a0, a1 = parse_action(action)
+        reward, terminated, truncated, info = step_result(
+            core.env_step_info(
+                B, self._C, self._PATH, self._P, self._W, self._out, self._obs, a0, a1
+            )
+        )
         if terminated or truncated:
             info.update(episode_info(B))
         if self.render_mode is not None:
             self._trajectory.append((B[K.S_X], B[K.S_Y]))
             if self.render_mode == "human":
                 self.render()
-        return self._obs.copy(), float(B[core.B_REWARD]), terminated, truncated, info
+        return self._obs.copy(), reward, terminated, truncated, info
 
     def render(self):
         if self.render_mode is None:

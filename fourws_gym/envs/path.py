@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from ..fastmath import NO_NRT
+
 #: Rows of a sampled path array (shape (N_ROWS, capacity)); sample i is at s = i * ds.
 PX, PY, PPSI, PKAPPA = range(4)
 N_ROWS = 4
@@ -25,7 +27,7 @@ N_BREAK = (
 TAIL = 60.0  # m of path sampled beyond its end
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **NO_NRT)
 def kappa_at(s, SB, KB):
     """Curvature (1/m) at arc length ``s``: linear between breakpoints, constant outside."""
     n = SB.shape[0]
@@ -40,7 +42,7 @@ def kappa_at(s, SB, KB):
     return KB[n - 1]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **NO_NRT)
 def dkappa_ds(s, SB, KB):
     """d kappa / d s at ``s`` (the clothoid's sharpness; zero on straights and arcs)."""
     n = SB.shape[0]
@@ -88,7 +90,7 @@ def build_path(PATH, SB, KB, ds):
     return n
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, **NO_NRT)
 def project(PATH, n, ds, idx, px, py):
     """Project point (px, py) on the sampled path, searching from segment ``idx``.
 

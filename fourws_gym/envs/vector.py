@@ -110,11 +110,9 @@ class FourWSCurveVectorEnv(VectorEnv):
         if not np.all(np.isfinite(a)):
             raise ValueError("actions must be finite (got NaN or inf)")
         BB = self._BB
-        BB[:, core.B_ACT0] = a[:, 0]
-        BB[:, core.B_ACT1] = a[:, 1]
         same_step = self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
         resetting = self._needs_reset.copy()
-        core.env_step_batch(BB, self._C, self._PATHS, self._P, self._W, self._out, self._OBS)
+        core.env_step_batch(BB, self._C, self._PATHS, self._P, self._W, self._out, self._OBS, a)
         self._steps += 1
         rewards = BB[:, core.B_REWARD].copy()
         terminated = BB[:, core.B_TERM] > 0.5
