@@ -1,8 +1,9 @@
 """env.step of FourWS-Curve-v0 beside CartPole-v1, and the native vector env per car-step.
 
 Run: ``python benchmarks/bench_env.py``. Both envs come from ``gym.make`` (with its
-wrappers) and are timed in the same process with pre-generated actions (``Box.sample``
-alone costs ~19 us). The vector env is timed at N = 1, 64, 1024 on one thread.
+wrappers) and are timed in the same process, in alternating rounds, with pre-generated
+actions (``Box.sample`` alone costs ~19 us). The vector env is timed at N = 1, 64, 1024
+on one thread.
 """
 
 from __future__ import annotations
@@ -17,17 +18,30 @@ import numpy as np
 import fourws_gym  # noqa: F401
 
 
-def time_env(env, actions, repeats=3):
-    best = float("inf")
-    for _ in range(repeats):
-        env.reset(seed=0)
-        t0 = time.perf_counter()
-        for a in actions:
-            _, _, te, tr, _ = env.step(a)
-            if te or tr:
-                env.reset()
-        best = min(best, (time.perf_counter() - t0) / len(actions))
-    return best * 1e6
+def run_steps(env, actions):
+    """Seconds for ``env.step`` over ``actions`` (resetting at episode ends)."""
+    t0 = time.perf_counter()
+    for a in actions:
+        _, _, te, tr, _ = env.step(a)
+        if te or tr:
+            env.reset()
+    return time.perf_counter() - t0
+
+
+def time_pair(cart, cart_actions, four, four_actions, rounds):
+    """Best us per step of each env over ``rounds`` alternating rounds (CartPole, FourWS,
+    CartPole, ...): the two see the same machine state, which on a shared machine drifts by
+    tens of percent over seconds. Returns (cart, four, median of the per-round ratios)."""
+    cart.reset(seed=0)
+    four.reset(seed=0)
+    best_c = best_f = float("inf")
+    ratios = []
+    for _ in range(rounds):
+        tc = run_steps(cart, cart_actions) / len(cart_actions)
+        tf = run_steps(four, four_actions) / len(four_actions)
+        best_c, best_f = min(best_c, tc), min(best_f, tf)
+        ratios.append(tf / tc)
+    return best_c * 1e6, best_f * 1e6, float(np.median(ratios))
 
 
 def time_vec(n, steps, repeats=3):
@@ -46,7 +60,8 @@ def time_vec(n, steps, repeats=3):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--steps", type=int, default=2000, help="steps per round and env")
+    ap.add_argument("--rounds", type=int, default=20)
     args = ap.parse_args()
     nb.set_num_threads(1)
     rng = np.random.default_rng(0)
@@ -54,15 +69,14 @@ def main():
     cart_actions = [int(a) for a in rng.integers(0, 2, args.steps)]
     four = gym.make("FourWS-Curve-v0")
     four_actions = list(rng.uniform(-1, 1, (args.steps, 2)).astype(np.float32))
-    time_env(four, four_actions[:100], repeats=1)  # compile / load the cache
-    t_cart = time_env(cart, cart_actions)
-    t_four = time_env(four, four_actions)
-    t_cart2 = time_env(cart, cart_actions)
-    t_cart = min(t_cart, t_cart2)
-    print(f"{'env.step':<40}{'us':>10}")
+    four.reset(seed=0)
+    run_steps(four, four_actions[:100])  # compile / load the cache
+    t_cart, t_four, ratio = time_pair(cart, cart_actions, four, four_actions, args.rounds)
+    print(f"{'env.step (best of ' + str(args.rounds) + ' alternating rounds)':<40}{'us':>10}")
     print(f"{'CartPole-v1':<40}{t_cart:>10.2f}")
     print(f"{'FourWS-Curve-v0 (Model III, MF, 10 RK4)':<40}{t_four:>10.2f}")
-    print(f"{'ratio FourWS / CartPole':<40}{t_four / t_cart:>10.2f}")
+    print(f"{'ratio of the bests':<40}{t_four / t_cart:>10.2f}")
+    print(f"{'median of the per-round ratios':<40}{ratio:>10.2f}")
     print()
     print(f"{'vector env (vector_entry_point)':<40}{'us / car-step':>14}")
     for n in (1, 64, 1024):

@@ -66,8 +66,11 @@ def fatan(x):
     extra = _MOREBITS if big else extra
     z = num / den
     zz = z * z
-    p = (((_P0 * zz + _P1) * zz + _P2) * zz + _P3) * zz + _P4
-    q = ((((zz + _Q0) * zz + _Q1) * zz + _Q2) * zz + _Q3) * zz + _Q4
+    z6 = zz * zz * zz
+    # Cephes' P(zz) (degree 4) and Q(zz) (monic, degree 5) by Estrin's scheme: the same
+    # polynomials with a shorter dependency chain than Horner's
+    p = (_P0 * zz + _P1) * z6 + ((_P2 * zz + _P3) * zz + _P4)
+    q = ((zz + _Q0) * zz + _Q1) * z6 + ((_Q2 * zz + _Q3) * zz + _Q4)
     r = y + (z * zz * p / q + z + extra)
     return math.copysign(r, x)
 

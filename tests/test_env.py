@@ -55,6 +55,28 @@ def test_same_seed_same_trajectory():
     assert c[0].shape != a[0].shape or not np.array_equal(c[0], a[0])
 
 
+def test_path_resampled_only_when_the_scenario_changes():
+    """reset keeps the sampled path when (radius, direction) repeat and resamples it
+    otherwise: an env that drove another curve first equals a fresh one."""
+    actions = np.random.default_rng(2).uniform(-1, 1, (60, 2)).astype(np.float32)
+    used = gym.make("FourWS-Curve-v0").unwrapped
+    used.reset(seed=0, options={"radius": 80.0, "direction": "right"})
+    path_80 = used._PATH.copy()
+    used.reset(options={"radius": 80.0, "direction": "right"})
+    np.testing.assert_array_equal(used._PATH, path_80)  # reused as is
+    used.reset(options={"radius": 100.0, "direction": "left"})
+    fresh = gym.make("FourWS-Curve-v0").unwrapped
+    fresh.reset(seed=0)
+    n = int(fresh._B[core.B_NPATH])
+    assert int(used._B[core.B_NPATH]) == n
+    np.testing.assert_array_equal(used._PATH[:, :n], fresh._PATH[:, :n])
+    for a in actions:
+        o1, r1, *_ = used.step(a)
+        o2, r2, *_ = fresh.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2
+
+
 def test_no_nan_over_10000_random_steps():
     env = gym.make("FourWS-CurveRandom-v0", action_mode="delta_r")
     rng = np.random.default_rng(0)

@@ -14,16 +14,26 @@ from .config import CurveConfig
 from .path import N_BREAK, build_path
 
 
-def reset_row(B, PATH, cfg: CurveConfig, scenario):
-    """Put one car (row ``B``, path buffer ``PATH``) at the start of a fresh scenario."""
+def reset_row(B, PATH, cfg: CurveConfig, scenario, built=None):
+    """Put one car (row ``B``, path buffer ``PATH``) at the start of a fresh scenario.
+
+    The sampled path depends on the scenario's (radius, direction) only: ``built`` is the
+    pair ``PATH`` already holds (the return value of the previous call), and the path is
+    resampled only when it differs. Returns the pair ``PATH`` now holds.
+    """
     U, R, mu, d = scenario
+    n_path = B[core.B_NPATH]
     B[:] = 0.0
     B[core.B_U], B[core.B_MU] = U, mu
-    SB, KB = cfg.path(radius=R, direction=d).breakpoints()
+    path = cfg.path(radius=R, direction=d)
+    SB, KB = path.breakpoints()
     B[core.B_SB : core.B_SB + N_BREAK] = SB
     B[core.B_KB : core.B_KB + N_BREAK] = KB
-    B[core.B_NPATH] = build_path(PATH, SB, KB, cfg.path().ds)
+    if built != (R, d):
+        n_path = build_path(PATH, SB, KB, path.ds)
+    B[core.B_NPATH] = n_path
     B[core.B_SEND] = SB[-1]
+    return (R, d)
 
 
 def episode_info(B) -> dict:
@@ -173,6 +183,7 @@ class FourWSCurveEnv(gym.Env):
         self._renderer = None
         self._trajectory: list[tuple[float, float]] = []
         self._scenario = None
+        self._path_built = None  # (radius, direction) of the path in self._PATH
 
     # --- Gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -181,7 +192,7 @@ class FourWSCurveEnv(gym.Env):
         if options:
             scenario = self._scenario_from_options(scenario, options)
         self._scenario = scenario
-        reset_row(self._B, self._PATH, self.config, scenario)
+        self._path_built = reset_row(self._B, self._PATH, self.config, scenario, self._path_built)
         core.env_observe(self._B, self._C, self._PATH, self._P, self._W, self._out, self._obs)
         self._trajectory = [(0.0, 0.0)]
         if self._renderer is not None:

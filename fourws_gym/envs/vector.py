@@ -74,6 +74,7 @@ class FourWSCurveVectorEnv(VectorEnv):
         self._OBS = np.zeros((num_envs, core.N_OBS), dtype=np.float32)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
+        self._built = [None] * num_envs  # (radius, direction) of each car's sampled path
         self._rngs = [seeding.np_random(None)[0] for _ in range(num_envs)]
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.single_observation_space = spaces.Box(
@@ -83,9 +84,9 @@ class FourWSCurveVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
 
     def _reset_car(self, i):
-        reset_row(
-            self._BB[i], self._PATHS[i], self.config, self.config.draw_scenario(self._rngs[i])
-        )
+        scenario = self.config.draw_scenario(self._rngs[i])
+        self._built[i] = reset_row(self._BB[i], self._PATHS[i], self.config, scenario,
+                                   self._built[i])  # fmt: skip
         core.env_observe(self._BB[i], self._C, self._PATHS[i], self._P, self._W, self._out,
                          self._OBS[i])  # fmt: skip
         self._steps[i] = 0
