@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numba as nb
+import numba.core.cpu as _cpu
 
 #: LLVM fast-math flags safe for this code (no "nnan"/"ninf": NaN must propagate).
 FM = {"nsz", "arcp", "contract", "afn", "reassoc"}
@@ -20,8 +21,9 @@ FM = {"nsz", "arcp", "contract", "afn", "reassoc"}
 #: numba options of the hot path's compiled functions, which never allocate: no reference
 #: counting. Where a function's control flow branches, numba's refcount pruning leaves
 #: its array arguments' incref / decref in place: non-inlined calls with an atomic add,
-#: about 330 per env step (tens of percent of the step) without this.
-NO_NRT = {"_nrt": False}
+#: about 330 per env step (tens of percent of the step) without this. (A numba option
+#: of long standing but underscored: where a numba lacks it, the code runs with NRT.)
+NO_NRT = {"_nrt": False} if hasattr(_cpu.CPUTargetOptions, "_nrt") else {}
 
 _P0, _P1, _P2, _P3, _P4 = (
     -8.750608600031904122785e-01, -1.615753718733365076637e1, -7.500855792314704667340e1,

@@ -3,7 +3,11 @@
 One definition of the equations (:func:`rhs`) serves the single-vehicle step, the batched
 step and the fixed-step integrator behind :func:`fourws_gym.simulate`. Everything here is
 numba ``njit(cache=True)``; parameters come pre-derived in one float64 vector built once
-by :func:`pack_params`, so a step allocates nothing and re-derives nothing.
+by :func:`pack_params`, so a step allocates nothing and re-derives nothing. Model III's
+four wheels are one loop over a wheel table in that vector (:func:`_wheel`), branch-free
+and with only reductions, which the compiler turns into 4-lane SIMD: the wheels' chains of
+divisions and arctangents run side by side. The hot functions run without numba's
+reference counting (``fastmath.NO_NRT``).
 
 State vector (ISO 8855, MODEL.md §1), indices in :data:`STATE_FIELDS`:
 ``V`` lateral velocity, ``p`` roll rate, ``r`` yaw rate, ``phi`` roll angle, ``X, Y, psi``
