@@ -263,3 +263,23 @@ def test_derivatives_api_matches_simulation(ref, model):
         F.derivatives(ref, {"vy": 1.0}, 0.0)
     with pytest.raises(ValueError, match="delta_f"):
         F.derivatives(ref, {}, float("nan"))
+
+
+def test_step_batch_equals_step_car_by_car(ref):
+    """The batched kernel runs the same equations: each row equals a single-car step."""
+    P = K.pack_params(ref)
+    rng = np.random.default_rng(3)
+    n = 9
+    X = np.zeros((n, K.N_STATE))
+    X[:, K.S_V], X[:, K.S_R] = rng.uniform(-1, 1, n), rng.uniform(-0.3, 0.3, n)
+    DF, DR = rng.uniform(-0.05, 0.05, n), rng.uniform(-0.02, 0.02, n)
+    Us, MU = rng.uniform(15, 35, n), rng.uniform(0.5, 1.0, n)
+    OUT = np.empty((n, K.N_OUT))
+    W = np.zeros((5, K.N_STATE))
+    X0, X1, OUT1 = X.copy(), X.copy(), OUT.copy()
+    K.step_batch(3, X, DF, DR, Us, MU, P, 0.005, 10, W, OUT)
+    for i in range(n):
+        K.step(3, X1[i], DF[i], DR[i], Us[i], MU[i], P, 0.005, 10, W, OUT1[i])
+    np.testing.assert_array_equal(X, X1)
+    np.testing.assert_array_equal(OUT, OUT1)
+    assert np.all(X[:, K.S_X] > X0[:, K.S_X])  # the cars did move
