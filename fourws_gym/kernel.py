@@ -133,7 +133,7 @@ def _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu):
 
     Slip angle, eqs (26)-(29); normal load, eqs (39)-(42) with the transfer ``wf``, ``wr``
     per unit a_y; tyre force F and its a_y sensitivity g = dF/dF_z * dF_z/da_y (zero for a
-    lifted wheel). Returns (alpha, F_z, F, g). ``generic`` selects the tyre by its code
+    lifted wheel). Returns (alpha, dF_z/da_y, F, g). ``generic`` selects the tyre by its code
     (:func:`tire_eval`); otherwise the tyre is Magic Formula, read from the wheel table.
     """
     t = P_WHEEL + j
@@ -147,7 +147,7 @@ def _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu):
         F, dF = tire_eval(P, int(P[t + 4 * W_OFF]), alpha, max(fz, 0.0), mu)
     else:
         F, dF = mf52(P, t + 4 * W_TIRE, 4, alpha, fz, mu)
-    return alpha, fz, F, (dfz * dF if fz > 0.0 else 0.0)
+    return alpha, dfz, F, (dfz * dF if fz > 0.0 else 0.0)
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
@@ -281,9 +281,8 @@ def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out, 
             fyx = -(ff * sdf + fr * sdr)
             if full:  # per-wheel outputs; loads at the resolved a_y, clamped at lift-off
                 for j in range(4):
-                    alpha, fz, F, g = _wheel(P, j, generic, V, r, U, df, dr, ay_lin, wf, wr, mu)
-                    dfz = P[P_WHEEL + 4 * W_SIDE + j] * (wf if j < 2 else wr)
-                    fz += dfz * dlt
+                    alpha, dfz, F, g = _wheel(P, j, generic, V, r, U, df, dr, ay_lin, wf, wr, mu)
+                    fz = P[P_WHEEL + 4 * W_FZS + j] + dfz * ay
                     lifted = lifted or fz <= 0.0
                     out[O_ALPHA + j] = alpha
                     out[O_FY + j] = F + g * dlt
