@@ -104,15 +104,21 @@ class ZeroSideslipPolicy(RearSteerPolicy):
         return k * k1f, k * self.config.k2f
 
 
+def _pretrained_file(name: str) -> Path:
+    return Path(str(resources.files("agents").joinpath(f"pretrained/{name}")))
+
+
 def _default_box_file() -> Path:
-    return Path(str(resources.files("agents").joinpath("pretrained/box_gains.json")))
+    return _pretrained_file("box_gains.json")
 
 
 class BoxTunedPolicy(RearSteerPolicy):
     """Constant rear gains (k1r, k2r) tuned by Box's Complex method on the nominal curve.
 
     ``BoxTunedPolicy(env)`` loads the shipped gains (``agents/pretrained/box_gains.json``,
-    written by ``fourws optimize``); ``BoxTunedPolicy(env, gains=(k1r, k2r))`` uses others.
+    written by ``fourws optimize --problem rear --write-baseline``: the task's cost J
+    minimised with band-keeping as the constraint, :mod:`agents.tuning`);
+    ``BoxTunedPolicy(env, gains=(k1r, k2r))`` uses others.
     """
 
     name = "box"
@@ -130,3 +136,127 @@ class BoxTunedPolicy(RearSteerPolicy):
     def gains(self, obs):
         shape = obs.shape[:-1]
         return np.full(shape, self.k1r), np.full(shape, self.k2r)
+
+
+class BoxScheduledPolicy(RearSteerPolicy):
+    """Rear gains scheduled on the observed speed U and friction mu: low-order polynomials
+    (``agents.tuning.SCHEDULE_TERMS``) whose coefficients Box's Complex method tuned on the
+    task's cost J over training scenarios disjoint from the test set
+    (``agents/pretrained/box_scheduled.json``, ``fourws optimize --problem scheduled
+    --write-baseline``). It sees what the agents see: U and mu are in the observation."""
+
+    name = "box-scheduled"
+
+    def __init__(self, env, coef=None, path=None):
+        super().__init__(env)
+        if coef is None:
+            coef = json.loads(Path(path or _pretrained_file("box_scheduled.json")).read_text())
+            coef = coef["coef"]
+        self.coef = {k: [float(c) for c in v] for k, v in coef.items()}
+
+    def gains(self, obs):
+        from .tuning import scheduled_gains
+
+        return scheduled_gains(self.coef, self._obs(obs, "U"), self._obs(obs, "mu"))
+
+
+#: Fields of the env configuration that make up the plant (see ``BoxOraclePolicy(plant=)``).
+PLANT_FIELDS = ("tire", "params", "road_mu_factor")
+#: Oracle gains already tuned: (tuning configuration, scenario, seed) -> (k1r, k2r).
+_ORACLE_CACHE: dict[tuple, tuple[float, float]] = {}
+ORACLE_FILE = "box_oracle.json"
+
+
+class BoxOraclePolicy(RearSteerPolicy):
+    """Constant rear gains re-tuned by Box's Complex method on each scenario itself (the
+    paper's method, once per manoeuvre): the bound on every constant-gain law.
+
+    It is given privileged information: the scenario of its env's current episode
+    (``env.unwrapped.scenario``: U, R, mu, direction), read at each call of ``predict``.
+    The gains are tuned on the first call for a scenario (:func:`agents.tuning.tune_constant`,
+    the same optimiser settings as ``box``, on the env's own configuration, or with the
+    plant fields ``tire``, ``params``, ``road_mu_factor`` replaced by ``plant``, e.g.
+    ``plant={}`` for the reference plant) and cached; the gains of the held-out test
+    scenarios under the default configuration ship in ``agents/pretrained/box_oracle.json``
+    (``fourws optimize --problem oracle --write-baseline``). One policy drives one env
+    (``per_env``): :meth:`for_env` gives the policy of another env, sharing the cache.
+    """
+
+    name = "box-oracle"
+    per_env = True
+
+    def __init__(self, env, seed: int = 0, plant: dict | None = None):
+        super().__init__(env)
+        self._env = getattr(env, "unwrapped", env)
+        from fourws_gym.envs.curve import FourWSCurveEnv
+
+        if not isinstance(self._env, FourWSCurveEnv):
+            raise TypeError("box-oracle needs a single FourWS-Curve env (it reads its scenario)")
+        self.seed = seed
+        self.plant = plant
+        kw = _tuning_kwargs(self.config)
+        if plant is not None:
+            reference = CurveConfig()
+            kw = kw | {k: getattr(reference, k) for k in PLANT_FIELDS} | dict(plant)
+        self.tuning_kwargs = kw
+        self._key = repr(sorted(kw.items()))
+        self._rollout = None
+        _load_shipped_oracle()
+
+    def for_env(self, env) -> BoxOraclePolicy:
+        """The same oracle (tuning configuration, seed, cache) for another env."""
+        return type(self)(env, seed=self.seed, plant=self.plant)
+
+    def gains_for(self, scenario: dict, retune: bool = False) -> tuple[float, float]:
+        """The tuned constant gains of ``scenario`` (tuned once, then cached; ``retune``
+        tunes again whatever the cache holds)."""
+        from .tuning import CurveRollout, tune_constant
+
+        key = (self._key, _scenario_key(scenario), self.seed)
+        if retune or key not in _ORACLE_CACHE:
+            if self._rollout is None:
+                self._rollout = CurveRollout(**self.tuning_kwargs)
+            r = tune_constant(scenario, seed=self.seed, rollout=self._rollout)
+            if not r["success"]:
+                raise RuntimeError(f"box-oracle: no in-band gains for scenario {scenario}")
+            _ORACLE_CACHE[key] = (r["gains"]["k1r"], r["gains"]["k2r"])
+        return _ORACLE_CACHE[key]
+
+    def gains(self, obs):
+        k1r, k2r = self.gains_for(self._env.scenario)
+        shape = obs.shape[:-1]
+        return np.full(shape, k1r), np.full(shape, k2r)
+
+
+def _scenario_key(scenario: dict) -> tuple:
+    return tuple((k, float(scenario[k])) for k in ("speed", "radius", "mu", "direction"))
+
+
+def _tuning_kwargs(cfg: CurveConfig) -> dict:
+    """The env arguments a tuning rollout needs to reproduce ``cfg``'s plant and task (its
+    path buffer sized for any scenario of the randomised ranges)."""
+    from dataclasses import fields
+
+    skip = {"extra", "action_mode", "k1r_range", "k2r_range", "randomize", "speed", "radius",
+            "mu", "direction", "radius_range"}  # fmt: skip
+    kw = {f.name: getattr(cfg, f.name) for f in fields(cfg) if f.name not in skip}
+    r_max = max(cfg.radius_range[1], cfg.radius)
+    return dict(kw, randomize=True, radius_range=(cfg.radius_range[0], r_max))
+
+
+def default_oracle_key() -> str:
+    """The cache key of the oracle's tuning configuration for a default env."""
+    return repr(sorted(_tuning_kwargs(CurveConfig()).items()))
+
+
+def _load_shipped_oracle() -> None:
+    """Seed the cache with the shipped oracle gains (tuned for the default configuration)."""
+    path = _pretrained_file(ORACLE_FILE)
+    if getattr(_load_shipped_oracle, "done", False) or not path.exists():
+        return
+    data = json.loads(path.read_text())
+    key = default_oracle_key()
+    for entry in data["scenarios"]:
+        sk = _scenario_key(entry["scenario"])
+        _ORACLE_CACHE.setdefault((key, sk, int(data["seed"])), (entry["k1r"], entry["k2r"]))
+    _load_shipped_oracle.done = True

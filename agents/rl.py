@@ -6,7 +6,8 @@ Shipped agents live in ``agents/pretrained/``: ``<algo>_seed<k>.zip`` (the SB3 m
 action mode it was trained in, VecNormalize observation statistics when it used them, and
 its recorded deterministic evaluation on the nominal scenario). Names::
 
-    "box", "2ws", "zero-sideslip"          classical controllers (agents.baselines)
+    "box", "box-scheduled", "box-oracle",  classical controllers (agents.baselines)
+    "2ws", "zero-sideslip"
     "ppo", "sac"                           the shipped agent of seed 0
     "ppo:1", "sac_seed2", ...              another shipped seed
     "path/to/model.zip"                    any saved SB3 PPO / SAC model
@@ -26,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-CLASSICAL = ("box", "2ws", "zero-sideslip")
+CLASSICAL = ("box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip")
 RL_ALGOS = ("ppo", "sac")
 DEFAULT_SEED = 0
 _NAME = re.compile(r"^(ppo|sac)(?:[:_]|_seed)?(\d+)?$")
@@ -191,7 +192,9 @@ def load_policy(name: str | Path, env=None):
     """Any controller by name, with SB3's ``predict(obs, state, episode_start,
     deterministic) -> (action, state)``.
 
-    ``"box"`` (the shipped Box-Complex gains), ``"2ws"``, ``"zero-sideslip"``, ``"ppo"`` /
+    ``"box"`` (the shipped Box-Complex gains), ``"box-scheduled"`` (gains scheduled on U
+    and mu), ``"box-oracle"`` (gains re-tuned on each scenario; it reads the env's
+    scenario), ``"2ws"``, ``"zero-sideslip"``, ``"ppo"`` /
     ``"sac"`` (shipped seed 0), ``"ppo:<k>"`` / ``"ppo_seed<k>"`` (shipped seed k), or the
     path of an SB3 ``.zip``. The classical controllers need ``env`` (a FourWS-Curve env or
     its vector env); RL agents are checked against it when given. Unknown names raise
@@ -202,6 +205,8 @@ def load_policy(name: str | Path, env=None):
     key = str(name)
     classical = {
         "box": baselines.BoxTunedPolicy,
+        "box-scheduled": baselines.BoxScheduledPolicy,
+        "box-oracle": baselines.BoxOraclePolicy,
         "2ws": baselines.TwoWSPolicy,
         "zero-sideslip": baselines.ZeroSideslipPolicy,
     }

@@ -1,28 +1,41 @@
-"""Evaluate controllers on the nominal curve and a held-out randomised test set
-(``fourws evaluate``; ``fourws compare`` is the README's main job on the shipped agents).
+"""Evaluate controllers on the nominal curve, a held-out randomised test set and perturbed
+plants (``fourws evaluate``; ``fourws compare`` is the README's main job on the shipped
+controllers).
 
-Every controller (``box``, ``2ws``, ``zero-sideslip``, the shipped ``ppo`` / ``sac`` agents
-of every seed, or the path of an SB3 ``.zip``) drives, deterministically:
+Every controller (``box``, ``box-scheduled``, ``box-oracle``, ``2ws``, ``zero-sideslip``,
+the shipped ``ppo`` / ``sac`` agents of every seed, or the path of an SB3 ``.zip``) drives,
+deterministically:
 
 (a) the nominal scenario: ``FourWS-Curve-v0`` at its defaults (U = 25 m/s, R = 100 m,
     mu = 1, a left curve);
 (b) the test set: ``--n-test`` (50) scenarios of ``FourWS-CurveRandom-v0``, scenario i
     drawn by the env's own randomisation from seed ``TEST_SEED + i`` (2,000,000 + i;
-    training cars use seeds < 1,000,000 and the validation set 1,000,000 + i), saved as
-    ``test_scenarios.csv``.
+    training cars use seeds < 1,000,000, the validation set 1,000,000 + i and the
+    scheduled law's tuning scenarios 500,000 + i), saved as ``test_scenarios.csv``;
+(c) with ``--robustness`` (on in ``compare``), the test set on plants no controller was
+    tuned or trained on (:data:`PLANTS`): the CALSPAN tyre instead of the Magic Formula,
+    mass and yaw inertia +15 %, and a road whose mu is 20 % below the observed value.
 
-The env uses its default reward configuration (whatever the agents were trained with) and,
-for an RL agent, the action mode it was trained in. Metrics come from the per-step ``info``
-(:mod:`experiments.metrics`). Outputs in ``--out`` (``results/``): ``summary.md`` (the
-table: classical controllers per set; RL algorithms as mean +/- std over seeds of each
-seed's mean), ``summary.csv``, ``episodes.csv`` (one row per controller, seed and episode),
-``test_scenarios.csv``, and figures ``nominal_beta_fyx.png`` (beta(t), F_yx(t) on the
-nominal curve), ``nominal_paths.png`` (e_y(s) inside the +/-1.5 m band) and
-``tradeoff.png`` (RMS beta vs drag work).
+The protocol, in this order (``summary.md``):
+1. completion rate: the share of episodes that drive the whole path (no band exit, spin-out
+   or lift-off);
+2. over the scenarios that every compared controller (every seed) completes, paired: the
+   task's cost J (the mean over the path of w_beta (beta/beta_0)^2 + w_drag max(0, -F_yx)/F_0,
+   the env's reward weights), RMS beta and the drag work; plus J of each controller against
+   ``box-scheduled`` and ``box-oracle`` paired over the scenarios both complete. Metrics of
+   truncated episodes never enter a headline figure.
+RL rows are mean +/- std (ddof 1) over training seeds of each seed's mean.
+
+Outputs in ``--out`` (``results/``): ``summary.md``, ``summary.csv``, ``episodes.csv`` (one row
+per controller, seed, set and episode, units in the column names), ``test_scenarios.csv``,
+``scan.csv`` (the constant-gain family) and figures ``nominal_beta_fyx.png``,
+``nominal_paths.png`` and ``tradeoff.png`` (every controller on the (drag work, RMS beta)
+plane with the curve of constant k1r, k2r = 0, from -0.03 to eq 9's zero-sideslip ratio).
 
 Episodes of one controller run in lockstep (one batched ``predict`` per step over all its
 scenarios); the nominal episode runs alone, as :func:`nominal_record` does, so that a
-shipped agent's recorded nominal evaluation is reproduced bit for bit.
+shipped agent's recorded nominal evaluation is reproduced bit for bit. ``box-oracle`` is
+one policy per env (it reads its env's scenario).
 """
 
 from __future__ import annotations
@@ -45,10 +58,32 @@ TEST_SEED = 2_000_000
 N_TEST = 50
 NOMINAL_ENV = "FourWS-Curve-v0"
 RANDOM_ENV = "FourWS-CurveRandom-v0"
-CLASSICAL = ("box", "2ws", "zero-sideslip")
-CONTROLLERS = ("box", "2ws", "zero-sideslip", "ppo", "sac")
+CLASSICAL = ("box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip")
+CONTROLLERS = (*CLASSICAL, "ppo", "sac")
 TRACE_KEYS = ("beta", "F_yx", "lateral_error", "s", "delta_f", "delta_r")
 SCENARIO_KEYS = ("speed", "radius", "mu", "direction")
+#: Plants for the robustness sets: env arguments no controller was tuned or trained with.
+PLANT_LABELS = {
+    "calspan": "CALSPAN tyre instead of the Magic Formula",
+    "heavy": "mass and yaw inertia +15 %",
+    "low-mu": "road mu 20 % below the observed value",
+}
+
+
+def plant_kwargs(name: str) -> dict[str, Any]:
+    """Env arguments of a robustness plant (:data:`PLANT_LABELS`)."""
+    if name == "calspan":
+        return {"tire": "calspan"}
+    if name == "heavy":
+        from dataclasses import replace
+
+        car = fourws_gym.VehicleParams.reference()
+        f = 1.15
+        return {"params": replace(car, m=car.m * f, m_s=car.m_s * f, m_uf=car.m_uf * f,
+                                  m_ur=car.m_ur * f, I_z=car.I_z * f)}  # fmt: skip
+    if name == "low-mu":
+        return {"road_mu_factor": 0.8}
+    raise ValueError(f"unknown plant {name!r}; valid: {', '.join(PLANT_LABELS)}")
 
 
 @dataclass
@@ -65,14 +100,15 @@ class Episode:
     trace: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     def row(self) -> dict[str, Any]:
+        units = {"speed": "speed_m_s", "radius": "radius_m"}
         return {
             "controller": self.controller,
             "agent": self.agent,
             "seed": "" if self.seed is None else self.seed,
             "set": self.set,
             "scenario_id": self.scenario_id,
-            **{k: self.scenario[k] for k in SCENARIO_KEYS},
-            **self.metrics,
+            **{units.get(k, k): self.scenario[k] for k in SCENARIO_KEYS},
+            **{M.UNITS.get(k, k): v for k, v in self.metrics.items()},
         }
 
 
@@ -148,21 +184,40 @@ def expand_controllers(names, seeds=None) -> list[Agent]:
 
 
 # --- episodes --------------------------------------------------------------------------------
+def _policies(agent: Agent, envs, policy=None, oracle_plant=None) -> list:
+    """One policy for all envs (batched ``predict``), or one per env for controllers that
+    read their env (``per_env``, the oracle)."""
+    from agents import load_policy
+
+    if policy is None:
+        if agent.name == "box-oracle" and oracle_plant is not None:
+            from agents.baselines import BoxOraclePolicy
+
+            policy = BoxOraclePolicy(envs[0], plant=oracle_plant)
+        else:
+            policy = load_policy(agent.name, envs[0])
+    if not getattr(policy, "per_env", False):
+        return [policy]
+    return [policy.for_env(e) for e in envs]
+
+
 def run_episodes(
     agent: Agent,
     scenarios: list[dict[str, Any] | None],
     env_id: str = RANDOM_ENV,
     policy=None,
     traces: bool = False,
+    plant: dict[str, Any] | None = None,
 ) -> list[tuple[dict[str, Any], dict[str, np.ndarray]]]:
     """Run one deterministic episode per scenario (``None`` = the env's own default) in
-    lockstep; return (metrics, traces) per scenario."""
-    from agents import load_policy
-
-    envs = [gym.make(env_id, **agent.env_kwargs) for _ in scenarios]
-    if policy is None:
-        policy = load_policy(agent.name, envs[0])
-    dt = envs[0].unwrapped.config.control_period
+    lockstep on the plant ``plant`` (extra env arguments); return (metrics, traces) per
+    scenario. A plant-perturbed ``box-oracle`` is tuned on the nominal plant."""
+    plant = plant or {}
+    envs = [gym.make(env_id, **agent.env_kwargs, **plant) for _ in scenarios]
+    policies = _policies(agent, envs, policy, oracle_plant={} if plant else None)
+    cfg = envs[0].unwrapped.config
+    dt = cfg.control_period
+    weights = M.cost_weights(cfg)
     obs = np.stack(
         [
             e.reset(seed=0, options=sc)[0] if sc else e.reset(seed=0)[0]
@@ -171,12 +226,16 @@ def run_episodes(
     )
     n = len(envs)
     speeds = [e.unwrapped.scenario["speed"] for e in envs]
+    ends = [e.unwrapped.config.path(radius=e.unwrapped.scenario["radius"]).length for e in envs]
     active = np.ones(n, dtype=bool)
     rec = [{k: [] for k in (*TRACE_KEYS, "reward")} for _ in range(n)]
     reasons = [""] * n
     while active.any():
         idx = np.flatnonzero(active)
-        act, _ = policy.predict(obs[idx], deterministic=True)
+        if len(policies) == 1:
+            act, _ = policies[0].predict(obs[idx], deterministic=True)
+        else:
+            act = np.stack([policies[i].predict(obs[i], deterministic=True)[0] for i in idx])
         act = np.asarray(act).reshape(len(idx), -1)
         for j, i in enumerate(idx):
             o, r, term, trunc, info = envs[i].step(act[j])
@@ -191,9 +250,9 @@ def run_episodes(
     out = []
     for i in range(n):
         d = {k: np.asarray(v, dtype=np.float64) for k, v in rec[i].items()}
-        m = M.episode_metrics(
-            d["beta"], d["F_yx"], d["lateral_error"], d["reward"], speeds[i], dt, reasons[i]
-        )
+        done = reasons[i] == "" and d["s"][-1] >= ends[i]
+        m = M.episode_metrics(d["beta"], d["F_yx"], d["lateral_error"], d["reward"], speeds[i],
+                              dt, reasons[i], weights=weights, completed=done)  # fmt: skip
         m["termination"] = reasons[i]
         if traces:
             d["t"] = dt * np.arange(1, len(d["beta"]) + 1)
@@ -222,29 +281,26 @@ def evaluate(
     n_test: int = N_TEST,
     test_seed: int = TEST_SEED,
     traces: bool = True,
+    plants: tuple[str, ...] = (),
     log=print,
 ) -> tuple[list[Episode], list[dict[str, Any]]]:
-    """Every agent on the nominal scenario and on the test set."""
+    """Every agent on the nominal scenario, on the test set, and on the test set of each
+    plant in ``plants`` (set ``"plant:<name>"``)."""
     nominal = nominal_scenario()
     scenarios = test_scenarios(n_test, test_seed)
     episodes: list[Episode] = []
+    sets = [("test", {})] + [(f"plant:{p}", plant_kwargs(p)) for p in plants]
     for agent in agents:
         t0 = time.perf_counter()
-        from agents import load_policy
-
-        probe = gym.make(RANDOM_ENV, **agent.env_kwargs)
-        policy = load_policy(agent.name, probe)
-        ((m, tr),) = run_episodes(agent, [None], NOMINAL_ENV, policy, traces)
+        ((m, tr),) = run_episodes(agent, [None], NOMINAL_ENV, None, traces)
         episodes.append(
             Episode(agent.controller, agent.name, agent.seed, "nominal", 0, nominal, m, tr)
         )
-        if scenarios:
-            runs = run_episodes(agent, scenarios, RANDOM_ENV, policy, traces)
+        for set_, plant in sets if scenarios else ():
+            runs = run_episodes(agent, scenarios, RANDOM_ENV, None, traces and not plant, plant)
             for i, (m, tr) in enumerate(runs):
                 episodes.append(
-                    Episode(
-                        agent.controller, agent.name, agent.seed, "test", i, scenarios[i], m, tr
-                    )
+                    Episode(agent.controller, agent.name, agent.seed, set_, i, scenarios[i], m, tr)
                 )
         if log:
             log(f"  {agent.name:<16} {time.perf_counter() - t0:6.1f} s")
@@ -256,119 +312,120 @@ def evaluate(
                 f"{e.agent}/{e.set}#{e.scenario_id} ({e.metrics['length']} steps)" for e in bad[:8]
             )
             + ("" if len(bad) <= 8 else ", ...")
-            + "; they are left out of the means"
+            + "; they count as not completed"
         )
     return episodes, scenarios
 
 
+# --- the constant-gain family ----------------------------------------------------------------
+def gain_scan(scenarios: list[dict[str, Any] | None], n: int = 13) -> list[dict[str, float]]:
+    """Constant k1r (k2r = 0) from -0.03 to eq 9's zero-sideslip ratio k(U) / n_steer,
+    point f of ``n`` at k1r = -0.03 + f (k(U) / n_steer + 0.03) on each scenario; per point
+    the mean RMS beta, drag work and J over ``scenarios`` and how many complete."""
+    from agents.tuning import CurveRollout
+
+    roll = CurveRollout(randomize=any(s is not None for s in scenarios))
+    car = roll.env.params
+    out = []
+    for f in np.linspace(0.0, 1.0, n):
+        runs = []
+        for sc in scenarios:
+            u = roll.cfg.speed if sc is None else sc["speed"]
+            k9 = fourws_gym.zero_sideslip_ratio(car, u) / car.steering_ratio
+            runs.append(roll.run(k1r=-0.03 + f * (k9 + 0.03), k2r=0.0, scenario=sc))
+        out.append({
+            "fraction": float(f),
+            "k1r": float(-0.03 + f * (k9 + 0.03)),
+            "rms_beta": float(np.mean([m.rms_beta for m in runs])),
+            "drag_work": float(np.mean([m.drag_work for m in runs])),
+            "cost": float(np.mean([m.cost for m in runs])),
+            "completed": int(sum(m.completed for m in runs)),
+            "max_abs_e_y": float(max(m.max_abs_e_y for m in runs)),
+        })  # fmt: skip
+    return out
+
+
 # --- tables ----------------------------------------------------------------------------------
-#: (metric, column header, scale, format)
+#: (metric, column header, scale, format) of the paired table
 COLUMNS = (
+    ("cost", "J", 1.0, "{:.4f}"),
     ("rms_beta", "RMS β (deg)", 180 / math.pi, "{:.3f}"),
-    ("max_abs_beta", "max |β| (deg)", 180 / math.pi, "{:.3f}"),
-    ("frac_fyx_neg", "F_yx<0 (% time)", 100.0, "{:.1f}"),
-    ("mean_fyx_neg", "mean F_yx<0 (N)", 1.0, "{:.1f}"),
     ("drag_work", "drag work (kJ)", 1e-3, "{:.2f}"),
+    ("max_abs_beta", "max |β| (deg)", 180 / math.pi, "{:.3f}"),
     ("max_abs_e_y", "max |e_y| (m)", 1.0, "{:.3f}"),
-    ("band_exit", "band exits", 1.0, "{:.2g}"),
-    ("return", "return", 1.0, "{:.1f}"),
 )
+REFERENCES = ("box-scheduled", "box-oracle")
+
+
+def _groups(episodes: list[Episode], set_: str) -> dict[str, dict[str, dict[int, Episode]]]:
+    """controller -> agent (seed) -> scenario_id -> episode, for one set."""
+    out: dict[str, dict[str, dict[int, Episode]]] = {}
+    for e in episodes:
+        if e.set == set_:
+            out.setdefault(e.controller, {}).setdefault(e.agent, {})[e.scenario_id] = e
+    return out
+
+
+def _done(e: Episode) -> bool:
+    return bool(e.metrics["completed"]) and math.isfinite(e.metrics["cost"])
+
+
+def _common(per_agent_groups) -> set[int]:
+    """Scenario ids completed by every agent of every given controller."""
+    sets = [
+        {i for i, e in eps.items() if _done(e)}
+        for per_agent in per_agent_groups
+        for eps in per_agent.values()
+    ]
+    return set.intersection(*sets) if sets else set()
 
 
 def summarize(episodes: list[Episode]) -> list[dict[str, Any]]:
-    """One row per (controller, set): mean and std over seeds of each seed's mean metric."""
-    keys = [c[0] for c in COLUMNS]
-    groups: dict[tuple[str, str], dict[str, list[Episode]]] = {}
-    for ep in episodes:
-        groups.setdefault((ep.controller, ep.set), {}).setdefault(ep.agent, []).append(ep)
+    """One row per (controller, set): the completion count, then each metric's mean over the
+    scenarios that every controller of the set completes (``n_paired`` of them), and J
+    relative to each reference over the scenarios both complete. RL: mean and std over
+    seeds of each seed's value."""
     rows = []
-    for (controller, set_), per_agent in groups.items():
-        per_seed = [M.summarize([e.metrics for e in eps], keys) for eps in per_agent.values()]
-        row: dict[str, Any] = {
-            "controller": controller,
-            "set": set_,
-            "n_seeds": len(per_seed),
-            "n_episodes": per_seed[0]["n"],
-        }
-        for k in keys:
-            mean, std = M.mean_std([s[k] for s in per_seed])
-            row[k], row[k + "_std"] = mean, std
-        rows.append(row)
+    sets = list(dict.fromkeys(e.set for e in episodes))
+    for set_ in sets:
+        groups = _groups(episodes, set_)
+        common = _common(groups.values())
+        for controller, per_agent in groups.items():
+            n_total = len(next(iter(per_agent.values())))
+            row: dict[str, Any] = {
+                "controller": controller, "set": set_, "n_seeds": len(per_agent),
+                "n_episodes": n_total, "n_paired": len(common),
+            }  # fmt: skip
+            done = [sum(_done(e) for e in eps.values()) for eps in per_agent.values()]
+            row["completed"], row["completed_std"] = M.mean_std(done)
+            for k, *_ in COLUMNS:
+                vals = [
+                    float(np.mean([eps[i].metrics[k] for i in common])) if common else math.nan
+                    for eps in per_agent.values()
+                ]
+                row[k], row[k + "_std"] = M.mean_std(vals)
+            for ref in REFERENCES:
+                if ref not in groups or ref == controller:
+                    continue
+                pair = _common([per_agent, groups[ref]])
+                ref_eps = next(iter(groups[ref].values()))
+                rel = [
+                    M.relative_change(
+                        float(np.mean([eps[i].metrics["cost"] for i in pair])),
+                        float(np.mean([ref_eps[i].metrics["cost"] for i in pair])),
+                    )
+                    if pair
+                    else math.nan
+                    for eps in per_agent.values()
+                ]
+                row[f"dJ_vs_{ref}"], row[f"dJ_vs_{ref}_std"] = M.mean_std(rel)
+                row[f"n_pair_{ref}"] = len(pair)
+            rows.append(row)
     return rows
-
-
-def matched_horizon(episodes: list[Episode], ref: str = "box") -> list[dict[str, Any]]:
-    """Test-set RMS beta and drag work of each controller and of ``ref`` over the steps both
-    were still on the road (per scenario: the first min(n_agent, n_ref) steps), so that a
-    controller is not compared with one whose episodes ended early at the band's edge.
-    One row per controller other than ``ref``: mean +/- std over seeds of each seed's mean."""
-    test = [e for e in episodes if e.set == "test" and e.trace]
-    base = {e.scenario_id: e for e in test if e.controller == ref}
-    if not base:
-        return []
-    per_agent: dict[str, list[Episode]] = {}
-    for e in test:
-        if e.controller != ref and e.scenario_id in base:
-            per_agent.setdefault(e.agent, []).append(e)
-    by_ctrl: dict[str, list[dict[str, float]]] = {}
-    for eps in per_agent.values():
-        vals = {
-            "rms_beta": [],
-            "rms_beta_ref": [],
-            "drag_work": [],
-            "drag_work_ref": [],
-            "steps": [],
-        }
-        for e in eps:
-            b = base[e.scenario_id]
-            if not (math.isfinite(e.metrics["rms_beta"]) and math.isfinite(b.metrics["rms_beta"])):
-                continue  # a non-finite episode (see the warning of evaluate())
-            n = min(len(e.trace["beta"]), len(b.trace["beta"]))
-            dt = e.metrics["time"] / e.metrics["length"]
-            u = e.scenario["speed"]
-            vals["rms_beta"].append(M.rms(e.trace["beta"][:n]))
-            vals["rms_beta_ref"].append(M.rms(b.trace["beta"][:n]))
-            vals["drag_work"].append(M.drag_work(e.trace["F_yx"][:n], u, dt))
-            vals["drag_work_ref"].append(M.drag_work(b.trace["F_yx"][:n], u, dt))
-            vals["steps"].append(n)
-        by_ctrl.setdefault(eps[0].controller, []).append(
-            {k: float(np.mean(v)) for k, v in vals.items()}
-        )
-    rows = []
-    for c, seeds in by_ctrl.items():
-        row: dict[str, Any] = {"controller": c, "ref": ref, "n_seeds": len(seeds)}
-        for k in seeds[0]:
-            row[k], row[k + "_std"] = M.mean_std([s[k] for s in seeds])
-        rows.append(row)
-    return rows
-
-
-def matched_table(rows: list[dict[str, Any]]) -> str:
-    if not rows:
-        return ""
-    ref = rows[0]["ref"]
-    lines = [
-        f"**Held-out test set over the steps both the controller and {ref} are on the "
-        "road** (per scenario the first min(n, n_ref) steps)",
-        "",
-        f"| controller | seeds | RMS β (deg) | RMS β {ref} (deg) | ΔRMS β | drag work (kJ) "
-        f"| drag work {ref} (kJ) | steps |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
-    ]
-    for r in rows:
-        d = M.relative_change(r["rms_beta"], r["rms_beta_ref"])
-        deg, kj = 180 / math.pi, 1e-3
-        lines.append(
-            f"| {r['controller']} | {r['n_seeds']} | {_cell(r, 'rms_beta', deg, '{:.3f}')} "
-            f"| {_cell(r, 'rms_beta_ref', deg, '{:.3f}')} | {100 * d:+.1f} % "
-            f"| {_cell(r, 'drag_work', kj, '{:.2f}')} | {_cell(r, 'drag_work_ref', kj, '{:.2f}')} "
-            f"| {r['steps']:.0f} |"
-        )
-    return "\n".join(lines)
 
 
 def _cell(row, key, scale, fmt) -> str:
-    v, s = row[key], row[key + "_std"]
+    v, s = row.get(key), row.get(key + "_std")
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "–"
     text = fmt.format(v * scale)
@@ -377,64 +434,67 @@ def _cell(row, key, scale, fmt) -> str:
     return text
 
 
+SET_TITLES = {
+    "nominal": "Nominal curve (U 25 m/s, R 100 m, μ 1)",
+    "test": "Held-out test set",
+    **{f"plant:{k}": f"Test set on a plant nobody was tuned or trained on: {v}"
+       for k, v in PLANT_LABELS.items()},
+}  # fmt: skip
+
+
 def markdown_table(rows: list[dict[str, Any]]) -> str:
     lines = []
-    for set_, title in (
-        ("nominal", "Nominal scenario (U 25 m/s, R 100 m, mu 1)"),
-        ("test", "Held-out test set"),
-    ):
+    for set_ in dict.fromkeys(r["set"] for r in rows):
         sel = [r for r in rows if r["set"] == set_]
-        if not sel:
-            continue
-        n = sel[0]["n_episodes"]
-        lines.append(f"**{title}**" + (f" ({n} scenarios)" if set_ == "test" else ""))
+        n, n_pair = sel[0]["n_episodes"], sel[0]["n_paired"]
+        title = SET_TITLES.get(set_, set_)
+        lines.append(f"**{title}** ({n} scenario{'s' if n > 1 else ''}; metrics over the "
+                     f"{n_pair} that every controller completes)")  # fmt: skip
         lines.append("")
-        head = ["controller", "seeds", *[c[1] for c in COLUMNS]]
+        refs = [r for r in REFERENCES if any(x["controller"] == r for x in sel)]
+        head = ["controller", "seeds", "completed", *[c[1] for c in COLUMNS]]
+        head += [f"ΔJ vs {r} (paired)" for r in refs]
         lines.append("| " + " | ".join(head) + " |")
         lines.append("|" + "|".join(["---"] + ["---:"] * (len(head) - 1)) + "|")
         for r in sel:
-            cells = [r["controller"], str(r["n_seeds"])]
+            cells = [r["controller"], str(r["n_seeds"]),
+                     _cell(r, "completed", 1.0, "{:.3g}") + f" / {r['n_episodes']}"]  # fmt: skip
             cells += [_cell(r, k, sc, f) for k, _, sc, f in COLUMNS]
+            for ref in refs:
+                key = f"dJ_vs_{ref}"
+                cells.append("–" if key not in r else _cell(r, key, 100.0, "{:+.1f}") + " %")
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     lines.append(
-        "RL rows: mean ± std (ddof 1) over training seeds of each seed's mean; "
-        "band exits = episodes ending with band_exit."
+        "completed: episodes that drive the whole path. J = mean over the path of "
+        "w_β (β/2°)² + w_drag max(0, −F_yx)/500 N (w_β = 1, w_drag = 0.5). RL rows: mean ± "
+        "std (ddof 1) over training seeds. ΔJ: relative to the reference over the scenarios "
+        "both complete."
     )
     return "\n".join(lines)
 
 
 def target_report(rows: list[dict[str, Any]]) -> str:
-    """The project's target: on the test set >= 20 % lower RMS beta than box with no more
-    band exits and no more drag work; on the nominal scenario within 5 % of box."""
+    """The study's criteria for a learned controller on the test set, each stated with its
+    result: it completes every scenario; its J is at least 10 % below box-scheduled's; its
+    J is within 2 % of box-oracle's (both paired over the scenarios both complete)."""
     by = {(r["controller"], r["set"]): r for r in rows}
     out = []
     for algo in ("ppo", "sac"):
-        if (algo, "test") not in by or ("box", "test") not in by:
+        a = by.get((algo, "test"))
+        if a is None:
             continue
-        a, b = by[(algo, "test")], by[("box", "test")]
-        drb = M.relative_change(a["rms_beta"], b["rms_beta"])
-        ok_beta = drb <= -0.20
-        ok_exit = a["band_exit"] <= b["band_exit"]
-        ok_drag = a["drag_work"] <= b["drag_work"]
-        line = (
-            f"{algo}: test RMS beta {100 * drb:+.1f} % vs box (target <= -20 %: "
-            f"{'yes' if ok_beta else 'no'}), band exits {a['band_exit']:.1f} vs "
-            f"{b['band_exit']:.0f} ({'ok' if ok_exit else 'more'}), drag work "
-            f"{a['drag_work'] / 1e3:.2f} vs {b['drag_work'] / 1e3:.2f} kJ "
-            f"({'ok' if ok_drag else 'more'})"
-        )
-        if (algo, "nominal") in by and ("box", "nominal") in by:
-            an, bn = by[(algo, "nominal")], by[("box", "nominal")]
-            dn = M.relative_change(an["rms_beta"], bn["rms_beta"])
-            exits = an["band_exit"] * an["n_seeds"]  # seeds whose nominal episode left the band
-            ok = dn <= 0.05 and exits <= bn["band_exit"]
-            line += (
-                f"; nominal RMS beta {100 * dn:+.1f} % vs box with {exits:.0f} of "
-                f"{an['n_seeds']} seeds leaving the band (target <= +5 %, in the band: "
-                f"{'yes' if ok else 'no'})"
-            )
-        out.append(line)
+        parts = [f"{algo}: completes {a['completed']:.3g} of {a['n_episodes']} test "
+                 f"scenarios (criterion: all)"]  # fmt: skip
+        for ref, crit, ok in (
+            ("box-scheduled", "at least 10 % below", lambda d: d <= -0.10),
+            ("box-oracle", "within 2 %", lambda d: abs(d) <= 0.02 or d < 0),
+        ):
+            d = a.get(f"dJ_vs_{ref}")
+            if d is not None and math.isfinite(d):
+                parts.append(f"J {100 * d:+.1f} ± {100 * a[f'dJ_vs_{ref}_std']:.1f} % vs {ref} "
+                             f"(criterion: {crit}: {'met' if ok(d) else 'not met'})")  # fmt: skip
+        out.append("; ".join(parts))
     return "\n".join(out)
 
 
@@ -471,7 +531,15 @@ def _colors(names):
     return {n: cmap(i % 10) for i, n in enumerate(names)}
 
 
-def make_figures(episodes: list[Episode], rows: list[dict[str, Any]], out: Path) -> list[Path]:
+def _style(e: Episode) -> tuple[str, float, float]:
+    """Line style, width and alpha: RL seeds 0, 1, 2, ... solid, dashed, dotted ..."""
+    if e.seed is None:
+        return "-", 1.6, 1.0
+    return ("-", "--", ":", "-.")[e.seed % 4], 1.1, 0.8
+
+
+def make_figures(episodes: list[Episode], rows: list[dict[str, Any]], out: Path,
+                 scans: dict[str, list[dict]] | None = None) -> list[Path]:  # fmt: skip
     import matplotlib
 
     matplotlib.use("Agg")
@@ -482,107 +550,100 @@ def make_figures(episodes: list[Episode], rows: list[dict[str, Any]], out: Path)
     nominal = [e for e in episodes if e.set == "nominal" and e.trace]
     paths = []
 
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
-    seen = set()
+    def label(e):
+        end = "" if e.metrics["completed"] else f" (ends: {e.metrics['termination']})"
+        return e.controller + ("" if e.seed is None else f" seed {e.seed}") + end
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7.5), sharex=True)
     for e in nominal:
-        lab = e.controller if e.controller not in seen else None
-        seen.add(e.controller)
-        lw, alpha = (1.6, 1.0) if e.seed in (None, 0) else (0.8, 0.5)
+        ls, lw, alpha = _style(e)
         t = e.trace["t"]
-        ax1.plot(
-            t, np.degrees(e.trace["beta"]), color=col[e.controller], lw=lw, alpha=alpha, label=lab
-        )
-        ax2.plot(t, e.trace["F_yx"], color=col[e.controller], lw=lw, alpha=alpha)
+        kw = dict(color=col[e.controller], ls=ls, lw=lw, alpha=alpha)
+        ax1.plot(t, np.degrees(e.trace["beta"]), label=label(e), **kw)
+        ax2.plot(t, e.trace["F_yx"], **kw)
+        if not e.metrics["completed"]:
+            ax1.plot(t[-1], np.degrees(e.trace["beta"][-1]), "x", color=col[e.controller], ms=9)
+            ax2.plot(t[-1], e.trace["F_yx"][-1], "x", color=col[e.controller], ms=9)
     ax1.set_ylabel("β (deg)")
     ax2.set_ylabel("F_yx (N)")
     ax2.axhline(0.0, color="k", lw=0.6)
     ax2.set_xlabel("t (s)")
-    ax1.legend(fontsize=8, ncol=3)
-    ax1.set_title("Nominal curve (U 25 m/s, R 100 m, μ 1); RL: every seed")
+    ax1.legend(fontsize=7, ncol=3)
+    ax1.set_title("Nominal curve (U 25 m/s, R 100 m, μ 1); × = episode ended early")
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
     paths.append(_save(fig, out / "nominal_beta_fyx.png"))
 
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    seen = set()
     for e in nominal:
-        lab = e.controller if e.controller not in seen else None
-        seen.add(e.controller)
-        end = " ×" if e.metrics["band_exit"] else ""
-        ax.plot(
-            e.trace["s"],
-            e.trace["lateral_error"],
-            color=col[e.controller],
-            lw=1.4 if e.seed in (None, 0) else 0.8,
-            label=lab and lab + end,
-        )
+        ls, lw, alpha = _style(e)
+        ax.plot(e.trace["s"], e.trace["lateral_error"], color=col[e.controller], ls=ls, lw=lw,
+                alpha=alpha, label=label(e))  # fmt: skip
     for y in (-1.5, 1.5):
         ax.axhline(y, color="k", ls="--", lw=0.9)
     ax.set_xlabel("s along the path (m)")
     ax.set_ylabel("e_y (m)")
-    ax.set_title("Paths inside the ±1.5 m band, nominal curve (× = left the band)")
-    ax.legend(fontsize=8, ncol=3)
+    ax.set_title("Lateral error inside the ±1.5 m band, nominal curve")
+    ax.legend(fontsize=7, ncol=3)
     ax.grid(alpha=0.3)
     paths.append(_save(fig, out / "nominal_paths.png"))
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     for ax, set_ in zip(axes, ("nominal", "test"), strict=True):
-        per_agent: dict[str, list[Episode]] = {}
-        for e in episodes:
-            if e.set == set_:
-                per_agent.setdefault(e.agent, []).append(e)
-        for eps in per_agent.values():
-            c = eps[0].controller
-            x = np.mean([e.metrics["drag_work"] for e in eps]) / 1e3
-            y = np.degrees(np.mean([e.metrics["rms_beta"] for e in eps]))
-            ax.scatter(x, y, color=col[c], s=25, alpha=0.6)
+        groups = _groups(episodes, set_)
+        common = sorted(_common(groups.values()))
+        scan = (scans or {}).get(set_)
+        if scan:
+            ax.plot([p["drag_work"] / 1e3 for p in scan], [np.degrees(p["rms_beta"]) for p in scan],
+                    "-", color="0.5", lw=1.2, marker=".", label="constant k1r (k2r = 0), "
+                    "−0.03 → eq 9 ratio")  # fmt: skip
+        for c, per_agent in groups.items():
+            for eps in per_agent.values():
+                if len(per_agent) > 1 and common:
+                    x = np.mean([eps[i].metrics["drag_work"] for i in common]) / 1e3
+                    y = np.degrees(np.mean([eps[i].metrics["rms_beta"] for i in common]))
+                    ax.scatter(x, y, color=col[c], s=20, alpha=0.5)
         for r in rows:
-            if r["set"] == set_:
-                ax.errorbar(
-                    r["drag_work"] / 1e3,
-                    np.degrees(r["rms_beta"]),
-                    xerr=r["drag_work_std"] / 1e3,
-                    yerr=np.degrees(r["rms_beta_std"]),
-                    fmt="o",
-                    ms=8,
-                    color=col[r["controller"]],
-                    label=r["controller"],
-                    capsize=3,
-                )
+            if r["set"] == set_ and math.isfinite(r["rms_beta"]):
+                ax.errorbar(r["drag_work"] / 1e3, np.degrees(r["rms_beta"]),
+                            xerr=r["drag_work_std"] / 1e3, yerr=np.degrees(r["rms_beta_std"]),
+                            fmt="o", ms=7, color=col[r["controller"]], label=r["controller"],
+                            capsize=3)  # fmt: skip
         ax.set_xlabel("drag work (kJ)")
         ax.set_ylabel("RMS β (deg)")
-        ax.set_title("nominal" if set_ == "nominal" else "test set (mean over scenarios)")
+        title = "nominal curve" if set_ == "nominal" else "test set"
+        ax.set_title(f"{title} (mean over the {len(common)} scenarios all complete)")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle("Sideslip vs drag-work trade-off (small dots: one RL seed)")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Sideslip vs drag work: lower left dominates (small dots: one RL seed)")
     paths.append(_save(fig, out / "tradeoff.png"))
     return paths
 
 
-def write_results(episodes, scenarios, out: Path, figures: bool = True) -> dict[str, Any]:
+def write_results(episodes, scenarios, out: Path, figures: bool = True,
+                  scans: dict[str, list[dict]] | None = None) -> dict[str, Any]:  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     rows = summarize(episodes)
-    matched = matched_horizon(episodes)
     table = markdown_table(rows)
-    if matched:
-        table += "\n\n" + matched_table(matched)
     target = target_report(rows)
     (out / "summary.md").write_text(table + ("\n\n" + target + "\n" if target else "\n"))
-    write_csv(out / "matched_horizon.csv", matched)
     write_csv(out / "summary.csv", rows)
     write_csv(out / "episodes.csv", [e.row() for e in episodes])
     write_csv(
         out / "test_scenarios.csv",
         [{"scenario_id": i, "seed": TEST_SEED + i, **s} for i, s in enumerate(scenarios)],
     )
-    figs = make_figures(episodes, rows, out) if figures else []
-    return {"rows": rows, "matched": matched, "table": table, "target": target, "figures": figs}
+    for set_, scan in (scans or {}).items():
+        write_csv(out / f"scan_{set_}.csv", scan)
+    figs = make_figures(episodes, rows, out, scans) if figures else []
+    return {"rows": rows, "table": table, "target": target, "figures": figs}
 
 
 # --- command line ----------------------------------------------------------------------------
 def _common_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="results", help="output folder (default results/)")
-    p.add_argument("--n-test", type=int, default=N_TEST, help="held-out test scenarios")
+    p.add_argument("--n-test", type=int, default=N_TEST,
+                   help=f"held-out test scenarios (default {N_TEST})")  # fmt: skip
     p.add_argument("--no-figures", action="store_true")
 
 
@@ -591,7 +652,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--controllers",
         nargs="+",
         default=list(CONTROLLERS),
-        help="box 2ws zero-sideslip ppo sac, or paths of SB3 .zip files",
+        help=f"{' '.join(CONTROLLERS)} (default all), or paths of SB3 .zip files",
     )
     p.add_argument(
         "--seeds",
@@ -600,7 +661,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="shipped RL seeds to evaluate (default: all)",
     )
-    p.add_argument("--test-seed", type=int, default=TEST_SEED, help="first test-set seed")
+    p.add_argument("--test-seed", type=int, default=TEST_SEED,
+                   help=f"first test-set seed (default {TEST_SEED})")  # fmt: skip
+    p.add_argument("--robustness", action="store_true",
+                   help="also evaluate on the perturbed plants (" + "; ".join(
+                       PLANT_LABELS.values()) + ")")  # fmt: skip
     _common_arguments(p)
 
 
@@ -612,15 +677,23 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(1)
+    if args.n_test < 0:
+        raise SystemExit(f"--n-test must be >= 0, got {args.n_test}")
     agents = expand_controllers(args.controllers, getattr(args, "seeds", None))
     test_seed = getattr(args, "test_seed", TEST_SEED)
+    plants = tuple(PLANT_LABELS) if getattr(args, "robustness", False) else ()
     t0 = time.perf_counter()
     print(
         f"Evaluating {len(agents)} agents on the nominal scenario + {args.n_test} test "
         f"scenarios (seeds {test_seed}..{test_seed + args.n_test - 1})"
+        + (f" + the test set on {len(plants)} perturbed plants" if plants else "")
     )
-    episodes, scenarios = evaluate(agents, args.n_test, test_seed)
-    res = write_results(episodes, scenarios, Path(args.out), figures=not args.no_figures)
+    episodes, scenarios = evaluate(agents, args.n_test, test_seed, plants=plants)
+    scans = None
+    if not args.no_figures:
+        scans = {"nominal": gain_scan([None]), "test": gain_scan(scenarios) if scenarios else []}
+    res = write_results(episodes, scenarios, Path(args.out), figures=not args.no_figures,
+                        scans=scans)  # fmt: skip
     print()
     print(res["table"])
     if res["target"]:
@@ -636,10 +709,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_compare(args: argparse.Namespace) -> int:
-    """The README's main job: every shipped controller, nominal + held-out test set."""
+    """The README's main job: every shipped controller, nominal + held-out test set, and the
+    test set on the perturbed plants."""
     args.controllers = list(CONTROLLERS)
     args.seeds = None
     args.test_seed = TEST_SEED
+    args.robustness = True
     return run(args)
 
 

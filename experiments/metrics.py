@@ -10,7 +10,11 @@ and "share of time" = share of samples. (The env's own ``episode_rms_beta`` and
 - ``frac_fyx_neg`` = share of samples with F_yx < 0; ``mean_fyx_neg`` = mean of F_yx over
   those samples (N, NaN when there are none)
 - ``drag_work`` = sum max(0, -F_yx_k) U_k dt (J): the work done against the tyres' drag
-- ``max_abs_e_y`` = max |e_y| (m); ``band_exit`` = the episode ended with ``"band_exit"``
+- ``cost`` = J, the task's cost: mean over the samples of w_beta (beta_k / beta_0)^2 +
+  w_drag max(0, -F_yx_k) / F_0 (the env's reward weights and scales, unclipped;
+  :func:`task_cost`)
+- ``max_abs_e_y`` = max |e_y| (m); ``band_exit`` = the episode ended with ``"band_exit"``;
+  ``completed`` = the car reached the end of the path (no termination)
 - ``return`` = sum of the rewards; ``length`` = number of steps; ``time`` = length * dt (s)
 """
 
@@ -23,6 +27,7 @@ import numpy as np
 
 #: Metric names, in table order.
 METRICS = (
+    "cost",
     "rms_beta",
     "max_abs_beta",
     "frac_fyx_neg",
@@ -30,10 +35,24 @@ METRICS = (
     "drag_work",
     "max_abs_e_y",
     "band_exit",
+    "completed",
     "return",
     "length",
     "time",
 )
+
+
+#: Column names with units, for files (``episodes.csv``).
+UNITS = {
+    "rms_beta": "rms_beta_rad",
+    "max_abs_beta": "max_abs_beta_rad",
+    "frac_fyx_neg": "share_fyx_neg",
+    "mean_fyx_neg": "mean_fyx_neg_N",
+    "drag_work": "drag_work_J",
+    "max_abs_e_y": "max_abs_e_y_m",
+    "time": "time_s",
+    "length": "length_steps",
+}
 
 
 def _arr(x) -> np.ndarray:
@@ -72,16 +91,46 @@ def drag_work(F_yx, speed, dt: float) -> float:
     return float(np.sum(np.maximum(0.0, -f) * u) * dt)
 
 
+def cost_weights(config) -> dict[str, float]:
+    """The weights and scales of the task's cost J from an env's :class:`CurveConfig`."""
+    return {
+        "w_beta": float(config.w_beta),
+        "beta_scale": math.radians(config.beta_scale_deg),
+        "w_drag": float(config.w_drag),
+        "drag_scale": float(config.drag_scale),
+    }
+
+
+def task_cost(beta, F_yx, w_beta: float, beta_scale: float, w_drag: float,
+              drag_scale: float) -> float:  # fmt: skip
+    """J = mean_k [w_beta (beta_k / beta_scale)^2 + w_drag max(0, -F_yx_k) / drag_scale]
+    (0 for no samples): the cost the controllers are judged on."""
+    b, f = _arr(beta), _arr(F_yx)
+    if not b.size:
+        return 0.0
+    drag = np.maximum(0.0, -f) / drag_scale
+    return float(np.mean(w_beta * (b / beta_scale) ** 2 + w_drag * drag))
+
+
 def episode_metrics(
-    beta, F_yx, lateral_error, rewards, speed, dt: float, termination: str = ""
+    beta, F_yx, lateral_error, rewards, speed, dt: float, termination: str = "",
+    weights: Mapping[str, float] | None = None, completed: bool | None = None,
 ) -> dict[str, float]:
-    """Every metric of one episode from its per-step arrays (see the module docstring)."""
+    """Every metric of one episode from its per-step arrays (see the module docstring).
+    ``weights`` are those of :func:`cost_weights` (the env's defaults when omitted);
+    ``completed`` defaults to "no termination"."""
     n = _arr(beta).size
     if not (_arr(F_yx).size == _arr(lateral_error).size == _arr(rewards).size == n):
         raise ValueError("beta, F_yx, lateral_error and rewards must have one value per step")
     if not dt > 0:
         raise ValueError(f"dt must be > 0, got {dt!r}")
+    if weights is None:
+        from fourws_gym.envs.config import CurveConfig
+
+        weights = cost_weights(CurveConfig())
+    w = dict(weights)
     return {
+        "cost": task_cost(beta, F_yx, **w),
         "rms_beta": rms(beta),
         "max_abs_beta": max_abs(beta),
         "frac_fyx_neg": frac_negative(F_yx),
@@ -89,6 +138,7 @@ def episode_metrics(
         "drag_work": drag_work(F_yx, speed, dt),
         "max_abs_e_y": max_abs(lateral_error),
         "band_exit": bool(termination == "band_exit"),
+        "completed": bool(termination == "") if completed is None else bool(completed),
         "return": float(np.sum(_arr(rewards))),
         "length": int(n),
         "time": float(n * dt),
@@ -96,13 +146,14 @@ def episode_metrics(
 
 
 def summarize(rows: Iterable[Mapping], keys: Sequence[str] = METRICS) -> dict[str, float]:
-    """Mean of each metric over episodes (``band_exit``: the count; NaNs ignored);
+    """Mean of each metric over episodes (``band_exit``, ``completed``: the count; NaNs
+    ignored);
     ``n`` = number of episodes."""
     rows = list(rows)
     out: dict[str, float] = {"n": len(rows)}
     for k in keys:
         v = np.array([float(r[k]) for r in rows], dtype=np.float64)
-        if k == "band_exit":
+        if k in ("band_exit", "completed"):
             out[k] = float(v.sum())
         else:
             finite = v[np.isfinite(v)]

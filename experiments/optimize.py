@@ -1,13 +1,13 @@
-"""The paper's optimisation (§3): steering gains tuned by Box's Complex method.
+"""Box's Complex method on the curve: the paper's optimisation (§3) and the baselines.
 
-Minimise the sideslip angle (measure: RMS beta over the run) of the car negotiating the
-curve of ``FourWS-Curve-v0``, subject to F_yx >= 0 and |e_y| <= 1.5 m (kept 5 cm inside:
-``BAND_MARGIN``), in the very simulation the env runs (its compiled step, driver and
-actuator limits).
-
-- ``paper``: the four gains (k1f, k2f, k1r, k2r) of eqs 43-44, as in the paper.
-- ``rear``: (k1r, k2r) alone, for the env's default driver (k1f = 1/n, k2f = 0): the
-  Box baseline that the RL agents face (written to ``agents/pretrained/box_gains.json``).
+- ``paper``: the four gains (k1f, k2f, k1r, k2r) of eqs 43-44, as in the paper, with the
+  paper's open-loop driver (``driver="kinematic"``): minimise the sideslip angle (RMS beta
+  over the run) subject to F_yx >= 0 and |e_y| <= 1.5 m (kept 5 cm inside:
+  ``BAND_MARGIN``), in the very simulation the env runs.
+- ``rear``: the ``box`` baseline, constant (k1r, k2r) for the env's default driver, and
+  ``scheduled``: the ``box-scheduled`` baseline, both tuned on the task's cost J with
+  band-keeping as the constraint (:mod:`agents.tuning`); ``--write-baseline`` writes them
+  to ``agents/pretrained/box_gains.json`` / ``box_scheduled.json``.
 
 Two readings of "F_yx non-negative" (MODEL.md §8): ``strict`` (F_yx >= 0 at every
 instant, g = min_t F_yx) and ``mean`` (the time average of F_yx >= 0, i.e. the tyres'
@@ -23,16 +23,15 @@ import argparse
 import json
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 import fourws_gym  # noqa: F401
 from agents.box import minimize
-from fourws_gym import kernel as K
-from fourws_gym.envs import core
-from fourws_gym.envs.curve import FourWSCurveEnv
+from agents.tuning import BAND_MARGIN, CurveRollout, RunMetrics, tune_constant
+
+__all__ = ["BAND_MARGIN", "CurveRollout", "RunMetrics", "optimize", "paper_optimisation"]
 
 #: Search ranges of the gains (n = 16: k1f = 1/n reproduces the kinematic steer).
 PAPER_BOUNDS = {
@@ -41,102 +40,9 @@ PAPER_BOUNDS = {
     "k1r": (-0.15, 0.15),
     "k2r": (-0.1, 0.1),
 }
-REAR_BOUNDS = {"k1r": (-0.0625, 0.0625), "k2r": (-0.1, 0.1)}
 PHASE1_STARTS = 4
-#: Series recorded by ``CurveRollout.run(record=True)``.
-SERIES = ("t", "s", "V", "r", "phi", "beta", "a_y", "F_yx", "e_y", "delta_f", "delta_r", "X", "Y")
-
-
-@dataclass
-class RunMetrics:
-    """What one closed-loop run of the curve gives the optimiser."""
-
-    rms_beta: float
-    max_abs_beta: float
-    min_F_yx: float
-    mean_F_yx: float
-    drag_work: float
-    max_abs_e_y: float
-    completed: bool
-    progress: float
-    termination: str
-
-    def as_dict(self):
-        return dict(self.__dict__)
-
-
-class CurveRollout:
-    """Runs the env's compiled step with constant steering gains (no Python env plumbing).
-
-    ``env_kwargs`` configure the scenario (default: the nominal FourWS-Curve-v0). The gains
-    are written straight into the packed configuration, so one env serves every
-    evaluation; the rear gains use the ``gains`` action mode with ranges wide enough for
-    ``k1r_bounds`` / ``k2r_bounds``.
-    """
-
-    def __init__(self, k1r_bounds=(-0.15, 0.15), k2r_bounds=(-0.1, 0.1), **env_kwargs):
-        env_kwargs = dict(env_kwargs, action_mode="gains", k1r_range=tuple(k1r_bounds),
-                          k2r_range=tuple(k2r_bounds))  # fmt: skip
-        self.env = FourWSCurveEnv(**env_kwargs)
-        self.cfg = self.env.config
-        self.n_evals = 0
-        self.max_steps = 10 * int(
-            self.cfg.path().length / (self.cfg.speed * self.cfg.control_period) + 10
-        )
-
-    def _action(self, k1r, k2r):
-        lo1, hi1 = self.cfg.k1r_range
-        lo2, hi2 = self.cfg.k2r_range
-        return 2 * (k1r - lo1) / (hi1 - lo1) - 1, 2 * (k2r - lo2) / (hi2 - lo2) - 1
-
-    def run(self, k1f=None, k2f=None, k1r=0.0, k2r=0.0, record=False):
-        """One run; returns :class:`RunMetrics` (and the per-step series if ``record``)."""
-        env = self.env
-        C = env._C
-        # Drive the whole path even outside the band, so that max |e_y| measures by how much
-        # a run violates the band (a smooth constraint for the optimiser).
-        C[core.C_BAND] = 1e9
-        C[core.C_K1F] = 1.0 / env.params.steering_ratio if k1f is None else k1f
-        C[core.C_K2F] = 0.0 if k2f is None else k2f
-        env.reset(seed=0)
-        B = env._B
-        a0, a1 = self._action(k1r, k2r)
-        fyx_min, fyx_sum, beta_max, n = math.inf, 0.0, 0.0, 0
-        series = []
-        while True:
-            core.env_step(B, C, env._PATH, env._P, env._W, env._out, env._obs, a0, a1)
-            f = B[core.B_FYX]
-            fyx_min = min(fyx_min, f)
-            fyx_sum += f
-            beta_max = max(beta_max, abs(B[core.B_BETA]))
-            n += 1
-            if record:
-                series.append([B[core.B_T], B[core.B_S], B[K.S_V], B[K.S_R], B[K.S_PHI],
-                               B[core.B_BETA], B[core.B_AY], f, B[core.B_EY], B[core.B_DF],
-                               B[core.B_DR], B[K.S_X], B[K.S_Y]])  # fmt: skip
-            if B[core.B_TERM] > 0.5 or B[core.B_TRUNC] > 0.5 or n >= self.max_steps:
-                break
-        self.n_evals += 1
-        t = max(B[core.B_T], 1e-12)
-        m = RunMetrics(
-            rms_beta=math.sqrt(B[core.B_SB2] / t),
-            max_abs_beta=beta_max,
-            min_F_yx=fyx_min,
-            mean_F_yx=fyx_sum / n,
-            drag_work=B[core.B_DRAG],
-            max_abs_e_y=B[core.B_MAXEY],
-            completed=bool(B[core.B_TRUNC] > 0.5),
-            progress=min(1.0, B[core.B_S] / B[core.B_SEND]),
-            termination=core.REASONS[int(B[core.B_REASON])],
-        )
-        if record:
-            return m, dict(zip(SERIES, np.array(series).T, strict=True))
-        return m
-
-
-#: Margin (m) kept inside the band by the optimised gains, so that a run reproduced by the
-#: env (which ends an episode at |e_y| > band) does not end on the band's edge.
-BAND_MARGIN = 0.05
+#: The paper's problem runs the paper's open-loop driver (eq 45 with zero slip, MODEL.md §7).
+PAPER_DRIVER = {"driver": "kinematic"}
 
 
 def _constraints(m: RunMetrics, reading: str, band: float):
@@ -156,8 +62,9 @@ def _violation(g):
     return 10.0 * max(0.0, -g[2]) + max(0.0, -g[1]) + max(0.0, -g[0]) / 50.0
 
 
-def optimize(problem="rear", reading="strict", seed=0, maxfev=4000, progress=None, **env_kwargs):
-    """Box-Complex tuning; returns a JSON-able dict with the gains and their metrics.
+def optimize(reading="strict", seed=0, maxfev=4000, progress=None, **env_kwargs):
+    """The paper's problem by Box-Complex tuning; returns a JSON-able dict with the gains
+    and their metrics. ``env_kwargs`` default to the paper's driver (:data:`PAPER_DRIVER`).
 
     Box's method needs a feasible first vertex, and the feasible set here is a thin sliver
     (an open-loop driver stays in a 3 m band only for nearly exact gains), which random
@@ -165,7 +72,8 @@ def optimize(problem="rear", reading="strict", seed=0, maxfev=4000, progress=Non
     same Box optimiser and stops at the first feasible point; phase 2 is Box's method
     from there. Both phases count toward ``nfev``.
     """
-    bounds = PAPER_BOUNDS if problem == "paper" else REAR_BOUNDS
+    env_kwargs = {**PAPER_DRIVER, **env_kwargs}
+    bounds = PAPER_BOUNDS
     names = list(bounds)
     roll = CurveRollout(k1r_bounds=bounds["k1r"], k2r_bounds=bounds["k2r"], **env_kwargs)
     band = roll.cfg.band - BAND_MARGIN
@@ -201,7 +109,7 @@ def optimize(problem="rear", reading="strict", seed=0, maxfev=4000, progress=Non
     if x0 is None:
         wall = time.perf_counter() - t0
         return {
-            "problem": problem, "reading": reading, "seed": seed, "success": False,
+            "problem": "paper", "reading": reading, "seed": seed, "success": False,
             "message": f"infeasible: phase 1 found no point meeting the constraints in "
                        f"{nfev1} runs from {PHASE1_STARTS} starts (least violation {least:.4g})",
             "nfev": nfev1, "wall_time_s": wall, "bounds": {n: list(bounds[n]) for n in names},
@@ -210,7 +118,7 @@ def optimize(problem="rear", reading="strict", seed=0, maxfev=4000, progress=Non
     res = minimize(fun, box, x0=x0, combined=True, seed=seed, maxfev=maxfev)
     wall = time.perf_counter() - t0
     out = {
-        "problem": problem,
+        "problem": "paper",
         "reading": reading,
         "seed": seed,
         "success": bool(res.success),
@@ -219,7 +127,7 @@ def optimize(problem="rear", reading="strict", seed=0, maxfev=4000, progress=Non
         "nfev_phase1": nfev1,
         "wall_time_s": wall,
         "bounds": {n: list(bounds[n]) for n in names},
-        "env_kwargs": {k: v for k, v in env_kwargs.items()},
+        "env_kwargs": dict(env_kwargs),
     }
     if res.success:
         gains = dict(zip(names, (float(v) for v in res.x), strict=True))
@@ -243,56 +151,50 @@ def optimize(problem="rear", reading="strict", seed=0, maxfev=4000, progress=Non
 
 def paper_optimisation(seed=0, progress=None, **env_kwargs):
     """The paper's 4-gain problem, strict reading first, then the mean reading."""
-    strict = optimize("paper", "strict", seed=seed, progress=progress, **env_kwargs)
+    strict = optimize("strict", seed=seed, progress=progress, **env_kwargs)
     if strict["success"]:
         return strict, None
-    return strict, optimize("paper", "mean", seed=seed, progress=progress, **env_kwargs)
-
-
-def rear_baseline(seed=0, progress=None, **env_kwargs):
-    """(k1r, k2r) for the default driver: strict reading, else mean, else band only."""
-    tried = []
-    for reading in ("strict", "mean", "none"):
-        r = optimize("rear", reading, seed=seed, progress=progress, **env_kwargs)
-        tried.append(r)
-        if r["success"]:
-            return r, tried
-    return tried[-1], tried
+    return strict, optimize("mean", seed=seed, progress=progress, **env_kwargs)
 
 
 # --- CLI ------------------------------------------------------------------------------------
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", default="results/optimize", help="output directory")
-    p.add_argument("--seed", type=int, default=0, help="seed of the Box optimiser")
-    p.add_argument("--problem", choices=["both", "paper", "rear"], default="both")
+    p.add_argument("--out", default="results/optimize", help="output directory (default "
+                   "results/optimize)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="seed of the Box optimiser (default 0)")
+    p.add_argument("--problem", choices=["all", "paper", "rear", "scheduled", "oracle"],
+                   default="all", help="paper: the paper's 4 gains (open-loop driver); rear: "
+                   "constant rear gains (box); scheduled: rear gains scheduled on U and mu "
+                   "(box-scheduled); oracle: constant gains re-tuned on each held-out test "
+                   "scenario (box-oracle); default all")  # fmt: skip
     p.add_argument(
         "--write-baseline",
         action="store_true",
-        help="also write the rear gains to agents/pretrained/box_gains.json (the shipped baseline)",
+        help="also write the tuned rear laws to agents/pretrained/ (the shipped baselines)",
     )
+
+
+def _pretrained(name: str) -> Path:
+    from importlib import resources
+
+    return Path(str(resources.files("agents").joinpath(f"pretrained/{name}")))
 
 
 def run(args) -> int:
     from tqdm import tqdm
 
+    from agents.tuning import tune_scheduled
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     report = {}
-    with tqdm(desc="Box evaluations", unit="run", disable=None, mininterval=0.5) as bar:
-        if args.problem in ("both", "paper"):
+    if args.problem in ("all", "paper"):
+        with tqdm(desc="Box evaluations", unit="run", disable=None, mininterval=0.5) as bar:
             strict, mean = paper_optimisation(seed=args.seed, progress=bar.update)
-            report["paper_strict"] = strict
-            if mean is not None:
-                report["paper_mean"] = mean
-        if args.problem in ("both", "rear"):
-            best, tried = rear_baseline(seed=args.seed, progress=bar.update)
-            report["rear"] = best
-            report["rear_tried"] = [t["reading"] + (": ok" if t["success"] else ": infeasible")
-                                    for t in tried]  # fmt: skip
-    (out / "optimize.json").write_text(json.dumps(report, indent=2))
+        report["paper_strict"] = strict
+        if mean is not None:
+            report["paper_mean"] = mean
     for key, r in report.items():
-        if not isinstance(r, dict):
-            continue
         status = "feasible" if r["success"] else "INFEASIBLE"
         print(f"{key:<14} {status:<10} nfev={r['nfev']:<5} wall={r['wall_time_s']:.1f}s")
         if r["success"]:
@@ -305,17 +207,64 @@ def run(args) -> int:
                   f" active: {r['active_constraints'] or 'none'}")  # fmt: skip
         else:
             print(f"  {r['message']}")
-    if getattr(args, "write_baseline", False) and report.get("rear", {}).get("success"):
-        from importlib import resources
+    command = f"fourws optimize --problem {{}} --seed {args.seed} --write-baseline"
+    if args.problem in ("all", "rear"):
+        t0 = time.perf_counter()
+        r = tune_constant(seed=args.seed)
+        wall = time.perf_counter() - t0
+        m = r["runs"][0] if r["success"] else None
+        report["rear"] = {k: v for k, v in r.items() if k != "runs"}
+        report["rear"].update(wall_time_s=wall, metrics=m.as_dict() if m else None)
+        print(f"rear (box)     {'feasible' if r['success'] else 'INFEASIBLE'} nfev={r['nfev']} "
+              f"wall={wall:.1f}s")  # fmt: skip
+        if m:
+            print(f"  k1r={r['gains']['k1r']:+.5f}, k2r={r['gains']['k2r']:+.5f}: J {m.cost:.4f}, "
+                  f"RMS beta {math.degrees(m.rms_beta):.3f} deg, drag work "
+                  f"{m.drag_work / 1e3:.2f} kJ, max|e_y| {m.max_abs_e_y:.3f} m")  # fmt: skip
+        if args.write_baseline and m:
+            data = {"rear": r["gains"], "objective": "J", "metrics": m.as_dict(),
+                    "nfev": r["nfev"], "seed": args.seed,
+                    "command": command.format("rear")}  # fmt: skip
+            _pretrained("box_gains.json").write_text(json.dumps(data, indent=2) + "\n")
+            print(f"wrote {_pretrained('box_gains.json')}")
+    if args.problem in ("all", "scheduled"):
+        t0 = time.perf_counter()
+        r = tune_scheduled(seed=args.seed)
+        wall = time.perf_counter() - t0
+        report["scheduled"] = {k: v for k, v in r.items() if k != "runs"}
+        report["scheduled"].update(wall_time_s=wall)
+        print(f"scheduled      {'feasible' if r['success'] else 'INFEASIBLE'} nfev={r['nfev']} "
+              f"wall={wall:.1f}s")  # fmt: skip
+        if r["success"]:
+            print(f"  coefficients {r['coef']}: mean J over {len(r['scenarios'])} training "
+                  f"scenarios {r['cost']:.4f}")  # fmt: skip
+        if args.write_baseline and r["success"]:
+            data = {"coef": r["coef"], "objective": "mean J over the training scenarios",
+                    "cost": r["cost"], "nfev": r["nfev"], "seed": args.seed,
+                    "training_scenarios": r["scenarios"],
+                    "command": command.format("scheduled")}  # fmt: skip
+            _pretrained("box_scheduled.json").write_text(json.dumps(data, indent=2) + "\n")
+            print(f"wrote {_pretrained('box_scheduled.json')}")
+    if args.problem in ("all", "oracle"):
+        from agents.baselines import BoxOraclePolicy
+        from experiments.evaluate import N_TEST, TEST_SEED, test_scenarios
+        from fourws_gym.envs.curve import FourWSCurveEnv
 
-        target = Path(str(resources.files("agents").joinpath("pretrained/box_gains.json")))
-        rear = report["rear"]
-        target.write_text(json.dumps({
-            "rear": {"k1r": rear["gains"]["k1r"], "k2r": rear["gains"]["k2r"]},
-            "reading": rear["reading"], "metrics": rear["metrics"], "seed": rear["seed"],
-            "command": f"fourws optimize --problem rear --seed {rear['seed']} --write-baseline",
-        }, indent=2))  # fmt: skip
-        print(f"wrote {target}")
+        t0 = time.perf_counter()
+        oracle = BoxOraclePolicy(FourWSCurveEnv(), seed=args.seed)
+        entries = []
+        for sc in tqdm(test_scenarios(N_TEST), desc="oracle scenarios", disable=None):
+            k1r, k2r = oracle.gains_for(sc, retune=True)
+            entries.append({"scenario": sc, "k1r": k1r, "k2r": k2r})
+        wall = time.perf_counter() - t0
+        report["oracle"] = {"scenarios": entries, "wall_time_s": wall}
+        print(f"oracle         {len(entries)} test scenarios tuned in {wall:.1f}s")
+        if args.write_baseline:
+            data = {"seed": args.seed, "test_seed": TEST_SEED, "scenarios": entries,
+                    "command": command.format("oracle")}  # fmt: skip
+            _pretrained("box_oracle.json").write_text(json.dumps(data, indent=2) + "\n")
+            print(f"wrote {_pretrained('box_oracle.json')}")
+    (out / "optimize.json").write_text(json.dumps(report, indent=2, default=str))
     print(f"report: {out / 'optimize.json'}")
     return 0
 

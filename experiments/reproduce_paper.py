@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.optimize import CurveRollout, paper_optimisation
+from experiments.optimize import PAPER_DRIVER, CurveRollout, paper_optimisation
 
 FIGURES = (
     ("fig1_V", "V", "lateral velocity V (m/s)", 1.0),
@@ -32,7 +32,8 @@ STYLES = {"I": ("-.", "Model I (bicycle)"), "II": ("--", "Model II"), "III": ("-
 
 
 def simulate_models(gains: dict, **env_kwargs) -> dict[str, dict[str, np.ndarray]]:
-    """Series of each model under the same steering gains."""
+    """Series of each model under the same steering gains (the paper's driver by default)."""
+    env_kwargs = {**PAPER_DRIVER, **env_kwargs}
     out = {}
     for model in ("I", "II", "III"):
         roll = CurveRollout(k1r_bounds=(-0.2, 0.2), k2r_bounds=(-0.2, 0.2), model=model,

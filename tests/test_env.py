@@ -97,7 +97,7 @@ def test_no_nan_over_10000_random_steps():
 
 
 def test_leaving_the_band_terminates_with_penalty():
-    env = gym.make("FourWS-Curve-v0", action_mode="delta_r")
+    env = gym.make("FourWS-Curve-v0", action_mode="delta_r", driver="kinematic")
     env.reset(seed=0)
     for _ in range(400):
         _, r, te, tr, info = env.step(np.array([1.0, 0.0], np.float32))  # rear 5 deg left
@@ -113,7 +113,7 @@ def test_leaving_the_band_terminates_with_penalty():
 def test_two_ws_with_kinematic_driver_understeers_out_of_the_band():
     """The open-loop kinematic driver (MODEL.md §7) asks the car for the path's
     curvature; the understeering reference car runs wide and leaves the band on the arc."""
-    env = gym.make("FourWS-Curve-v0", action_mode="delta_r")
+    env = gym.make("FourWS-Curve-v0", action_mode="delta_r", driver="kinematic")
     env.reset(seed=0)
     while True:
         _, _, te, tr, info = env.step(np.zeros(2, np.float32))
@@ -277,6 +277,7 @@ def test_vector_env_same_step_autoreset():
         vectorization_mode="vector_entry_point",
         autoreset_mode="same_step",
         action_mode="delta_r",
+        driver="kinematic",
     )
     obs0, _ = vec.reset(seed=0)
     for _ in range(400):

@@ -9,8 +9,10 @@ import pytest
 
 import fourws_gym  # noqa: F401
 from agents.baselines import BoxTunedPolicy, TwoWSPolicy, ZeroSideslipPolicy, _default_box_file
+from agents.tuning import MAXFEV, tune_constant
 from experiments.optimize import BAND_MARGIN, CurveRollout, optimize
 from experiments.reproduce_paper import compare, simulate_models
+from fourws_gym import zero_sideslip_ratio
 
 
 def run_episode(env, policy):
@@ -24,23 +26,26 @@ def run_episode(env, policy):
             return info, np.array(betas)
 
 
-def test_rear_gain_optimisation_is_reproducible_and_feasible():
-    a = optimize("rear", "none", seed=0)
-    b = optimize("rear", "none", seed=0)
-    assert a["success"] and a["gains"] == b["gains"]
-    m = a["metrics"]
-    assert m["completed"] and m["max_abs_e_y"] <= 1.5 - BAND_MARGIN + 1e-9
-    assert "band" in a["active_constraints"]  # minimum sideslip runs wide, onto the band
+def test_rear_gain_tuning_is_reproducible_and_matches_the_shipped_gains():
+    a = tune_constant(seed=0)
+    b = tune_constant(seed=0)
+    assert a["success"] and a["gains"] == b["gains"] and a["nfev"] <= MAXFEV
+    m = a["runs"][0]
+    assert m.completed and m.max_abs_e_y <= 1.5 - BAND_MARGIN
     shipped = json.loads(_default_box_file().read_text())
     assert shipped["rear"]["k1r"] == pytest.approx(a["gains"]["k1r"], rel=1e-6)
     assert shipped["rear"]["k2r"] == pytest.approx(a["gains"]["k2r"], rel=1e-6)
-    assert shipped["metrics"]["rms_beta"] == pytest.approx(m["rms_beta"], rel=1e-6)
+    assert shipped["metrics"]["cost"] == pytest.approx(m.cost, rel=1e-6)
+    # the optimum beats 2WS and the eq 9 law on the cost it was tuned for
+    roll = CurveRollout()
+    k9 = zero_sideslip_ratio(roll.env.params, 25.0) / roll.env.params.steering_ratio
+    assert m.cost < roll.run(k1r=0.0).cost and m.cost < roll.run(k1r=k9).cost
 
 
-def test_strict_reading_reported_infeasible():
-    r = optimize("rear", "strict", seed=0, maxfev=400)
+def test_paper_strict_reading_reported_infeasible():
+    r = optimize("strict", seed=0, maxfev=400)
     assert not r["success"] and "infeasible" in r["message"]
-    assert r["nfev"] <= 400
+    assert r["nfev"] <= 400 and r["env_kwargs"]["driver"] == "kinematic"
 
 
 def test_box_baseline_reproduces_in_the_env():
@@ -49,15 +54,15 @@ def test_box_baseline_reproduces_in_the_env():
     info, betas = run_episode(env, BoxTunedPolicy(env))
     assert info["termination"] == "" and info["s"] >= env.unwrapped.config.path().length
     # the policy acts in float32, the optimiser in float64: agreement to float32 precision
-    assert info["episode_rms_beta"] == pytest.approx(shipped["metrics"]["rms_beta"], rel=1e-6)
+    assert info["episode_rms_beta"] == pytest.approx(shipped["metrics"]["rms_beta"], rel=1e-5)
     # delta_r mode with the same law gives the same run up to the action quantisation
     env_d = gym.make("FourWS-Curve-v0", action_mode="delta_r")
     info_d, _ = run_episode(env_d, BoxTunedPolicy(env_d))
-    assert info_d["episode_rms_beta"] == pytest.approx(info["episode_rms_beta"], rel=1e-3)
+    assert info_d["episode_rms_beta"] == pytest.approx(info["episode_rms_beta"], rel=2e-3)
 
 
 def test_two_ws_leaves_the_band_with_the_open_loop_driver():
-    env = gym.make("FourWS-Curve-v0")
+    env = gym.make("FourWS-Curve-v0", driver="kinematic")
     info, _ = run_episode(env, TwoWSPolicy(env))
     assert info["termination"] == "band_exit"
 
@@ -92,7 +97,7 @@ def test_policies_follow_the_sb3_protocol():
 
 
 def test_rollout_measures_the_band_without_ending_the_run():
-    roll = CurveRollout()
+    roll = CurveRollout(driver="kinematic")
     m = roll.run()  # 2WS: the kinematic driver runs wide
     assert m.completed and m.max_abs_e_y > 1.5 and m.termination == ""
     assert m.mean_F_yx < 0  # a steady 2WS curve has F_yx < 0 (MODEL.md §8)

@@ -177,6 +177,8 @@ def test_train_and_evaluate_end_to_end(tmp_path):
 
     names = [
         "box",
+        "box-scheduled",
+        "box-oracle",
         "2ws",
         "zero-sideslip",
         str(out / "final_model.zip"),
@@ -193,7 +195,8 @@ def test_train_and_evaluate_end_to_end(tmp_path):
     for f in res["figures"]:
         assert f.exists() and f.stat().st_size > 10_000
     labels = {a.controller for a in agents}
-    assert labels >= {"box", "2ws", "zero-sideslip", "ppo/final_model", "sac/final_model"}
+    assert labels >= {"box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip",
+                      "ppo/final_model", "sac/final_model"}  # fmt: skip
     for label in labels:
         assert f"| {label} |" in res["table"]
     assert E.read_scenarios_csv(tmp_path / "results" / "test_scenarios.csv") == scenarios
@@ -213,10 +216,10 @@ def test_test_set_is_fixed_and_disjoint_from_training_seeds():
 def test_load_policy_names_and_errors():
     env = gym.make("FourWS-Curve-v0")
     obs, _ = env.reset(seed=0)
-    for name in ("box", "2ws", "zero-sideslip"):
+    for name in ("box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip"):
         act, state = load_policy(name, env).predict(obs, deterministic=True)
         assert act.shape == (2,) and state is None and np.all(np.abs(act) <= 1)
-    with pytest.raises(ValueError, match="box.*2ws.*zero-sideslip.*ppo.*sac"):
+    with pytest.raises(ValueError, match="box.*box-scheduled.*box-oracle.*2ws.*ppo.*sac"):
         load_policy("nope", env)
     with pytest.raises(ValueError):
         load_policy("nope")
@@ -276,5 +279,7 @@ def test_shipped_agent_reproduces_its_recorded_nominal_evaluation(name):
     now = nominal_record(name)
     assert now["length"] == recorded["length"]
     assert now["band_exit"] == recorded["band_exit"]
-    for k in ("rms_beta", "max_abs_beta", "drag_work", "max_abs_e_y", "return", "frac_fyx_neg"):
+    assert now["completed"] == recorded["completed"]
+    for k in ("cost", "rms_beta", "max_abs_beta", "drag_work", "max_abs_e_y", "return",
+              "frac_fyx_neg"):  # fmt: skip
         assert now[k] == pytest.approx(recorded[k], rel=1e-6, abs=1e-9), k

@@ -60,12 +60,13 @@ class CurveConfig:
     dt: float = 0.005
     control_period: float = 0.05
     n_newton: int = 1
-    driver: str = "kinematic"
+    driver: str = "tracking"
     k1f: float | None = None
     k2f: float = 0.0
     preview_time: float = 0.3
     driver_omega: float = 1.3
     driver_zeta: float = 0.9
+    driver_lag: float = 0.1
     action_mode: str = "gains"
     k1r_range: tuple = (-0.0625, 0.0625)
     k2r_range: tuple = (-0.1, 0.1)
@@ -73,7 +74,7 @@ class CurveConfig:
     delta_r_rate_deg: float = 30.0
     w_beta: float = 1.0
     w_drag: float = 0.5
-    w_error: float = 0.5
+    w_error: float = 0.0
     w_rate: float = 0.05
     beta_scale_deg: float = 2.0
     drag_scale: float = 500.0
@@ -81,6 +82,7 @@ class CurveConfig:
     band: float = 1.5
     beta_max_deg: float = 20.0
     preview_distances: tuple = (10.0, 25.0)
+    road_mu_factor: float = 1.0
     randomize: bool = False
     speed_range: tuple = (15.0, 35.0)
     radius_range: tuple = (60.0, 250.0)
@@ -96,7 +98,7 @@ class CurveConfig:
             "model": ("I", "II", "III"),
             "tire": ("magic", "calspan", "linear"),
             "direction": ("left", "right"),
-            "driver": ("kinematic", "preview"),
+            "driver": core.DRIVERS,
             "action_mode": ("gains", "delta_r"),
         }
         for name, allowed in choices.items():
@@ -124,6 +126,7 @@ class CurveConfig:
             _num("k1f", self.k1f, 0.0, lo_open=True)
         _num("driver_omega", self.driver_omega, 0.0, 10.0, lo_open=True)
         _num("driver_zeta", self.driver_zeta, 0.0, 5.0, lo_open=True)
+        _num("driver_lag", self.driver_lag, self.control_period, 5.0)
         _range("k1r_range", self.k1r_range, None, None)
         _range("k2r_range", self.k2r_range, None, None)
         _num("delta_r_max_deg", self.delta_r_max_deg, 0.0, 30.0, lo_open=True)
@@ -140,6 +143,7 @@ class CurveConfig:
         pd = _range("preview_distances", self.preview_distances, 0.0, None)
         if pd[0] == pd[1]:
             raise ValueError("preview_distances must be two different distances")
+        _num("road_mu_factor", self.road_mu_factor, 0.0, 2.0, lo_open=True)
         _range("speed_range", self.speed_range, 1.0, 60.0)
         _range("radius_range", self.radius_range, 10.0, None)
         _range("mu_range", self.mu_range, 0.05, 2.0)
@@ -187,15 +191,14 @@ class CurveConfig:
         C[core.C_DT] = self.dt
         C[core.C_NSUB] = self.n_sub
         C[core.C_MODE] = core.MODE_GAINS if self.action_mode == "gains" else core.MODE_DELTA_R
-        C[core.C_DRIVER] = (
-            core.DRIVER_KINEMATIC if self.driver == "kinematic" else core.DRIVER_PREVIEW
-        )
+        C[core.C_DRIVER] = core.DRIVERS.index(self.driver)
         C[core.C_K1F] = 1.0 / params.steering_ratio if self.k1f is None else self.k1f
         C[core.C_K2F] = self.k2f
         C[core.C_NSTEER] = params.steering_ratio
         C[core.C_WB] = params.L
         C[core.C_TPREV] = self.preview_time
-        C[core.C_KEY], C[core.C_KEPSI] = self.driver_omega, self.driver_zeta
+        C[core.C_DRV_OMEGA], C[core.C_DRV_ZETA] = self.driver_omega, self.driver_zeta
+        C[core.C_DRV_LAG] = self.driver_lag
         C[core.C_DFMAX] = 1.066  # MODEL.md §6 steer limit of the reference car
         C[core.C_DRMAX] = self.delta_r_max_deg * _DEG
         C[core.C_DRRATE] = self.delta_r_rate_deg * _DEG
@@ -212,6 +215,7 @@ class CurveConfig:
         C[core.C_PREV1], C[core.C_PREV2] = self.preview_distances
         C[core.C_DS] = self.path().ds
         C[core.C_TMAX] = max(params.t_f, params.t_r)
+        C[core.C_MUROAD] = self.road_mu_factor
         return C
 
     def draw_scenario(self, rng: np.random.Generator | None):

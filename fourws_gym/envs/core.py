@@ -28,7 +28,7 @@ _B_FIELDS = (
     "act0", "act1",                                  # the action applied, in [-1, 1]
     "theta_s", "dtheta_s", "k1r", "k2r", "ddelta_r", "seg", "e_psi", "t",
     "U", "mu", "n_path", "s_end", "fb_prev", "e_y_int",
-    "sum_beta2", "drag_work", "max_abs_ey", "n_steps",
+    "sum_beta2", "drag_work", "max_abs_ey", "n_steps", "sum_cost",
 )  # fmt: skip
 _B = {name: i for i, name in enumerate(_B_FIELDS)}
 B_STATE = 0
@@ -44,6 +44,7 @@ B_RWB, B_RWF, B_RWE, B_RWD, B_REWARD = (
 )  # fmt: skip
 B_TERM, B_TRUNC, B_REASON = _B["terminated"], _B["truncated"], _B["reason"]
 B_SB2, B_DRAG, B_MAXEY, B_NSTEPS = _B["sum_beta2"], _B["drag_work"], _B["max_abs_ey"], _B["n_steps"]
+B_COST = _B["sum_cost"]
 B_INFO, B_INFO_END = _B["beta"], _B["reason"] + 1
 INFO_FIELDS = _B_FIELDS[B_INFO:B_INFO_END]
 B_SB = len(_B_FIELDS)  # curvature breakpoints: arc lengths ...
@@ -52,22 +53,30 @@ N_B = B_KB + N_BREAK
 
 #: Why an episode ended (``info["termination"]``), indexed by ``B[B_REASON]``.
 REASONS = ("", "band_exit", "spin_out", "lift_off", "numerical")
+REASON_NONE, REASON_BAND_EXIT, REASON_SPIN_OUT, REASON_LIFT_OFF, REASON_NUMERICAL = range(
+    len(REASONS)
+)
+#: Lower bound on a completing car's progress along the path, as a share of U: the
+#: termination penalty counts the remaining steps at this pace.
+PROGRESS_FLOOR = 0.8
 
 # --- configuration vector C -----------------------------------------------------------------
 _C_FIELDS = (
     "model", "dt", "n_sub", "action_mode", "driver", "k1f", "k2f", "n_steer", "wheelbase",
-    "preview_time", "driver_omega", "driver_zeta", "delta_f_max", "delta_r_max", "delta_r_rate",
+    "preview_time", "driver_omega", "driver_zeta", "driver_lag", "delta_f_max", "delta_r_max",
+    "delta_r_rate",
     "k1r_lo", "k1r_hi", "k2r_lo", "k2r_hi",
     "w_beta", "w_drag", "w_error", "w_rate", "beta_scale", "drag_scale", "rate_scale",
     "term_clip", "band", "beta_max", "preview_1", "preview_2", "ds", "track_max",
+    "road_mu_factor",
 )  # fmt: skip
 _C = {name: i for i, name in enumerate(_C_FIELDS)}
 N_C = len(_C_FIELDS)
 (
-    C_MODEL, C_DT, C_NSUB, C_MODE, C_DRIVER, C_K1F, C_K2F, C_NSTEER, C_WB, C_TPREV, C_KEY,
-    C_KEPSI, C_DFMAX, C_DRMAX, C_DRRATE, C_K1R_LO, C_K1R_HI, C_K2R_LO, C_K2R_HI, C_WBETA,
-    C_WDRAG, C_WERR, C_WRATE, C_BSCALE, C_FSCALE, C_RSCALE, C_CLIP, C_BAND, C_BMAX, C_PREV1,
-    C_PREV2, C_DS, C_TMAX,
+    C_MODEL, C_DT, C_NSUB, C_MODE, C_DRIVER, C_K1F, C_K2F, C_NSTEER, C_WB, C_TPREV,
+    C_DRV_OMEGA, C_DRV_ZETA, C_DRV_LAG, C_DFMAX, C_DRMAX, C_DRRATE, C_K1R_LO, C_K1R_HI,
+    C_K2R_LO, C_K2R_HI, C_WBETA, C_WDRAG, C_WERR, C_WRATE, C_BSCALE, C_FSCALE, C_RSCALE,
+    C_CLIP, C_BAND, C_BMAX, C_PREV1, C_PREV2, C_DS, C_TMAX, C_MUROAD,
 ) = range(N_C)  # fmt: skip
 
 #: Observation layout and the scale each entry is divided by (``obs = value / scale``).
@@ -83,7 +92,8 @@ OBS_CLIP = 10.0
 N_OBS = len(OBS_FIELDS)
 
 MODE_GAINS, MODE_DELTA_R = 0, 1
-DRIVER_KINEMATIC, DRIVER_PREVIEW = 0, 1
+DRIVER_KINEMATIC, DRIVER_PREVIEW, DRIVER_TRACKING = 0, 1, 2
+DRIVERS = ("kinematic", "preview", "tracking")  # C[C_DRIVER] indexes this
 
 
 @nb.njit(cache=True, error_model="numpy", **NO_NRT)
@@ -92,31 +102,64 @@ def _clip(v, lo, hi):
 
 
 @nb.njit(cache=True, error_model="numpy", **NO_NRT)
-def _driver(B, C):
-    """theta_s and its rate from the path (MODEL.md §7): eq (45) with zero slip and
+def _driver(B, C, out):
+    """The steering-wheel angle theta_s and its rate for the next control period.
+
+    ``kinematic`` (the paper's open-loop driver, MODEL.md §7): eq (45) with zero slip and
     delta_r = 0 at a preview point U * preview_time ahead, tan delta_f = L kappa,
-    theta_s = n delta_f. The preview driver adds feedback on the lateral error predicted
-    at the preview point and on the course error (path vs velocity direction)."""
+    theta_s = n delta_f. ``preview`` adds feedback on the lateral and course errors to it.
+
+    ``tracking`` (MODEL.md §9), the default: an outer loop turns the path errors into a
+    curvature command, an inner loop inverts eq (45) for the front angle that gives that
+    curvature at the car's actual slip angles and rear angle:
+
+        kappa_c = kappa(s + U t_p) - (w^2 e_y + 2 zeta w U e_chi) / U^2           (outer)
+        delta_f* = alpha_f + atan(L kappa_c / cos beta + tan(delta_r - alpha_r))   (eq 45)
+        theta_s <- theta_s + (T / tau) (delta_f* - delta_f) / k1f                 (lag tau)
+
+    For a car that follows the commanded curvature, e_y'' + 2 zeta w e_y' + w^2 e_y = 0
+    (e_y' = U e_chi, e_chi' = U (kappa_car - kappa_path)). The inner loop integrates the
+    curvature error (delta_f* - delta_f ~ L (kappa_c - r / U)), so the steady curvature is
+    exact whatever the rear axle does; the driver's lag tau sets its damping.
+    ``out`` holds the kernel's outputs at the current state (per-wheel slip angles).
+    """
     SB, KB = B[B_SB : B_SB + N_BREAK], B[B_KB : B_KB + N_BREAK]
     U = B[B_U]
     n, L = C[C_NSTEER], C[C_WB]
+    T = C[C_DT] * C[C_NSUB]
     sp = B[B_S] + U * C[C_TPREV]
-    lk = L * kappa_at(sp, SB, KB)
+    kp = kappa_at(sp, SB, KB)
+    driver = C[C_DRIVER]
+    e_chi = B[B_EPSI] + math.atan2(B[B_STATE + K.S_V], U)  # course error (velocity vs path)
+    w, zeta = C[C_DRV_OMEGA], C[C_DRV_ZETA]
+    if driver == DRIVER_TRACKING:
+        kc = kp - (w * w * B[B_EY] + 2.0 * zeta * w * U * e_chi) / (U * U)
+        if B[B_NSTEPS] > 0:  # eq (45) with the axle means of the wheels' slip angles
+            af = 0.5 * (out[K.O_ALPHA] + out[K.O_ALPHA + 1])
+            ar = 0.5 * (out[K.O_ALPHA + 2] + out[K.O_ALPHA + 3])
+            target = af + math.atan(L * kc / math.cos(B[B_BETA]) + math.tan(B[B_DR] - ar))
+            theta = B[B_THETA] + T / C[C_DRV_LAG] * (target - B[B_DF]) / C[C_K1F]
+            dtheta = (theta - B[B_THETA]) / T
+        else:  # at rest on the path: eq (45) with zero slip, no lag
+            theta = math.atan(L * kc) / C[C_K1F]
+            dtheta = 0.0
+        lim = C[C_DFMAX] / C[C_K1F]  # the front steer limit, without wind-up
+        B[B_THETA] = _clip(theta, -lim, lim)
+        B[B_DTHETA] = dtheta
+        return
+    lk = L * kp
     theta = n * math.atan(lk)
     dtheta = n * L * dkappa_ds(sp, SB, KB) * U / (1.0 + lk * lk)
-    if C[C_DRIVER] == DRIVER_PREVIEW:
-        # course error (velocity direction vs path) and lateral error at the preview point
+    if driver == DRIVER_PREVIEW:
         # A second-order error loop e_y'' + 2 zeta w e_y' + w^2 e_y = 0 for a kinematic car
         # (e_y' = U e_chi, e_chi' = U delta / L): gains scheduled with the speed.
         # An integral term w/3 removes the steady offset that understeer would leave.
-        e_chi = B[B_EPSI] + math.atan2(B[B_STATE + K.S_V], U)
-        w = C[C_KEY]
         if B[B_NSTEPS] > 0:
-            B[B_EYINT] += B[B_EY] * C[C_DT] * C[C_NSUB]
+            B[B_EYINT] += B[B_EY] * T
         e_i = B[B_EY] + w / 3.0 * B[B_EYINT]
-        fb = -n * L * (w * w * e_i / (U * U) + 2.0 * C[C_KEPSI] * w * e_chi / U)
+        fb = -n * L * (w * w * e_i / (U * U) + 2.0 * zeta * w * e_chi / U)
         if B[B_NSTEPS] > 0:
-            dtheta += (fb - B[B_FBPREV]) / (C[C_DT] * C[C_NSUB])
+            dtheta += (fb - B[B_FBPREV]) / T
         B[B_FBPREV] = fb
         theta += fb
     B[B_THETA] = theta
@@ -149,9 +192,9 @@ def env_observe(B, C, PATH, P, W, out, obs):
     s, ey, psi_p, seg = project(PATH, int(B[B_NPATH]), C[C_DS], B[B_SEG], x[K.S_X], x[K.S_Y])
     B[B_S], B[B_EY], B[B_SEG] = s, ey, seg
     B[B_EPSI] = math.atan2(math.sin(x[K.S_PSI] - psi_p), math.cos(x[K.S_PSI] - psi_p))
-    _driver(B, C)
+    _driver(B, C, out)
     B[B_DF] = _clip(C[C_K1F] * B[B_THETA] + C[C_K2F] * B[B_DTHETA], -C[C_DFMAX], C[C_DFMAX])
-    K._rhs_at(int(C[C_MODEL]), x, B[B_DF], B[B_DR], B[B_U], B[B_MU], P, W, out)
+    K._rhs_at(int(C[C_MODEL]), x, B[B_DF], B[B_DR], B[B_U], B[B_MU] * C[C_MUROAD], P, W, out)
     B[B_BETA], B[B_FYX], B[B_AY] = out[K.O_BETA], out[K.O_FYX], out[K.O_AY]
     _observe(B, C, PATH, obs)
 
@@ -179,7 +222,9 @@ def env_step(B, C, PATH, P, W, out, obs, act0, act1):
     B[B_DR] = dr
     B[B_DDR] = dr - dr_prev
     # Vehicle: n_sub RK4 steps with the steer held.
-    K.step(int(C[C_MODEL]), x, B[B_DF], dr, U, B[B_MU], P, C[C_DT], int(C[C_NSUB]), W, out)
+    # The road's friction is road_mu_factor times the scenario's mu (which is observed).
+    mu_road = B[B_MU] * C[C_MUROAD]
+    K.step(int(C[C_MODEL]), x, B[B_DF], dr, U, mu_road, P, C[C_DT], int(C[C_NSUB]), W, out)
     B[B_T] += T
     B[B_NSTEPS] += 1.0
     beta, fyx = out[K.O_BETA], out[K.O_FYX]
@@ -188,12 +233,13 @@ def env_step(B, C, PATH, P, W, out, obs, act0, act1):
     s, ey, psi_p, seg = project(PATH, int(B[B_NPATH]), C[C_DS], B[B_SEG], x[K.S_X], x[K.S_Y])
     B[B_S], B[B_EY], B[B_SEG] = s, ey, seg
     B[B_EPSI] = math.atan2(math.sin(x[K.S_PSI] - psi_p), math.cos(x[K.S_PSI] - psi_p))
-    _driver(B, C)
+    _driver(B, C, out)
     B[B_DF] = _clip(C[C_K1F] * B[B_THETA] + C[C_K2F] * B[B_DTHETA], -C[C_DFMAX], C[C_DFMAX])
     # Reward terms, each bounded by term_clip.
     clip = C[C_CLIP]
     rb = min((beta / C[C_BSCALE]) ** 2, clip)
-    rf = min(max(0.0, -fyx) / C[C_FSCALE], clip)
+    rf_raw = max(0.0, -fyx) / C[C_FSCALE]
+    rf = min(rf_raw, clip)
     re = min((ey / C[C_BAND]) ** 2, clip)
     rd = min((B[B_DDR] / C[C_RSCALE]) ** 2, clip)
     wsum = C[C_WBETA] + C[C_WDRAG] + C[C_WERR] + C[C_WRATE]
@@ -209,24 +255,28 @@ def env_step(B, C, PATH, P, W, out, obs, act0, act1):
         B[B_SB2] += beta * beta * T
         B[B_DRAG] += max(0.0, -fyx) * U * T
         B[B_MAXEY] = max(B[B_MAXEY], abs(ey))
+        # the task's cost J, unclipped: w_beta (beta/beta_0)^2 + w_drag max(0, -F_yx)/F_0
+        B[B_COST] += C[C_WBETA] * (beta / C[C_BSCALE]) ** 2 + C[C_WDRAG] * rf_raw
     else:  # no NaN leaves the env: the failed step reports zeros (and "numerical")
         B[B_BETA] = B[B_FYX] = B[B_AY] = B[B_EY] = B[B_EPSI] = 0.0
         B[B_RWB] = B[B_RWF] = B[B_RWE] = B[B_RWD] = 0.0
-    reason = 0
+    reason = REASON_NONE
     if not finite:
-        reason = 4
+        reason = REASON_NUMERICAL
     elif abs(beta) > C[C_BMAX] or abs(x[K.S_R]) * C[C_TMAX] > 0.5 * U:
-        reason = 2
+        reason = REASON_SPIN_OUT
     elif B[B_LIFT] > 0.5:
-        reason = 3
+        reason = REASON_LIFT_OFF
     elif abs(ey) > C[C_BAND]:
-        reason = 1
+        reason = REASON_BAND_EXIT
     B[B_REASON] = reason
     B[B_TERM] = 1.0 if reason > 0 else 0.0
     if reason > 0:
-        # As if every term stood at its scale until the end of the path: leaving never pays.
-        remaining = max(0.0, B[B_SEND] - s) / (U * T) if finite else B[B_SEND] / (U * T)
-        reward = -wsum * (1.0 + remaining) if reason == 4 else reward - wsum * (1.0 + remaining)
+        # Leaving never pays: the penalty is what the whole path costs with every term at its
+        # clip, at a progress of PROGRESS_FLOOR * U (more steps than any completing car
+        # needs), so an early end returns less than any completed episode.
+        penalty = wsum * clip * (1.0 + B[B_SEND] / (PROGRESS_FLOOR * U * T))
+        reward = -penalty if reason == REASON_NUMERICAL else reward - penalty
     B[B_REWARD] = reward
     B[B_TRUNC] = 1.0 if (reason == 0 and s >= B[B_SEND]) else 0.0
     _observe(B, C, PATH, obs)
@@ -250,3 +300,21 @@ def env_step_batch(BB, C, PATHS, P, W, out, OBS, ACT):
     actions ``ACT`` (N, 2)."""
     for i in range(BB.shape[0]):
         env_step(BB[i], C, PATHS[i], P, W, out, OBS[i], ACT[i, 0], ACT[i, 1])
+
+
+@nb.njit(cache=True, **NO_NRT)
+def env_run(B, C, PATH, P, W, out, obs, act0, act1, max_steps):
+    """:func:`env_step` under a constant action until the episode ends or ``max_steps``
+    (the tuning runs of the classical laws). Returns (steps, min F_yx, sum F_yx, max |beta|)."""
+    fmin, fsum, bmax = math.inf, 0.0, 0.0
+    n = 0
+    while n < max_steps:
+        env_step(B, C, PATH, P, W, out, obs, act0, act1)
+        n += 1
+        f = B[B_FYX]
+        fmin = min(fmin, f)
+        fsum += f
+        bmax = max(bmax, abs(B[B_BETA]))
+        if B[B_TERM] > 0.5 or B[B_TRUNC] > 0.5:
+            break
+    return n, fmin, fsum, bmax

@@ -87,13 +87,16 @@ class FourWSCurveEnv(gym.Env):
     A car drives at constant speed U along a reference path, a straight entry, a clothoid
     transition and a circular arc (optionally a transition and a straight out), and must
     stay within +/-1.5 m of it (Spentzas, Alkhazali, Demic 2001, §3). A driver model steers
-    the front wheels from the path's curvature (paper eq 45 with zero slip, MODEL.md §7;
-    open loop in the lateral error unless ``driver="preview"``) through eq 43,
-    delta_f = k1f theta_s + k2f dtheta_s/dt. The agent is the four-wheel-steering
-    controller: it steers the rear wheels. The vehicle is the paper's Model III (or Models
-    I, II) integrated by RK4 in a compiled kernel. Small sideslip and a non-negative F_yx
-    (no drag from the tyres' lateral forces) conflict in a steady curve (MODEL.md §8): the
-    reward weighs the two.
+    the front wheels through eq 43, delta_f = k1f theta_s + k2f dtheta_s/dt. The default
+    ``driver="tracking"`` (MODEL.md §9.1) follows the path whatever the rear axle does: an
+    outer loop turns the lateral and course errors into a curvature command, an inner loop
+    inverts the generalised kinematic relation (eq 45) at the car's actual slip angles and
+    rear angle. ``driver="kinematic"`` is the paper's open-loop driver (eq 45 with zero slip
+    and delta_r = 0, MODEL.md §7); ``driver="preview"`` adds error feedback to it. The agent
+    is the four-wheel-steering controller: it steers the rear wheels. The vehicle is the
+    paper's Model III (or Models I, II) integrated by RK4 in a compiled kernel. Small
+    sideslip and a non-negative F_yx (no drag from the tyres' lateral forces) conflict in a
+    steady curve (MODEL.md §8): the reward weighs the two.
 
     ## Action Space
 
@@ -123,9 +126,11 @@ class FourWSCurveEnv(gym.Env):
 
     Per step: ``-w_beta (beta/beta_0)^2 - w_drag max(0, -F_yx)/F_0 - w_error (e_y/1.5)^2
     - w_rate (d delta_r / max step)^2``, each term clipped at ``term_clip`` (4); defaults
-    w = (1, 0.5, 0.5, 0.05), beta_0 = 2 deg, F_0 = 500 N. A terminated episode also costs
-    ``(w_beta + w_drag + w_error + w_rate) * (1 + remaining steps)``, as if every term
-    stood at its scale to the end of the path, so that leaving the band never pays.
+    w = (1, 0.5, 0, 0.05), beta_0 = 2 deg, F_0 = 500 N. The first two terms, unclipped and
+    averaged over the path, are the task's cost J that controllers are compared on. A
+    terminated episode also costs ``(w_beta + w_drag + w_error + w_rate) * term_clip *
+    (1 + n)``, n = path length / (0.8 U dt_control): the whole path with every term at its
+    clip, so that an episode that ends early returns less than any completed one.
     ``info["rewards"]`` holds the four terms.
 
     ## Starting State
@@ -151,13 +156,19 @@ class FourWSCurveEnv(gym.Env):
     ``gym.make("FourWS-Curve-v0", **kwargs)``, any :class:`CurveConfig` field: ``model``
     ("I", "II", "III"), ``tire`` ("magic", "calspan", "linear"), ``params``
     (a :class:`~fourws_gym.VehicleParams`), ``speed``, ``radius``, ``mu``, ``direction``,
-    path lengths, ``dt`` (RK4 step, 5 ms) and ``control_period`` (50 ms), ``driver``,
-    ``k1f``, ``k2f``, ``action_mode``, reward weights and scales, ``randomize`` and its
+    path lengths, ``dt`` (RK4 step, 5 ms) and ``control_period`` (50 ms), ``driver``
+    ("tracking", "kinematic", "preview") with ``preview_time`` (0.3 s), ``driver_omega``
+    (1.3 rad/s), ``driver_zeta`` (0.9) and ``driver_lag`` (0.1 s), ``k1f``, ``k2f``,
+    ``action_mode``, reward weights and scales, ``road_mu_factor`` (1: the road's mu is this
+    factor times the scenario's mu, which the observation reports), ``randomize`` and its
     ranges, ``render_mode`` ("rgb_array" or "human").
 
     ## Version History
 
-    * v0: initial release.
+    * v0: initial release; the tracking driver, the cost-only reward (w_error = 0) and the
+      whole-path termination penalty are its defaults since the study of the rear-steer
+      task (earlier: the open-loop driver, w_error = 0.5, a penalty over the rest of the
+      path).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}

@@ -1,0 +1,306 @@
+"""Box-Complex tuning of the classical rear-steer laws on the cost the agents are judged on.
+
+Every classical baseline is tuned with :func:`agents.box.minimize` on the task's cost
+
+    J = mean over the episode's control steps of  w_beta (beta / beta_0)^2
+                                                 + w_drag max(0, -F_yx) / F_0
+
+(the env's reward weights and scales, unclipped), with band-keeping as the constraint:
+max |e_y| <= band - ``BAND_MARGIN`` and the whole path driven, on every tuning scenario.
+Each run is the env's own compiled step (driver, actuator limits, Model III), driven
+through the same action space as the agents (the gains are clipped to ``k1r_range`` /
+``k2r_range``).
+
+- ``box``: constant (k1r, k2r) tuned on the nominal curve (the paper's method);
+- ``box-scheduled``: (k1r, k2r) as low-order polynomials of the observed U and mu
+  (:data:`SCHEDULE_TERMS`), tuned on :data:`N_TRAIN_SCENARIOS` training scenarios
+  (seeds ``SCHEDULE_SEED + i``, disjoint from the validation and test sets);
+- ``box-oracle``: constant gains re-tuned on each scenario itself (the paper's method, once
+  per manoeuvre): the bound on every constant-gain law.
+
+Every tuning gets the same optimiser settings: at most :data:`MAXFEV_PER_PARAM` distinct
+points per tuned parameter (600 for constant gains, 2400 for the 8 coefficients of the
+scheduled law), Box's complex of 2n vertices, the refined variant of :mod:`agents.box`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agents.box import minimize
+from fourws_gym import kernel as K
+from fourws_gym.envs import core
+from fourws_gym.envs.curve import FourWSCurveEnv
+
+#: Margin (m) kept inside the band by tuned gains, so that a run reproduced by the env
+#: (which ends an episode at |e_y| > band) does not end on the band's edge.
+BAND_MARGIN = 0.05
+#: Distinct points Box's method may evaluate per tuning problem, per tuned parameter.
+MAXFEV_PER_PARAM = 300
+MAXFEV = 2 * MAXFEV_PER_PARAM  # the constant gains (k1r, k2r)
+#: Search box of constant rear gains: the agents' action range (``k1r_range``, ``k2r_range``).
+GAIN_BOUNDS = {"k1r": (-0.0625, 0.0625), "k2r": (-0.1, 0.1)}
+#: Training scenarios of the scheduled law: ``FourWS-CurveRandom-v0.reset(seed=SCHEDULE_SEED
+#: + i)``. RL training cars use seeds < 1,000,000, validation 1,000,000 + i, test 2,000,000 + i.
+SCHEDULE_SEED = 500_000
+N_TRAIN_SCENARIOS = 24
+#: The scheduled law: k = c . terms(u, m) with u = (U - 25 m/s) / 10 m/s, m = (mu - 0.75) / 0.25.
+SCHEDULE_TERMS = {"k1r": ("1", "u", "u^2", "m", "u m"), "k2r": ("1", "u", "m")}
+SCHEDULE_BOUNDS = {
+    "k1r": ((-0.0625, 0.0625), (-0.04, 0.04), (-0.02, 0.02), (-0.02, 0.02), (-0.02, 0.02)),
+    "k2r": ((-0.1, 0.1), (-0.05, 0.05), (-0.05, 0.05)),
+}
+#: Series recorded by ``CurveRollout.run(record=True)``.
+SERIES = ("t", "s", "V", "r", "phi", "beta", "a_y", "F_yx", "e_y", "delta_f", "delta_r", "X", "Y")
+
+
+def schedule_features(U, mu) -> dict[str, np.ndarray]:
+    """The terms of :data:`SCHEDULE_TERMS` at speed ``U`` (m/s) and friction ``mu``."""
+    u = (np.asarray(U, dtype=np.float64) - 25.0) / 10.0
+    m = (np.asarray(mu, dtype=np.float64) - 0.75) / 0.25
+    return {"1": np.ones_like(u), "u": u, "u^2": u * u, "m": m, "u m": u * m}
+
+
+def scheduled_gains(coef: dict[str, list[float]], U, mu) -> tuple[np.ndarray, np.ndarray]:
+    """(k1r, k2r) of the scheduled law with coefficients ``coef`` (per gain, in
+    :data:`SCHEDULE_TERMS` order) at the observed ``U`` and ``mu``."""
+    f = schedule_features(U, mu)
+    out = []
+    for gain in ("k1r", "k2r"):
+        c = coef[gain]
+        if len(c) != len(SCHEDULE_TERMS[gain]):
+            raise ValueError(
+                f"{gain} needs {len(SCHEDULE_TERMS[gain])} coefficients "
+                f"({', '.join(SCHEDULE_TERMS[gain])}), got {len(c)}"
+            )
+        out.append(sum(ci * f[t] for ci, t in zip(c, SCHEDULE_TERMS[gain], strict=True)))
+    return out[0], out[1]
+
+
+@dataclass
+class RunMetrics:
+    """What one closed-loop run of the curve gives the optimiser."""
+
+    cost: float
+    rms_beta: float
+    max_abs_beta: float
+    min_F_yx: float
+    mean_F_yx: float
+    drag_work: float
+    max_abs_e_y: float
+    completed: bool
+    progress: float
+    termination: str
+
+    def as_dict(self):
+        return dict(self.__dict__)
+
+
+class CurveRollout:
+    """Runs the env's compiled step with constant steering gains (no Python env plumbing).
+
+    ``env_kwargs`` configure the env (default: FourWS-Curve-v0's defaults); ``run(...,
+    scenario=...)`` drives any scenario the env's path buffer holds (build it with
+    ``randomize=True`` for the randomised ranges; ``scenario=None`` is the configuration's
+    own speed, radius, mu and direction, randomised or not). The gains are written straight into
+    the packed configuration (front) or mapped to the ``gains`` action (rear), so one env
+    serves every evaluation. ``k1r_bounds`` / ``k2r_bounds`` set the action range.
+    """
+
+    def __init__(self, k1r_bounds=GAIN_BOUNDS["k1r"], k2r_bounds=GAIN_BOUNDS["k2r"],
+                 **env_kwargs):  # fmt: skip
+        env_kwargs = dict(env_kwargs, action_mode="gains", k1r_range=tuple(k1r_bounds),
+                          k2r_range=tuple(k2r_bounds))  # fmt: skip
+        self.env = FourWSCurveEnv(**env_kwargs)
+        self.cfg = self.env.config
+        self.n_evals = 0
+
+    def _action(self, k1r, k2r):
+        lo1, hi1 = self.cfg.k1r_range
+        lo2, hi2 = self.cfg.k2r_range
+        return 2 * (k1r - lo1) / (hi1 - lo1) - 1, 2 * (k2r - lo2) / (hi2 - lo2) - 1
+
+    def run(self, k1f=None, k2f=None, k1r=0.0, k2r=0.0, record=False, scenario=None):
+        """One run; returns :class:`RunMetrics` (and the per-step series if ``record``)."""
+        env = self.env
+        C = env._C
+        # Drive the whole path even outside the band, so that max |e_y| measures by how much
+        # a run violates the band (a smooth constraint for the optimiser).
+        C[core.C_BAND] = 1e9
+        C[core.C_K1F] = 1.0 / env.params.steering_ratio if k1f is None else k1f
+        C[core.C_K2F] = 0.0 if k2f is None else k2f
+        if scenario is None:  # the configuration's own (nominal) scenario
+            c = self.cfg
+            scenario = {"speed": c.speed, "radius": c.radius, "mu": c.mu, "direction": c.direction}
+        env.reset(seed=0, options=scenario)
+        B = env._B
+        U = B[core.B_U]
+        max_steps = 10 * int(B[core.B_SEND] / (U * self.cfg.control_period) + 10)
+        a0, a1 = self._action(k1r, k2r)
+        if record:
+            fyx_min, fyx_sum, beta_max, n = math.inf, 0.0, 0.0, 0
+            series = []
+            while True:
+                core.env_step(B, C, env._PATH, env._P, env._W, env._out, env._obs, a0, a1)
+                f = B[core.B_FYX]
+                fyx_min = min(fyx_min, f)
+                fyx_sum += f
+                beta_max = max(beta_max, abs(B[core.B_BETA]))
+                n += 1
+                series.append([B[core.B_T], B[core.B_S], B[K.S_V], B[K.S_R], B[K.S_PHI],
+                               B[core.B_BETA], B[core.B_AY], f, B[core.B_EY], B[core.B_DF],
+                               B[core.B_DR], B[K.S_X], B[K.S_Y]])  # fmt: skip
+                if B[core.B_TERM] > 0.5 or B[core.B_TRUNC] > 0.5 or n >= max_steps:
+                    break
+        else:  # the same loop, compiled
+            n, fyx_min, fyx_sum, beta_max = core.env_run(
+                B, C, env._PATH, env._P, env._W, env._out, env._obs, a0, a1, max_steps
+            )
+        self.n_evals += 1
+        t = max(B[core.B_T], 1e-12)
+        m = RunMetrics(
+            cost=float(B[core.B_COST] / n),
+            rms_beta=math.sqrt(B[core.B_SB2] / t),
+            max_abs_beta=float(beta_max),
+            min_F_yx=float(fyx_min),
+            mean_F_yx=float(fyx_sum / n),
+            drag_work=float(B[core.B_DRAG]),
+            max_abs_e_y=float(B[core.B_MAXEY]),
+            completed=bool(B[core.B_TRUNC] > 0.5),
+            progress=min(1.0, B[core.B_S] / B[core.B_SEND]),
+            termination=core.REASONS[int(B[core.B_REASON])],
+        )
+        if record:
+            return m, dict(zip(SERIES, np.array(series).T, strict=True))
+        return m
+
+
+def band_constraints(runs: list[RunMetrics], band: float) -> np.ndarray:
+    """g >= 0 means feasible: [band - worst max |e_y|, worst share of the path driven - 1]."""
+    return np.array([
+        band - max(m.max_abs_e_y for m in runs),
+        min(0.0 if m.completed else m.progress - 1.0 for m in runs),
+    ])  # fmt: skip
+
+
+def _violation(g) -> float:
+    """Scalar violation of :func:`band_constraints` (0 = feasible): the share of the path not
+    driven dominates, then metres beyond the band."""
+    return 10.0 * max(0.0, -g[1]) + max(0.0, -g[0])
+
+
+class _Feasible(Exception):
+    def __init__(self, x):
+        self.x = x
+
+
+def tune(
+    gains_of,
+    bounds: list[tuple[float, float]],
+    scenarios: list[dict[str, Any] | None],
+    seed: int = 0,
+    maxfev: int = MAXFEV,
+    rollout: CurveRollout | None = None,
+    x0=None,
+) -> dict[str, Any]:
+    """Minimise the mean cost J over ``scenarios`` subject to band-keeping on each.
+
+    ``gains_of(x, scenario) -> (k1r, k2r)`` maps the parameters ``x`` (within ``bounds``)
+    to the rear gains used on a scenario. A phase 1 minimises the constraint violation with
+    the same optimiser and stops at the first feasible point (unless ``x0`` is given and
+    feasible); Box's method starts from there. Both phases count toward ``maxfev``.
+    Returns ``{"success", "x", "cost", "runs", "nfev", "message"}``.
+    """
+    roll = rollout or CurveRollout(randomize=True)
+    band = roll.cfg.band - BAND_MARGIN
+
+    def runs_at(x):
+        out = []
+        for sc in scenarios:
+            k1r, k2r = gains_of(x, sc)
+            out.append(roll.run(k1r=float(k1r), k2r=float(k2r), scenario=sc))
+        return out
+
+    def fun(x):
+        runs = runs_at(x)
+        return float(np.mean([m.cost for m in runs])), band_constraints(runs, band)
+
+    def phase1(x):
+        runs = runs_at(x)
+        v = _violation(band_constraints(runs, band))
+        if v <= 0.0:
+            raise _Feasible(np.array(x, dtype=float))
+        return v
+
+    n0 = roll.n_evals
+    start = None
+    if x0 is not None and _violation(band_constraints(runs_at(x0), band)) <= 0.0:
+        start = np.asarray(x0, dtype=float)
+    attempt = 0
+    while start is None and attempt < 4:
+        budget = max(50, maxfev // 4)
+        try:
+            minimize(phase1, bounds, seed=seed + 1000 * attempt, maxfev=budget, tol=0.0)
+        except _Feasible as found:
+            start = found.x
+        attempt += 1
+    used = (roll.n_evals - n0) // max(1, len(scenarios))
+    if start is None:
+        return {"success": False, "x": None, "cost": math.nan, "runs": [], "nfev": used,
+                "message": "infeasible: no parameters kept every tuning run in the band"}
+    res = minimize(fun, bounds, x0=start, combined=True, seed=seed, maxfev=max(maxfev - used, 50))
+    runs = runs_at(res.x) if res.success else []
+    return {
+        "success": bool(res.success),
+        "x": [float(v) for v in res.x] if res.success else None,
+        "cost": float(res.fun) if res.success else math.nan,
+        "runs": runs,
+        "nfev": used + int(res.nfev),
+        "message": str(res.message),
+    }
+
+
+def tune_constant(scenario: dict[str, Any] | None = None, seed: int = 0, maxfev: int = MAXFEV,
+                  rollout: CurveRollout | None = None) -> dict[str, Any]:  # fmt: skip
+    """Constant (k1r, k2r) tuned on one scenario (``None``: the env's nominal curve)."""
+    roll = rollout or CurveRollout(randomize=scenario is not None)
+    bounds = [GAIN_BOUNDS["k1r"], GAIN_BOUNDS["k2r"]]
+    r = tune(lambda x, sc: (x[0], x[1]), bounds, [scenario], seed, maxfev, roll)
+    if r["success"]:
+        r["gains"] = {"k1r": r["x"][0], "k2r": r["x"][1]}
+    return r
+
+
+def training_scenarios(n: int = N_TRAIN_SCENARIOS, seed: int = SCHEDULE_SEED) -> list[dict]:
+    """The scheduled law's tuning scenarios, drawn by ``FourWS-CurveRandom-v0``'s own
+    randomisation from seeds ``seed + i``."""
+    env = FourWSCurveEnv(randomize=True)
+    out = []
+    for i in range(n):
+        env.reset(seed=seed + i)
+        out.append(env.scenario)
+    return out
+
+
+def tune_scheduled(scenarios: list[dict] | None = None, seed: int = 0,
+                   maxfev: int | None = None) -> dict[str, Any]:  # fmt: skip
+    """The scheduled law's coefficients, tuned on ``scenarios`` (default
+    :func:`training_scenarios`)."""
+    scenarios = training_scenarios() if scenarios is None else scenarios
+    n1 = len(SCHEDULE_TERMS["k1r"])
+    bounds = [*SCHEDULE_BOUNDS["k1r"], *SCHEDULE_BOUNDS["k2r"]]
+
+    def gains_of(x, sc):
+        coef = {"k1r": x[:n1], "k2r": x[n1:]}
+        return scheduled_gains(coef, sc["speed"], sc["mu"])
+
+    maxfev = MAXFEV_PER_PARAM * len(bounds) if maxfev is None else maxfev
+    r = tune(gains_of, bounds, scenarios, seed, maxfev)
+    if r["success"]:
+        r["coef"] = {"k1r": r["x"][:n1], "k2r": r["x"][n1:]}
+    r["scenarios"] = scenarios
+    return r
