@@ -198,6 +198,8 @@ class BoxOraclePolicy(RearSteerPolicy):
         if plant is not None:
             reference = CurveConfig()
             kw = kw | {k: getattr(reference, k) for k in PLANT_FIELDS} | dict(plant)
+        # params carries its own tyres: pass one of the two (the env refuses both)
+        kw.pop("params") if kw.get("params") is None else kw.pop("tire")
         self.tuning_kwargs = kw
         self._key = repr(sorted(kw.items()))
         self._rollout = None

@@ -71,7 +71,13 @@ def agent_meta(name_or_path: str | Path) -> dict[str, Any]:
         p = z
     for cand in (p.with_suffix(".json"), p.parent / "run.json"):
         if cand.exists():
-            return json.loads(cand.read_text())
+            try:
+                meta = json.loads(cand.read_text())
+            except (ValueError, UnicodeDecodeError) as e:
+                raise ValueError(f"{cand}: not a valid provenance JSON ({e})") from None
+            if not isinstance(meta, dict):
+                raise ValueError(f"{cand}: provenance JSON must be an object")
+            return meta
     return {}
 
 
@@ -85,8 +91,11 @@ def policy_env_kwargs(name: str | Path) -> dict[str, Any]:
 
 
 def _algo_of_zip(path: Path) -> str:
-    with zipfile.ZipFile(path) as z:
-        data = json.loads(z.read("data").decode())
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = json.loads(z.read("data").decode())
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError) as e:
+        raise ValueError(f"{path}: not a readable SB3 model file ({e})") from None
     cls = data.get("policy_class", {})
     text = json.dumps(cls) if isinstance(cls, dict) else str(cls)
     if "ActorCriticPolicy" in text:
@@ -162,9 +171,17 @@ def load_sb3_policy(path: str | Path, env=None, name: str | None = None) -> SB3P
         raise FileNotFoundError(f"no such model: {path}")
     meta = agent_meta(path)
     algo = meta.get("algo") or _algo_of_zip(path)
+    if algo not in ("ppo", "sac"):
+        raise ValueError(f"{path}: algo {algo!r} in its provenance JSON is not 'ppo' or 'sac'")
     cls = {"ppo": PPO, "sac": SAC}[algo]
     # load from bytes: SB3 would otherwise also look for a "<path>.zip"
-    model = cls.load(io.BytesIO(path.read_bytes()), device="cpu")
+    try:
+        model = cls.load(io.BytesIO(path.read_bytes()), device="cpu")
+    except Exception as e:  # SB3 raises KeyError, AssertionError, ValueError, RuntimeError...
+        raise ValueError(
+            f"{path}: not a readable SB3 {algo.upper()} model (truncated or corrupt file?): "
+            f"{type(e).__name__}: {str(e)[:200]}"
+        ) from None
     if env is not None:
         _check_env(model, env, meta, path)
     return SB3Policy(model, _obs_rms_from(path, meta), name or path.stem, meta)

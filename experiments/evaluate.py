@@ -351,8 +351,8 @@ COLUMNS = (
     ("cost", "J", 1.0, "{:.4f}"),
     ("rms_beta", "RMS β (deg)", 180 / math.pi, "{:.3f}"),
     ("drag_work", "drag work (kJ)", 1e-3, "{:.2f}"),
-    ("max_abs_beta", "max |β| (deg)", 180 / math.pi, "{:.3f}"),
-    ("max_abs_e_y", "max |e_y| (m)", 1.0, "{:.3f}"),
+    ("max_abs_beta", "max \\|β\\| (deg)", 180 / math.pi, "{:.3f}"),
+    ("max_abs_e_y", "max \\|e_y\\| (m)", 1.0, "{:.3f}"),
 )
 REFERENCES = ("box-scheduled", "box-oracle")
 

@@ -235,6 +235,7 @@ def parse_tir(text: str, source: str = "<string>") -> dict[str, dict[str, float 
     Raises ValueError naming the file and the line for anything else.
     """
     sections: dict[str, dict[str, float | str]] = {}
+    seen: dict[str, int] = {}  # key -> line (keys are unique across sections)
     current = None
     for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.split("$", 1)[0].strip()
@@ -252,6 +253,12 @@ def parse_tir(text: str, source: str = "<string>") -> dict[str, dict[str, float 
         if current is None:
             raise ValueError(f"{source}:{lineno}: key {m.group(1)!r} before any [SECTION]")
         key, value = m.group(1).upper(), m.group(2)
+        if key in seen:
+            raise ValueError(
+                f"{source}:{lineno}: key {key} repeats the one of line {seen[key]}; "
+                "each key may appear once"
+            )
+        seen[key] = lineno
         if value.startswith("'") or value.startswith('"'):
             if len(value) < 2 or value[-1] != value[0]:
                 raise ValueError(f"{source}:{lineno}: unterminated string for key {key}")
@@ -325,6 +332,17 @@ class MagicFormulaTire(Tire):
             raise ValueError(
                 "MagicFormulaTire: PDY1 and PKY1 must have the same sign (ISO-W data: both < 0)"
             )
+        if self.PKY1 > 0:
+            raise ValueError(
+                f"MagicFormulaTire: PKY1 = {self.PKY1} makes the cornering stiffness negative "
+                "(K_y = -PKY1 F_z0 sin(2 atan(F_z / (PKY2 F_z0))) LKY); ISO-W data have PKY1 < 0"
+            )
+        if self.PDY1 + abs(self.PDY2) >= 0:
+            raise ValueError(
+                f"MagicFormulaTire: the peak coefficient -(PDY1 + PDY2 dfz) must be > 0 for the "
+                f"loads used (0 to 2 F_z0, dfz in [-1, 1]); PDY1 = {self.PDY1}, PDY2 = "
+                f"{self.PDY2} gives {-(self.PDY1 + abs(self.PDY2)):.3g} at one end"
+            )
 
     @classmethod
     def from_tir(cls, path, symmetric: bool = False) -> MagicFormulaTire:
@@ -334,7 +352,12 @@ class MagicFormulaTire(Tire):
         the tyre gives zero force at zero slip and mirrors exactly (MODEL.md §5).
         """
         path = Path(path)
-        data = parse_tir(path.read_text(), source=str(path))
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError as e:
+            msg = f"{path}: not a text .tir file ({e.reason} at byte {e.start})"
+            raise ValueError(msg) from None
+        data = parse_tir(text, source=str(path))
         return cls._from_sections(data, str(path), symmetric)
 
     @classmethod

@@ -3,7 +3,7 @@
 # arguments, e.g. reward weights or action_mode) and vec_env (native | dummy | subproc).
 FourWS-CurveRandom-v0:
   n_envs: 16
-  n_timesteps: !!float 2e6
+  n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
   vec_env: native
   normalize: "dict(norm_obs=False, norm_reward=True)"

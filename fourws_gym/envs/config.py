@@ -28,6 +28,50 @@ def _num(name, v, lo=None, hi=None, lo_open=False, hi_open=False):
     return v
 
 
+#: Physical limits of the scenario values, shared by the env arguments and reset options.
+SPEED_LIMITS = (1.0, 60.0)  # m/s: below 1 m/s the slip angles and beta = atan(V/U) degenerate
+RADIUS_LIMITS = (10.0, 10_000.0)  # m: the path buffer grows with R (0.5 m samples)
+MU_LIMITS = (0.05, 1.5)  # road friction: 1.5 is beyond dry asphalt with racing tyres
+G = 9.81
+
+
+def _bool(name, v):
+    if not isinstance(v, bool | np.bool_):
+        raise TypeError(f"{name} must be True or False, got {v!r}")
+    return bool(v)
+
+
+def _int(name, v, lo=None):
+    if isinstance(v, bool | np.bool_) or not isinstance(v, int | np.integer):
+        raise TypeError(f"{name} must be an integer, got {v!r}")
+    if lo is not None and v < lo:
+        raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+    return int(v)
+
+
+def direction_sign(name, v) -> int:
+    """+1 for "left" or 1, -1 for "right" or -1; anything else raises ValueError."""
+    if isinstance(v, str) and v in ("left", "right"):
+        return 1 if v == "left" else -1
+    if not isinstance(v, bool | np.bool_) and isinstance(v, int | np.integer) and v in (1, -1):
+        return int(v)
+    raise ValueError(f"{name} must be 'left', 'right', 1 or -1, got {v!r}")
+
+
+def check_scenario(U, R, mu, where="") -> tuple[float, float, float]:
+    """Validate one scenario (speed U, radius R, mu): the physical limits and the curve's
+    feasibility U^2 / R <= 1.2 mu g. ``where`` prefixes the field names."""
+    U = _num(f"{where}speed", U, *SPEED_LIMITS)
+    R = _num(f"{where}radius", R, *RADIUS_LIMITS)
+    mu = _num(f"{where}mu", mu, *MU_LIMITS)
+    if U * U / R > 1.2 * mu * G:
+        raise ValueError(
+            f"{where}speed^2 / {where}radius = {U * U / R:.3g} m/s^2 exceeds what the road can "
+            f"carry (1.2 {where}mu g = {1.2 * mu * G:.3g}): no car makes this curve"
+        )
+    return U, R, mu
+
+
 def _range(name, v, lo, hi):
     if not (isinstance(v, tuple | list) and len(v) == 2):
         raise TypeError(f"{name} must be a (low, high) pair, got {v!r}")
@@ -51,7 +95,7 @@ class CurveConfig:
     speed: float = 25.0
     radius: float = 100.0
     mu: float = 1.0
-    direction: str = "left"
+    direction: str | int = "left"
     arc_angle_deg: float = 90.0
     entry: float = 30.0
     transition: float = 30.0
@@ -97,7 +141,6 @@ class CurveConfig:
         choices = {
             "model": ("I", "II", "III"),
             "tire": ("magic", "calspan", "linear"),
-            "direction": ("left", "right"),
             "driver": core.DRIVERS,
             "action_mode": ("gains", "delta_r"),
         }
@@ -106,9 +149,10 @@ class CurveConfig:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.params is not None and not isinstance(self.params, VehicleParams):
             raise TypeError(f"params must be a VehicleParams, got {type(self.params).__name__}")
-        _num("speed", self.speed, 0.0, lo_open=True)
-        _num("radius", self.radius, 0.0, lo_open=True)
-        _num("mu", self.mu, 0.0, 2.0, lo_open=True)
+        direction_sign("direction", self.direction)
+        check_scenario(self.speed, self.radius, self.mu)
+        _bool("randomize", self.randomize)
+        _bool("randomize_direction", self.randomize_direction)
         _num("arc_angle_deg", self.arc_angle_deg, 0.0, 360.0, lo_open=True)
         for name in ("entry", "transition", "exit_transition", "exit", "k2f", "preview_time"):
             _num(name, getattr(self, name), 0.0 if name != "k2f" else None)
@@ -120,8 +164,7 @@ class CurveConfig:
                 f"control_period must be a whole multiple of dt, got {self.control_period} / "
                 f"{self.dt} = {ratio:.6g}"
             )
-        if not isinstance(self.n_newton, int) or self.n_newton < 1:
-            raise ValueError(f"n_newton must be an integer >= 1, got {self.n_newton!r}")
+        _int("n_newton", self.n_newton, 1)
         if self.k1f is not None:
             _num("k1f", self.k1f, 0.0, lo_open=True)
         _num("driver_omega", self.driver_omega, 0.0, 10.0, lo_open=True)
@@ -144,19 +187,19 @@ class CurveConfig:
         if pd[0] == pd[1]:
             raise ValueError("preview_distances must be two different distances")
         _num("road_mu_factor", self.road_mu_factor, 0.0, 2.0, lo_open=True)
-        _range("speed_range", self.speed_range, 1.0, 60.0)
-        _range("radius_range", self.radius_range, 10.0, None)
-        _range("mu_range", self.mu_range, 0.05, 2.0)
+        _range("speed_range", self.speed_range, *SPEED_LIMITS)
+        _range("radius_range", self.radius_range, *RADIUS_LIMITS)
+        _range("mu_range", self.mu_range, *MU_LIMITS)
         _num("max_lateral_acc", self.max_lateral_acc, 0.0, 1.0, lo_open=True)
-        if self.speed**2 / self.radius > 1.2 * self.mu * 9.81:
-            raise ValueError(
-                f"speed^2 / radius = {self.speed**2 / self.radius:.3g} m/s^2 exceeds what the "
-                f"road can carry (1.2 mu g = {1.2 * self.mu * 9.81:.3g}): no car makes this curve"
-            )
 
     @classmethod
     def from_kwargs(cls, **kwargs) -> CurveConfig:
         names = {f.name for f in fields(cls)} - {"extra"}
+        if "params" in kwargs and "tire" in kwargs:
+            raise ValueError(
+                "pass either params (a VehicleParams, whose tyres are used) or tire, not both; "
+                "for another tyre on your car, build the VehicleParams with it"
+            )
         known = {k: v for k, v in kwargs.items() if k in names}
         extra = {k: v for k, v in kwargs.items() if k not in names}
         return cls(**known, extra=extra)
@@ -177,7 +220,9 @@ class CurveConfig:
             transition=self.transition,
             exit_transition=self.exit_transition,
             exit=self.exit,
-            direction=(1 if self.direction == "left" else -1) if direction is None else direction,
+            direction=direction_sign(
+                "direction", self.direction if direction is None else direction
+            ),
         )
 
     def path_capacity(self) -> int:
@@ -224,14 +269,14 @@ class CurveConfig:
         Randomised draws are uniform over the ranges and rejected until the steady lateral
         acceleration U^2 / R is at most ``max_lateral_acc * mu * g`` (physically feasible).
         """
-        d = 1 if self.direction == "left" else -1
+        d = direction_sign("direction", self.direction)
         if not self.randomize:
             return self.speed, self.radius, self.mu, d
         for _ in range(1000):
             U = rng.uniform(*self.speed_range)
             R = rng.uniform(*self.radius_range)
             mu = rng.uniform(*self.mu_range)
-            if U * U / R <= self.max_lateral_acc * mu * 9.81:
+            if U * U / R <= self.max_lateral_acc * mu * G:
                 if self.randomize_direction:
                     d = 1 if rng.random() < 0.5 else -1
                 return U, R, mu, d

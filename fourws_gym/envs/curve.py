@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from .. import kernel as K
 from . import core
-from .config import CurveConfig
+from .config import CurveConfig, check_scenario, direction_sign
 from .path import N_BREAK, build_path
 
 
@@ -67,14 +67,22 @@ def step_result(values) -> tuple[float, bool, bool, dict]:
 
 
 def parse_action(action) -> tuple[float, float]:
-    """The two action values as Python floats; ValueError unless 2 finite numbers."""
-    try:
-        if type(action) is np.ndarray and action.shape == (2,):
-            a0, a1 = action.tolist()
-        else:
-            a0, a1 = (float(v) for v in action)
-    except (TypeError, ValueError):
-        raise ValueError(f"action must be 2 numbers, got {action!r}") from None
+    """The two action values as Python floats; ValueError unless 2 finite real numbers (an
+    array of real dtype, or a sequence of ints and floats: no strings, dicts, booleans,
+    complex or object values)."""
+    if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
+        a0, a1 = action.tolist()
+    else:
+        try:
+            arr = np.asarray(action)
+        except (TypeError, ValueError):
+            arr = None
+        if (isinstance(action, str | bytes | dict) or arr is None or arr.shape != (2,)
+                or arr.dtype.kind not in "fiu"):  # fmt: skip
+            raise ValueError(
+                f"action must be 2 real numbers (shape (2,), float or int), got {action!r}"
+            )
+        a0, a1 = (float(v) for v in arr)
     if not (math.isfinite(a0) and math.isfinite(a1)):
         raise ValueError(f"action must be finite, got {action!r}")
     return a0, a1
@@ -195,6 +203,12 @@ class FourWSCurveEnv(gym.Env):
         self._trajectory: list[tuple[float, float]] = []
         self._scenario = None
         self._path_built = None  # (radius, direction) of the path in self._PATH
+        self._needs_reset = True
+
+    def __getstate__(self):  # the renderer's matplotlib canvas does not pickle: drop it
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
 
     # --- Gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -206,6 +220,7 @@ class FourWSCurveEnv(gym.Env):
         self._path_built = reset_row(self._B, self._PATH, self.config, scenario, self._path_built)
         core.env_observe(self._B, self._C, self._PATH, self._P, self._W, self._out, self._obs)
         self._trajectory = [(0.0, 0.0)]
+        self._needs_reset = False
         if self._renderer is not None:
             self._renderer.reset()
         if self.render_mode == "human":
@@ -213,6 +228,12 @@ class FourWSCurveEnv(gym.Env):
         return self._obs.copy(), {"scenario": self.scenario}
 
     def step(self, action):
+        if self._needs_reset:
+            raise gym.error.ResetNeeded(
+                "step() called before reset() or after the episode ended "
+                f"({'no reset yet' if self._scenario is None else 'terminated or truncated'}); "
+                "call reset() first"
+            )
         B = self._B
         a0, a1 = parse_action(action)
         reward, terminated, truncated, info = step_result(
@@ -221,6 +242,7 @@ class FourWSCurveEnv(gym.Env):
             )
         )
         if terminated or truncated:
+            self._needs_reset = True
             info.update(episode_info(B))
         if self.render_mode is not None:
             self._trajectory.append((B[K.S_X], B[K.S_Y]))
@@ -268,22 +290,16 @@ class FourWSCurveEnv(gym.Env):
         return {name: float(self._B[i]) for i, name in enumerate(K.STATE_FIELDS)}
 
     def _scenario_from_options(self, scenario, options):
-        from .config import _num
-
         U, R, mu, d = scenario
+        if not isinstance(options, dict):
+            raise TypeError(f"options must be a dict, got {type(options).__name__}")
         unknown = set(options) - {"speed", "radius", "mu", "direction"}
         if unknown:
             raise ValueError(f"unknown reset option(s): {', '.join(sorted(unknown))}")
-        U = _num("options['speed']", options.get("speed", U), 0.0, 60.0, lo_open=True)
-        R = _num("options['radius']", options.get("radius", R), 10.0)
-        mu = _num("options['mu']", options.get("mu", mu), 0.0, 2.0, lo_open=True)
+        U, R, mu = check_scenario(options.get("speed", U), options.get("radius", R),
+                                  options.get("mu", mu), where="options: ")  # fmt: skip
         if "direction" in options:
-            if options["direction"] not in ("left", "right", 1, -1):
-                raise ValueError(
-                    f"options['direction'] must be 'left', 'right', 1 or -1, got "
-                    f"{options['direction']!r}"
-                )
-            d = 1 if options["direction"] in ("left", 1) else -1
+            d = direction_sign("options['direction']", options["direction"])
         cfg = self.config
         if R > max(cfg.radius, cfg.radius_range[1] if cfg.randomize else cfg.radius):
             raise ValueError(

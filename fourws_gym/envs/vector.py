@@ -7,6 +7,7 @@ Observations, rewards and flags equal those of N single envs (tested against
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -75,6 +76,7 @@ class FourWSCurveVectorEnv(VectorEnv):
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
         self._built = [None] * num_envs  # (radius, direction) of each car's sampled path
+        self._was_reset = False
         self._rngs = [seeding.np_random(None)[0] for _ in range(num_envs)]
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.single_observation_space = spaces.Box(
@@ -102,10 +104,16 @@ class FourWSCurveVectorEnv(VectorEnv):
         for i in range(self.num_envs):
             self._reset_car(i)
         self._needs_reset[:] = False
+        self._was_reset = True
         return self._OBS.copy(), {}
 
     def step(self, actions):
-        a = np.asarray(actions, dtype=np.float64)
+        if not self._was_reset:
+            raise gym.error.ResetNeeded("step() called before reset(); call reset() first")
+        raw = np.asarray(actions)
+        if raw.dtype.kind not in "fiu":
+            raise ValueError(f"actions must be real numbers (float or int), got dtype {raw.dtype}")
+        a = raw.astype(np.float64)
         if a.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
         if not np.all(np.isfinite(a)):
