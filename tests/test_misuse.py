@@ -71,7 +71,8 @@ def test_bad_reset_options_are_refused(options, exc, match):
 
 BAD_ACTIONS = ["01", b"01", {"a": 0, "b": 1}, np.array([True, False]), np.array([1j, 0]),
                np.array(["0", "1"]), [0.0], [0.0, 1.0, 2.0], None, object(),
-               np.array([object(), object()]), [float("nan"), 0.0], [0.0, float("inf")]]  # fmt: skip
+               np.array([object(), object()]), [float("nan"), 0.0],
+               [0.0, float("inf")]]  # fmt: skip
 
 
 @pytest.mark.parametrize("action", BAD_ACTIONS, ids=[repr(a)[:20] for a in BAD_ACTIONS])
