@@ -73,7 +73,16 @@ def _sample(name, signal, times):
             if vals.shape != times.shape:
                 raise TypeError
         except (TypeError, ValueError):
-            vals = np.array([float(signal(float(t))) for t in times.ravel()]).reshape(times.shape)
+            vals = np.empty(times.size)
+            for i, t in enumerate(times.ravel()):
+                v = signal(float(t))
+                if np.ndim(v) != 0 or isinstance(v, bool | str | bytes):
+                    raise TypeError(
+                        f"{name}(t) must return one number for a time t (or an array shaped "
+                        f"like an array of times), got {v!r} at t = {t:.6g} s"
+                    ) from None
+                vals[i] = float(v)
+            vals = vals.reshape(times.shape)
     else:
         if isinstance(signal, bool) or not isinstance(signal, int | float | np.floating):
             raise TypeError(f"{name} must be a number or a callable of time, got {signal!r}")
@@ -82,7 +91,31 @@ def _sample(name, signal, times):
     if bad.any():
         t_bad = times[bad].flat[0]
         raise ValueError(f"{name} is not finite at t = {t_bad:.6g} s")
+    big = np.abs(vals) > STEER_LIMIT
+    if big.any():
+        raise ValueError(
+            f"{name} must stay within +-{STEER_LIMIT:.4f} rad (90 deg) of straight ahead, got "
+            f"{vals[big].flat[0]!r} at t = {times[big].flat[0]:.6g} s"
+        )
     return vals
+
+
+#: Largest |steer angle| (rad) a wheel can take: a quarter turn.
+STEER_LIMIT = math.pi / 2
+#: RK4's stability bound on the real axis is |lambda| dt < 2.785; keep a margin.
+RK4_STABLE = 2.5
+#: Largest RK4 step (s) accepted at any speed: the roll mode (~10 rad/s) and the yaw
+#: transients need a few steps per tenth of a second to be resolved.
+DT_MAX = 0.05
+
+
+def max_stable_dt(params: VehicleParams, speed: float) -> float:
+    """The largest RK4 step (s) for which the fastest linear tyre mode of the car at speed U
+    stays stable: lambda ~ (C_F + C_R) / (m U) + (a^2 C_F + b^2 C_R) / (I_z U) (the lateral
+    and yaw damping of Model I), dt <= 2.5 / lambda, and never above ``DT_MAX``."""
+    p = params
+    lam = (p.C_F + p.C_R) / (p.m * speed) + (p.a**2 * p.C_F + p.b**2 * p.C_R) / (p.I_z * speed)
+    return min(DT_MAX, RK4_STABLE / lam)
 
 
 def simulate(
@@ -107,7 +140,9 @@ def simulate(
     delta_f, delta_r : wheel steer angles (rad), constants or callables of time (a callable
         may take a numpy array of times). For the paper's Model II use
         ``delta_r = k * delta_f`` (eq 17), e.g. with :func:`zero_sideslip_ratio`.
-    t_end : duration (s), >= 0.  dt : RK4 step (s), > 0; t_end is rounded to whole steps.
+    t_end : duration (s), >= 0.  dt : RK4 step (s), > 0 and at most
+        :func:`max_stable_dt` (0.05 s, less below 5 m/s); t_end is rounded to whole steps.
+        Steer angles must stay within +-pi/2 rad.
     mu : road friction coefficient, > 0.
     x0 : initial state (V, p, r, phi, X, Y, psi), zeros by default.
     """
@@ -118,6 +153,12 @@ def simulate(
     U = _positive_finite("speed", speed)
     h = _positive_finite("dt", dt)
     mu = _positive_finite("mu", mu)
+    h_max = max_stable_dt(params, U)
+    if h > h_max:
+        raise ValueError(
+            f"dt = {h!r} s is too large for RK4 at speed {U:.4g} m/s: the car's fastest tyre "
+            f"mode needs dt <= {h_max:.3g} s (max_stable_dt)"
+        )
     if isinstance(t_end, bool) or not isinstance(t_end, int | float | np.floating):
         raise TypeError(f"t_end must be a real number, got {t_end!r}")
     if not math.isfinite(t_end) or t_end < 0:
@@ -135,6 +176,12 @@ def simulate(
     XS = np.empty((n + 1, K.N_STATE))
     O = np.empty((n + 1, K.N_OUT))
     K.integrate(K.MODELS[model], x, df0, dr0, DF, DR, U, mu, K.pack_params(params), h, XS, O)
+    bad = ~np.all(np.isfinite(XS), axis=1)
+    if bad.any():
+        raise ValueError(
+            f"the integration diverged at t = {t[np.argmax(bad)]:.6g} s (non-finite state); "
+            "reduce dt or the steer input"
+        )
     return SimResult(
         model=model,
         speed=U,

@@ -168,3 +168,21 @@ def test_tyre_files_and_coefficients(tmp_path):
     binary.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe\x00")
     with pytest.raises(ValueError, match="bin.tir: not a text .tir file"):
         MagicFormulaTire.from_tir(binary)
+
+
+def test_simulate_refuses_what_it_cannot_integrate():
+    from fourws_gym import simulate
+
+    car = fourws_gym.VehicleParams.reference()
+    with pytest.raises(ValueError, match=r"dt = 0.5 s is too large for RK4"):
+        simulate(car, dt=0.5, t_end=2.0, delta_f=0.05)
+    with pytest.raises(ValueError, match=r"dt = 0.2 s is too large"):
+        simulate(car, speed=40.0, dt=0.2, t_end=2.0, delta_f=0.05)
+    with pytest.raises(ValueError, match=r"dt = 0.02 s is too large for RK4 at speed 1"):
+        simulate(car, speed=1.0, dt=0.02, t_end=1.0)
+    with pytest.raises(ValueError, match=r"delta_f must stay within"):
+        simulate(car, delta_f=1e6, t_end=0.1)
+    with pytest.raises(TypeError, match=r"delta_f\(t\) must return one number"):
+        simulate(car, delta_f=lambda t: np.zeros(3), t_end=0.1)
+    res = simulate(car, speed=40.0, dt=0.05, t_end=2.0, delta_f=0.02)
+    assert np.all(np.isfinite(res.beta)) and np.max(np.abs(res.beta)) < 0.2
