@@ -25,12 +25,16 @@ COMMANDS = {
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from fourws_gym import __version__
+
     parser = argparse.ArgumentParser(
         prog="fourws", description="fourws-gym: four-wheel-steering dynamics and control"
     )
+    parser.add_argument("--version", action="version", version=f"fourws-gym {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (module, help_text) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        p = sub.add_parser(name, help=help_text, description=help_text,
+                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)  # fmt: skip
         try:
             mod = importlib.import_module(module)
         except ImportError as e:  # pragma: no cover - a broken install

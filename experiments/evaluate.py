@@ -620,6 +620,27 @@ def make_figures(episodes: list[Episode], rows: list[dict[str, Any]], out: Path,
     return paths
 
 
+def write_frame(out: Path, controller: str = "box-scheduled", step: int = 120) -> Path:
+    """A rendered frame of ``controller`` on the nominal curve after ``step`` control steps
+    (the README's env picture): ``frame.png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from agents import load_policy
+
+    env = gym.make(NOMINAL_ENV, render_mode="rgb_array")
+    policy = load_policy(controller, env)
+    obs, _ = env.reset(seed=0)
+    for _ in range(step):
+        obs, *_ = env.step(policy.predict(obs)[0])
+    path = out / "frame.png"
+    plt.imsave(path, env.render())
+    env.close()
+    return path
+
+
 def write_results(episodes, scenarios, out: Path, figures: bool = True,
                   scans: dict[str, list[dict]] | None = None) -> dict[str, Any]:  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
@@ -635,15 +656,15 @@ def write_results(episodes, scenarios, out: Path, figures: bool = True,
     )
     for set_, scan in (scans or {}).items():
         write_csv(out / f"scan_{set_}.csv", scan)
-    figs = make_figures(episodes, rows, out, scans) if figures else []
+    figs = [*make_figures(episodes, rows, out, scans), write_frame(out)] if figures else []
     return {"rows": rows, "table": table, "target": target, "figures": figs}
 
 
 # --- command line ----------------------------------------------------------------------------
 def _common_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", default="results", help="output folder (default results/)")
+    p.add_argument("--out", default="results", help="output folder")
     p.add_argument("--n-test", type=int, default=N_TEST,
-                   help=f"held-out test scenarios (default {N_TEST})")  # fmt: skip
+                   help="held-out test scenarios")  # fmt: skip
     p.add_argument("--no-figures", action="store_true")
 
 
@@ -652,7 +673,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--controllers",
         nargs="+",
         default=list(CONTROLLERS),
-        help=f"{' '.join(CONTROLLERS)} (default all), or paths of SB3 .zip files",
+        help=f"{' '.join(CONTROLLERS)}, or paths of SB3 .zip files",
     )
     p.add_argument(
         "--seeds",
@@ -662,7 +683,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="shipped RL seeds to evaluate (default: all)",
     )
     p.add_argument("--test-seed", type=int, default=TEST_SEED,
-                   help=f"first test-set seed (default {TEST_SEED})")  # fmt: skip
+                   help="first test-set seed")  # fmt: skip
     p.add_argument("--robustness", action="store_true",
                    help="also evaluate on the perturbed plants (" + "; ".join(
                        PLANT_LABELS.values()) + ")")  # fmt: skip

@@ -159,14 +159,13 @@ def paper_optimisation(seed=0, progress=None, **env_kwargs):
 
 # --- CLI ------------------------------------------------------------------------------------
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", default="results/optimize", help="output directory (default "
-                   "results/optimize)")  # fmt: skip
-    p.add_argument("--seed", type=int, default=0, help="seed of the Box optimiser (default 0)")
+    p.add_argument("--out", default="results/optimize", help="output directory")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="seed of the Box optimiser")
     p.add_argument("--problem", choices=["all", "paper", "rear", "scheduled", "oracle"],
                    default="all", help="paper: the paper's 4 gains (open-loop driver); rear: "
                    "constant rear gains (box); scheduled: rear gains scheduled on U and mu "
                    "(box-scheduled); oracle: constant gains re-tuned on each held-out test "
-                   "scenario (box-oracle); default all")  # fmt: skip
+                   "scenario (box-oracle)")  # fmt: skip
     p.add_argument(
         "--write-baseline",
         action="store_true",
