@@ -275,6 +275,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "run.json keeps the exact command that trained it",
     )
     p.add_argument(
+        "--checkpoint",
+        type=int,
+        metavar="STEPS",
+        help="with --from-run: ship the run's checkpoint after STEPS env steps instead of its "
+        "final model (the same as a run of STEPS steps when no schedule depends on the total, "
+        "as for the shipped SAC settings); its evaluation at STEPS becomes the final one",
+    )
+    p.add_argument(
         "--ship",
         default=None,
         metavar="NAME",
@@ -443,6 +451,35 @@ def inference_copy(src: Path, dst: Path, algo: str) -> None:
     model.save(dst)
 
 
+def checkpoint_record(run_dir: Path, rec: dict[str, Any], steps: int) -> dict[str, Any]:
+    """The provenance of a run's checkpoint after ``steps`` env steps: the checkpoint is
+    staged as ``final_model.zip`` of ``run_dir/checkpoint_<steps>/`` and the EvalCallback's
+    evaluation at ``steps`` (the same validation scenarios) becomes ``final_eval``."""
+    import shutil
+
+    zip_path = run_dir / "checkpoints" / f"{rec['algo']}_{steps}_steps.zip"
+    if not zip_path.exists():
+        have = sorted(p.name for p in (run_dir / "checkpoints").glob("*_steps.zip"))
+        raise SystemExit(f"--checkpoint {steps}: no {zip_path}; the run has {have}")
+    ev = np.load(run_dir / "evaluations.npz")
+    hit = np.flatnonzero(ev["timesteps"] == steps)
+    if not hit.size:
+        raise SystemExit(f"--checkpoint {steps}: the run was not evaluated at {steps} steps")
+    res, lens = ev["results"][hit[0]], ev["ep_lengths"][hit[0]]
+    stage = run_dir / f"checkpoint_{steps}"
+    stage.mkdir(exist_ok=True)
+    shutil.copy(zip_path, stage / "final_model.zip")
+    rec = dict(rec, n_timesteps=steps, _ship_dir=str(stage))
+    rec["command"] = f"{rec['command']}  (shipped: its checkpoint at {steps} steps)"
+    rec["wall_time_s"] = None  # the run's wall time covers more steps than shipped
+    rec["final_eval"] = {
+        "validation_seed": VALIDATION_SEED, "n_episodes": int(res.size),
+        "mean_return": float(res.mean()), "std_return": float(res.std()),
+        "mean_length": float(lens.mean()), "at_steps": steps,
+    }  # fmt: skip
+    return rec
+
+
 def ship(run_dir: Path, name: str, record: dict[str, Any]) -> dict[str, Any]:
     """Copy ``run_dir/final_model.zip`` (:func:`inference_copy`) to agents/pretrained/NAME.zip
     and write NAME.json with the provenance and the recorded deterministic evaluation on the
@@ -510,6 +547,9 @@ def run(args: argparse.Namespace) -> int:
             raise SystemExit("--from-run needs --ship NAME")
         run_dir = Path(args.from_run)
         rec = json.loads((run_dir / "run.json").read_text())
+        if args.checkpoint is not None:
+            rec = checkpoint_record(run_dir, rec, args.checkpoint)
+            run_dir = Path(rec.pop("_ship_dir"))
         rec["shipped"] = ship(run_dir, args.ship, rec)
         (run_dir / "run.json").write_text(json.dumps(rec, indent=2))
         print(f"shipped {run_dir} as {rec['shipped']['zip']}")

@@ -147,14 +147,14 @@ def test_actions_are_clipped_and_nan_rejected():
     assert r1 == r2
     with pytest.raises(ValueError, match="finite"):
         env.step(np.array([np.nan, 0.0], np.float32))
-    with pytest.raises(ValueError, match="2 numbers"):
+    with pytest.raises(ValueError, match="2 real numbers"):
         env.step(np.array([0.5], np.float32))
 
 
 @pytest.mark.parametrize(
     "kwargs,exc,match",
     [
-        ({"speed": -1.0}, ValueError, "speed must be > 0"),
+        ({"speed": -1.0}, ValueError, "speed must be >= 1.0"),
         ({"model": "IV"}, ValueError, "model must be one of"),
         ({"tire": "slick"}, ValueError, "tire must be one of"),
         ({"dt": 0.0}, ValueError, "dt must be > 0"),

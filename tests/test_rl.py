@@ -35,7 +35,8 @@ def test_adapter_equals_dummy_vec_env(max_steps):
     """Same seeds, same actions: identical obs, rewards, dones, terminal observations,
     TimeLimit flags, Monitor episode records and per-step physics."""
     n = 4
-    kw = {} if max_steps is None else {"max_episode_steps": max_steps}
+    # the paper's open-loop driver, so that noisy rear steering leaves the band sometimes
+    kw = {"driver": "kinematic"} if max_steps is None else {"max_episode_steps": max_steps}
     a = NativeVecEnv(ENV, n_envs=n, seed=11, **kw)
     b = _dummy(n, 11, **kw)
     oa, ob = a.reset(), b.reset()

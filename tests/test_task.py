@@ -109,7 +109,7 @@ def test_steady_curvature_is_exact_whatever_the_rear_axle_does(roll):
         env.reset(seed=0)
         lo, hi = env.config.k1r_range
         a = np.array([2 * (k1r - lo) / (hi - lo) - 1, 0.0])
-        for _ in range(300):
+        for _ in range(240):  # 12 s: well onto the arc, short of the path's end
             env.step(a)
         r = env.state["r"]
         assert r / 25.0 == pytest.approx(1 / 100.0, rel=2e-3)

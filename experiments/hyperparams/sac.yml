@@ -7,7 +7,7 @@
 # .zip): ~580 steps/s while a PPO run shares the CPU (benchmarks/bench_train.py --sac).
 FourWS-CurveRandom-v0:
   n_envs: 8
-  n_timesteps: !!float 3e5
+  n_timesteps: !!float 2e5
   policy: 'MlpPolicy'
   vec_env: native
   normalize: "dict(norm_obs=False, norm_reward=True)"
