@@ -430,7 +430,7 @@ def _cell(row, key, scale, fmt) -> str:
         return "–"
     text = fmt.format(v * scale)
     if row["n_seeds"] > 1:
-        text += " ± " + fmt.format(s * scale)
+        text += " ± " + fmt.replace("+", "").format(s * scale)
     return text
 
 
@@ -612,7 +612,8 @@ def make_figures(episodes: list[Episode], rows: list[dict[str, Any]], out: Path,
         ax.set_xlabel("drag work (kJ)")
         ax.set_ylabel("RMS β (deg)")
         title = "nominal curve" if set_ == "nominal" else "test set"
-        ax.set_title(f"{title} (mean over the {len(common)} scenarios all complete)")
+        n = len(common)
+        ax.set_title(f"{title} (mean over the {n} scenario{'s' if n != 1 else ''} all complete)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     fig.suptitle("Sideslip vs drag work: lower left dominates (small dots: one RL seed)")
