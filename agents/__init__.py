@@ -3,8 +3,7 @@ method (:mod:`agents.box`) and learned PPO / SAC agents (:mod:`agents.rl`).
 
 ``agents.load_policy(name, env)`` returns any of them by name with stable-baselines3's
 ``predict`` protocol: "box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip", "ppo",
-"sac", "ppo:1", ... or a path
-to a saved SB3 ``.zip``.
+"sac", "ppo:1", ... or a path to a saved SB3 ``.zip``.
 """
 
 from .rl import SB3Policy, load_policy, shipped_agents, valid_names
