@@ -57,7 +57,7 @@ REASON_NONE, REASON_BAND_EXIT, REASON_SPIN_OUT, REASON_LIFT_OFF, REASON_NUMERICA
     len(REASONS)
 )
 #: Lower bound on a completing car's progress along the path, as a share of U: the
-#: termination penalty counts the remaining steps at this pace.
+#: termination penalty counts the whole path's steps at this pace.
 PROGRESS_FLOOR = 0.8
 
 # --- configuration vector C -----------------------------------------------------------------
