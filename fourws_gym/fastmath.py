@@ -1,11 +1,11 @@
 """Inlined double-precision atan and sin/cos for the kernel's hot path (Cephes algorithms).
 
 libm's atan/sin/cos are opaque calls (~8 ns each here) that serialise the four wheels'
-tyre evaluations; these inline into the caller, where the compiler interleaves and
-pipelines them (~1 ns each). Accuracy: within 2 ulp of numpy over the tested ranges
-(``tests/test_fastmath.py``); sin/cos for |x| < 1e8 (a libm fallback beyond would be
-speculated by LLVM into the hot path and cost 6x). Cephes Mathematical Library,
-S. L. Moshier, atan.c, sin.c.
+tyre evaluations; these inline into the caller (LLVM's ``alwaysinline``, numba's
+``forceinline``), where the compiler interleaves and pipelines them (~1 ns each).
+Accuracy: within 2 ulp of numpy over the tested ranges (``tests/test_fastmath.py``);
+sin/cos for |x| < 1e8 (a libm fallback beyond would be speculated by LLVM into the hot
+path and cost 6x). Cephes Mathematical Library, S. L. Moshier, atan.c, sin.c.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ _DP1, _DP2, _DP3 = 7.85398125648498535156e-1, 3.77489470793079817668e-8, 2.69515
 _FOPI = 1.27323954473516268615  # 4 / pi
 
 
-@nb.njit(cache=True, fastmath=FM, error_model="numpy", inline="always")
+@nb.njit(cache=True, fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
 def fatan(x):
     """arctan(x), all finite x; NaN propagates.
 
@@ -77,7 +77,7 @@ def fatan(x):
     return math.copysign(r, x)
 
 
-@nb.njit(cache=True, fastmath=FM, error_model="numpy", inline="always")
+@nb.njit(cache=True, fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
 def fsincos(x):
     """(sin x, cos x) for |x| < 1e8 (Cephes' reduction holds to ~1e9); NaN propagates.
 
@@ -106,7 +106,7 @@ def fsincos(x):
     return (-s if x < 0.0 else s), c
 
 
-@nb.njit(cache=True, fastmath=FM, error_model="numpy", inline="always")
+@nb.njit(cache=True, fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
 def fcos(x):
     """cos x as :func:`fsincos`, with a short path for |x| <= pi/4 (a body roll angle):
     there the polynomial applies to x itself, without the reduction's latency."""

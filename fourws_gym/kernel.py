@@ -74,6 +74,7 @@ _PARAM_FIELDS = (
     "n_newton",
     "inv_Iz",      # 1 / I_z
     "inv_mh",      # 1 / (m_s h_ra)
+    "n_wheel",     # 4: the wheel loop's trip count, read at run time (see _wheel_sums)
 )  # fmt: skip
 _P = index(_PARAM_FIELDS)
 P_M, P_MS, P_IZ, P_IXS, P_A, P_B = _P["m"], _P["m_s"], _P["I_z"], _P["I_xs"], _P["a"], _P["b"]
@@ -82,7 +83,7 @@ P_KROLL, P_DROLL, P_MSGH = _P["K_roll"], _P["D_roll"], _P["msgh"]
 P_FZSF, P_FZSR = _P["fzs_f"], _P["fzs_r"]
 P_WF_PHI, P_WF_0, P_WR_PHI, P_WR_0 = _P["wf_phi"], _P["wf_0"], _P["wr_phi"], _P["wr_0"]
 P_CF, P_CR, P_NNEWTON = _P["C_F"], _P["C_R"], _P["n_newton"]
-P_INV_IZ, P_INV_MH = _P["inv_Iz"], _P["inv_mh"]
+P_INV_IZ, P_INV_MH, P_NWHEEL = _P["inv_Iz"], _P["inv_mh"], _P["n_wheel"]
 P_TIRE_F = len(_PARAM_FIELDS)
 P_TIRE_R = P_TIRE_F + TIRE_NCOEF
 # Wheel table: row k of wheel j (0 front left, 1 front right, 2 rear left, 3 rear right)
@@ -121,6 +122,7 @@ def pack_params(params, n_newton: int = 1) -> np.ndarray:
     P[P_NNEWTON] = n_newton
     P[P_INV_IZ] = 1.0 / p.I_z
     P[P_INV_MH] = 1.0 / (p.m_s * p.h_ra)
+    P[P_NWHEEL] = 4
     P[P_TIRE_F : P_TIRE_F + TIRE_NCOEF] = p.tire_front.kernel_coeffs()
     P[P_TIRE_R : P_TIRE_R + TIRE_NCOEF] = p.tire_rear.kernel_coeffs()
     wheel = P[P_WHEEL:].reshape(W_TIRE + TIRE_NCOEF, 4)  # a view: row k, wheel j
@@ -135,7 +137,7 @@ def pack_params(params, n_newton: int = 1) -> np.ndarray:
     return P
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu):
     """Wheel ``j`` of Model III at the lateral acceleration ``ay``.
 
@@ -158,13 +160,19 @@ def _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu):
     return alpha, dfz, F, (dfz * dF if fz > 0.0 else 0.0)
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu):
     """Axle sums over the four wheels of :func:`_wheel`: (F_front, F_rear, right - left
     F_front, right - left F_rear) and the same four of g. A loop over the wheels with
-    only reductions (no stores), which the compiler turns into 4-lane SIMD."""
+    only reductions (no stores), which the compiler turns into 4-lane SIMD. Its trip count
+    is read from ``P`` (always 4): a constant count lets LLVM unroll the loop before it
+    inlines the wheel (a ``forceinline`` call), and the unrolled copies then stay scalar.
+
+    The small functions of the hot path are inlined by LLVM (``forceinline``), not by
+    numba (``inline="always"``): numba re-runs its front end on every inlined body at every
+    level of nesting, which cost 50 of the 88 s of a cold start."""
     ff = fr = xf = xr = gf = gr = yf = yr = 0.0
-    for j in range(4):
+    for j in range(int(P[P_NWHEEL])):
         F, g = _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu)[2:]
         front = P[P_WHEEL + 4 * W_FRONT + j]
         rear = 1.0 - front
@@ -194,7 +202,7 @@ def _wheel_outputs(P, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu, out
     return lifted
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _solve_roll(P, s0, s1, ay_lin, smx):
     """Eqs (19, 20) with Sum F_y = s0 + s1 (a_y - a_y*), solved for (a_y, dp/dt)."""
     m, Ixs = P[P_M], P[P_IXS]
@@ -204,7 +212,7 @@ def _solve_roll(P, s0, s1, ay_lin, smx):
     return (rhs1 * Ixs + mh * smx) * inv_det, ((m - s1) * smx + mh * rhs1) * inv_det
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, inline="always")
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     """The weight-transfer loop of Model III (module doc): ``n_newton`` Newton steps on
     a_y from ``ay``. Returns (a_y, dp/dt, a_y* of the last step, the wheel sums there).

@@ -53,7 +53,7 @@ LINEAR, MAGIC, CALSPAN = 0, 1, 2
 LBF = 4.4482216152605  # N per lbf (exact)
 
 
-@nb.njit(cache=True, fastmath=_FM, error_model="numpy", inline="always")
+@nb.njit(cache=True, fastmath=_FM, error_model="numpy", forceinline=True, **NO_NRT)
 def mf52(coef, base, stride, alpha, fz, mu):
     """Magic Formula 5.2, pure lateral slip: (F_y, dF_y/dF_z) of one tyre, project sign.
 
