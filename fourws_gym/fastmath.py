@@ -17,6 +17,9 @@ import numba.core.cpu as _cpu
 
 #: LLVM fast-math flags safe for this code (no "nnan"/"ninf": NaN must propagate).
 FM = {"nsz", "arcp", "contract", "afn", "reassoc"}
+#: The flags of the functions below: FM without "reassoc", which would let LLVM regroup
+#: Cephes' exact argument reduction (and the polynomials' evaluation order) once inlined.
+FM_EXACT = FM - {"reassoc"}
 
 #: numba options of the hot path's compiled functions, which never allocate: no reference
 #: counting. Where a function's control flow branches, numba's refcount pruning leaves
@@ -48,7 +51,7 @@ _DP1, _DP2, _DP3 = 7.85398125648498535156e-1, 3.77489470793079817668e-8, 2.69515
 _FOPI = 1.27323954473516268615  # 4 / pi
 
 
-@nb.njit(cache=True, fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
+@nb.njit(cache=True, fastmath=FM_EXACT, error_model="numpy", forceinline=True, **NO_NRT)
 def fatan(x):
     """arctan(x), all finite x; NaN propagates.
 
@@ -77,7 +80,7 @@ def fatan(x):
     return math.copysign(r, x)
 
 
-@nb.njit(cache=True, fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
+@nb.njit(cache=True, fastmath=FM_EXACT, error_model="numpy", forceinline=True, **NO_NRT)
 def fsincos(x):
     """(sin x, cos x) for |x| < 1e8 (Cephes' reduction holds to ~1e9); NaN propagates.
 
@@ -106,7 +109,7 @@ def fsincos(x):
     return (-s if x < 0.0 else s), c
 
 
-@nb.njit(cache=True, fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
+@nb.njit(cache=True, fastmath=FM_EXACT, error_model="numpy", forceinline=True, **NO_NRT)
 def fcos(x):
     """cos x as :func:`fsincos`, with a short path for |x| <= pi/4 (a body roll angle):
     there the polynomial applies to x itself, without the reduction's latency."""
