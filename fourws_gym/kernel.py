@@ -228,8 +228,11 @@ def _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def _newton_generic(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
-    """:func:`_newton` for tyres other than the Magic Formula (a call: keeps rhs small)."""
-    return _newton(P, True, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx)
+    """:func:`_newton` for tyres other than the Magic Formula (a call: keeps rhs small).
+    ``generic`` is read from ``P`` (a run-time flag, as in :func:`_newton_more` and
+    :func:`_wheel_outputs`): the wheel functions then compile once for both callers."""
+    generic = not (P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC)
+    return _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx)
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
@@ -247,6 +250,9 @@ def _newton_more(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     return ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr
 
 
+#: The thin wrappers around rhs below (_rhs_at, rk4_step, step) are inlined by numba into
+#: their callers (``inline="always"``; small bodies, no nested inlining): a compiled
+#: function of their own would link, optimise and generate rhs's machine code once more.
 _f8, _i8, _vec = nb.float64, nb.int64, nb.float64[::1]
 #: rhs is compiled once, for this signature, when the module is imported: its callers pass
 #: constant stage indices and flags, which numba would otherwise compile a specialisation
@@ -371,7 +377,7 @@ def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out, 
     out[O_DR] = dr_
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@nb.njit(inline="always", cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def _rhs_at(model, x, df, dr, U, mu, P, W, out):
     """:func:`rhs` at ``x`` itself (derivative in ``W[0]``), steer trigonometry done here."""
     sf, cf = fsincos(df)
@@ -379,7 +385,7 @@ def _rhs_at(model, x, df, dr, U, mu, P, W, out):
     rhs(model, x, W, 0, 0.0, 0, df, dr, cf, sf, cr, sr, U, mu, P, out, True)
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@nb.njit(inline="always", cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def rk4_step(model, x, df0, dfm, df1, dr0, drm, dr1, U, mu, P, h, W, out):
     """One classical RK4 step of size ``h``, in place on ``x``.
 
@@ -403,7 +409,7 @@ def rk4_step(model, x, df0, dfm, df1, dr0, drm, dr1, U, mu, P, h, W, out):
         x[i] += h / 6.0 * (W[0, i] + 2.0 * W[1, i] + 2.0 * W[2, i] + W[3, i])
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@nb.njit(inline="always", cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def step(model, x, df, dr, U, mu, P, h, n_sub, W, out):
     """``n_sub`` RK4 steps of size ``h`` with steer held (one env control period).
 
