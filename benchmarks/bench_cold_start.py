@@ -3,8 +3,8 @@
 Run: ``python benchmarks/bench_cold_start.py``. Each measurement is a fresh Python process
 with ``NUMBA_CACHE_DIR`` set to a new temporary folder (cold) or to the folder the cold run
 filled (warm), timing ``import fourws_gym`` and the first ``gym.make``, ``reset`` and
-``step`` of ``FourWS-Curve-v0``, then the first step of the vector env and of the lane
-change (which share the compiled step).
+``step`` of ``FourWS-Curve-v0`` (wall and CPU seconds: on a shared machine the CPU time is
+the steadier figure), then the first step of the vector env and of the lane change.
 """
 
 from __future__ import annotations
@@ -17,17 +17,18 @@ import tempfile
 
 CHILD = r"""
 import json, time
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 import gymnasium as gym, numpy as np
 import fourws_gym
 t1 = time.perf_counter()
 env = gym.make("FourWS-Curve-v0"); env.reset(seed=0); env.step(np.zeros(2, np.float32))
-t2 = time.perf_counter()
+t2, c2 = time.perf_counter(), time.process_time()
 vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=4, vectorization_mode="vector_entry_point")
 vec.reset(seed=0); vec.step(np.zeros((4, 2), np.float32))
 lane = gym.make("FourWS-LaneChange-v0"); lane.reset(seed=0); lane.step(np.zeros(2, np.float32))
 t3 = time.perf_counter()
-print(json.dumps({"import": t1 - t0, "first_step": t2 - t0, "vector_and_lane": t3 - t2}))
+print(json.dumps({"import": t1 - t0, "first_step": t2 - t0, "first_step_cpu": c2 - c0,
+                  "vector_and_lane": t3 - t2}))
 """
 
 
@@ -44,6 +45,7 @@ def main() -> None:
         warm = measure(d)
     print(f"{'':24}{'cold':>10}{'warm':>10}   (s, from process start)")
     for key, label in (("import", "import fourws_gym"), ("first_step", "first env.step"),
+                       ("first_step_cpu", "  (its CPU time)"),
                        ("vector_and_lane", "+ vector env, lane change")):  # fmt: skip
         print(f"{label:<24}{cold[key]:>10.1f}{warm[key]:>10.2f}")
 
