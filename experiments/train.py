@@ -68,6 +68,7 @@ TRAIN_SEED_STRIDE = 1000
 #: Env arguments that shape the reward only: the eval env leaves them at their defaults.
 REWARD_KEYS = ("w_beta", "w_drag", "w_error", "w_rate", "beta_scale_deg", "drag_scale", "term_clip")
 ALGOS = ("ppo", "sac")
+BACKENDS = ("sb3", "sbx")
 _SHIP_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 ENV_IDS = ("FourWS-CurveRandom-v0", "FourWS-Curve-v0")
 #: Hyperparameter keys read by this script itself (the rest go to the algorithm).
@@ -97,19 +98,36 @@ def _parse_pairs(pairs: list[str] | None, what: str) -> dict[str, Any]:
     return out
 
 
-def algo_keys(algo: str) -> list[str]:
-    """The hyperparameter keys valid for ``algo``: this script's own (:data:`RUN_KEYS`) and
-    the algorithm's constructor arguments, less those the command line sets."""
+def algo_class(algo: str, backend: str = "sb3"):
+    """The algorithm's class: SB3's ``PPO`` / ``SAC``, or SBX's ``SAC`` (``backend="sbx"``,
+    :mod:`experiments.backend_sbx`); a usage error when SBX is asked for and missing."""
+    if backend == "sbx":
+        from experiments.backend_sbx import sbx_sac
+
+        if algo != "sac":
+            usage_error(f"--backend sbx: SAC only (got --algo {algo})")
+        try:
+            return sbx_sac()
+        except ImportError as e:
+            usage_error(str(e))
     from stable_baselines3 import PPO, SAC
 
-    sig = inspect.signature({"ppo": PPO, "sac": SAC}[algo].__init__)
+    return {"ppo": PPO, "sac": SAC}[algo]
+
+
+def algo_keys(algo: str, backend: str = "sb3") -> list[str]:
+    """The hyperparameter keys valid for ``algo``: this script's own (:data:`RUN_KEYS`) and
+    the algorithm's constructor arguments, less those the command line sets."""
+    sig = inspect.signature(algo_class(algo, backend).__init__)
     own = [k for k in sig.parameters if k not in ("self", "_init_setup_model", "policy", *CLI_SET)]
     return sorted({*RUN_KEYS, *own})
 
 
-def check_hyperparam_keys(algo: str, hp: dict[str, Any], where: str) -> None:
+def check_hyperparam_keys(
+    algo: str, hp: dict[str, Any], where: str, backend: str = "sb3"
+) -> None:
     """Usage error for a key of ``hp`` that ``algo`` does not take (``where``: its source)."""
-    valid = algo_keys(algo)
+    valid = algo_keys(algo, backend)
     for key in hp:
         if key in CLI_SET:
             usage_error(f"{where}: {key} is set by the command line ({CLI_SET[key]}), not here")
@@ -344,14 +362,14 @@ def _git_commit() -> str | None:
     return r.stdout.strip() or None
 
 
-def _versions() -> dict[str, str]:
+def _versions(backend: str = "sb3") -> dict[str, str]:
     import gymnasium
     import stable_baselines3
     import torch
 
     import fourws_gym
 
-    return {
+    out = {
         "python": platform.python_version(),
         "stable_baselines3": stable_baselines3.__version__,
         "torch": torch.__version__,
@@ -359,6 +377,11 @@ def _versions() -> dict[str, str]:
         "numpy": np.__version__,
         "fourws_gym": fourws_gym.__version__,
     }
+    if backend == "sbx":
+        from experiments.backend_sbx import versions
+
+        out.update(versions())
+    return out
 
 
 def _jsonable(v: Any) -> Any:
@@ -408,6 +431,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "and run.json report the steps actually trained",
     )
     p.add_argument("--n-envs", type=positive_int, default=None, help="override n_envs")
+    p.add_argument("--backend", choices=BACKENDS, default="sb3",
+                   help="sb3 (default) or, for SAC, sbx: SBX's JAX SAC (the optional extra "
+                   "fourws-gym[sbx]); its final_model.zip is converted to SB3")  # fmt: skip
     p.add_argument("--out", default=None, help="run folder (default runs/<algo>_s<seed>)")
     p.add_argument("--hyperparams-file", default=None, help="default hyperparams/<algo>.yml")
     p.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE",
@@ -455,15 +481,16 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
-    from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
     raw = load_hyperparams(args.algo, args.env, args.hyperparams_file)
-    check_hyperparam_keys(args.algo, raw, str(args.hyperparams_file or f"{args.algo}.yml"))
+    backend = getattr(args, "backend", "sb3")
+    where = str(args.hyperparams_file or f"{args.algo}.yml")
+    check_hyperparam_keys(args.algo, raw, where, backend)
     overrides = _parse_pairs(args.hyperparams, "--hyperparams")
-    check_hyperparam_keys(args.algo, overrides, "--hyperparams")
+    check_hyperparam_keys(args.algo, overrides, "--hyperparams", backend)
     raw.update(overrides)
     if args.timesteps is not None:
         raw["n_timesteps"] = args.timesteps
@@ -493,7 +520,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             norm_reward=False,
             norm_obs=run["normalize_kwargs"].get("norm_obs", True),
         )
-    Algo = {"ppo": PPO, "sac": SAC}[args.algo]
+    Algo = algo_class(args.algo, backend)
     try:
         model = Algo(
             run["policy"],
@@ -533,7 +560,13 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     )
     wall = time.perf_counter() - t0
     trained = int(model.num_timesteps)  # whole rollouts: >= the requested n_timesteps
-    model.save(out / "final_model.zip")
+    if backend == "sbx":  # final_model.zip: the same weights as an SB3 model
+        from experiments.backend_sbx import to_sb3
+
+        model.save(out / "final_model_sbx.zip")
+        to_sb3(model, env).save(out / "final_model.zip")
+    else:
+        model.save(out / "final_model.zip")
     obs_rms = None
     if isinstance(env, VecNormalize):
         env.save(str(out / "vecnormalize.pkl"))
@@ -565,6 +598,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         "command": _command_line(),
         "cwd_relative_out": str(out),
         "algo": args.algo,
+        "backend": backend,
         "env_id": _base_env_id(args.env),
         "seed": args.seed,
         "train_env_seed": args.seed * TRAIN_SEED_STRIDE,
@@ -578,7 +612,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         "eval_env_kwargs": ekw,
         "hyperparams": _jsonable(raw),
         "algo_kwargs": _jsonable(algo_kwargs),
-        "versions": _versions(),
+        "versions": _versions(backend),
         "git_commit": _git_commit(),
         "cpu": {"torch_threads": torch.get_num_threads(), "os_cpu_count": os.cpu_count()},
         "wall_time_s": round(wall, 2),
