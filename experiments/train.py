@@ -25,11 +25,15 @@ SB3 trains whole rollouts: ``--timesteps`` is rounded up to a multiple of
 The run writes to ``--out``: ``final_model.zip``, ``best_model.zip`` (EvalCallback),
 ``vecnormalize.pkl`` when normalising, ``checkpoints/``, TensorBoard logs in ``tb/``,
 ``evaluations.npz`` and ``run.json`` (exact command, seed, versions, hyperparameters, wall
-time, steps/s, final evaluation). The eval env uses the env's default reward (only the
-non-reward ``env_kwargs`` such as ``action_mode`` carry over) and a fixed validation set of
-scenarios (seeds ``VALIDATION_SEED + i``), the same at every evaluation. ``--ship NAME``
-also copies the final model to ``agents/pretrained/NAME.zip`` with ``NAME.json`` (its
-provenance and its recorded evaluation on the nominal scenario).
+time, steps/s, final evaluation). ``--backend sbx`` trains SAC with SBX, the JAX version of
+SB3 (the optional extra ``sbx``; :mod:`experiments.backend_sbx`): ~4x the steps/s of SB3 at
+the same settings; ``final_model.zip`` is then the SB3 model of the same weights and
+``final_model_sbx.zip`` SBX's own (``best_model.zip`` and ``checkpoints/`` are SBX files;
+``--from-run --checkpoint`` converts the checkpoint it ships). The eval env uses the env's
+default reward (only the non-reward ``env_kwargs`` such as ``action_mode`` carry over) and
+a fixed validation set of scenarios (seeds ``VALIDATION_SEED + i``), the same at every
+evaluation. ``--ship NAME`` also copies the final model to ``agents/pretrained/NAME.zip``
+with ``NAME.json`` (its provenance and its recorded evaluation on the nominal scenario).
 """
 
 from __future__ import annotations
@@ -675,7 +679,16 @@ def checkpoint_record(run_dir: Path, rec: dict[str, Any], steps: int) -> dict[st
     res, lens = ev["results"][hit[0]], ev["ep_lengths"][hit[0]]
     stage = run_dir / f"checkpoint_{steps}"
     stage.mkdir(exist_ok=True)
-    shutil.copy(zip_path, stage / "final_model.zip")
+    if rec.get("backend") == "sbx":  # ship SB3's file of the same weights
+        from experiments.backend_sbx import to_sb3
+        from fourws_gym.sb3 import NativeVecEnv
+
+        spaces = NativeVecEnv(rec["env_id"], n_envs=1, **rec.get("env_kwargs", {}))
+        model = algo_class("sac", "sbx").load(zip_path)
+        to_sb3(model, spaces).save(stage / "final_model.zip")
+        spaces.close()
+    else:
+        shutil.copy(zip_path, stage / "final_model.zip")
     rec = dict(rec, n_timesteps=steps, _ship_dir=str(stage))
     rec["command"] = f"{rec['command']}  (shipped: its checkpoint at {steps} steps)"
     rec["wall_time_s"] = None  # the run's wall time covers more steps than shipped
@@ -717,6 +730,7 @@ def ship(run_dir: Path, name: str, record: dict[str, Any]) -> dict[str, Any]:
             "final_eval",
         )
     }
+    meta["backend"] = record.get("backend", "sb3")  # the model file is SB3's either way
     meta["shipped_with"] = _command_line()
     meta["obs_normalization"] = record.get("obs_normalization")
     meta["action_mode"] = record["eval_env_kwargs"].get("action_mode", "gains")
