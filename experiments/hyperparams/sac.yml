@@ -8,11 +8,11 @@
 # The shipped agents train these settings on the SBX backend (JAX; `fourws train --algo sac
 # --backend sbx`, optional extra fourws-gym[sbx]): the same algorithm and settings, its update
 # round compiled into one XLA call. Measured on the loaded 2-core machine, interleaved in one
-# process: 805 vs 179 steps/s on SB3 (4.4x, 3.6-5.0x per round); 200k-step runs 354-433 steps/s
-# (462-565 s) vs 115 steps/s (~1730 s) of the earlier SB3 agents. Validation J (study metric,
-# 20 validation scenarios, all completed, 3 seeds): 0.174 +/- 0.037 vs 0.197 +/- 0.025 on SB3.
-# Where SB3 spends the time at these settings: 69 % in the updates (train()), 13 % in the
-# env step, 4 % in the policy's forward pass, 14 % in SB3's collection loop.
+# process: 805 vs 179 steps/s on SB3 (4.4x, 3.6-5.0x per round; bench_train.py --sac: 3.3x,
+# 2.4-4.3x); 200k-step runs 354-433 steps/s (462-565 s) vs 115 steps/s (~1730 s) of the
+# earlier SB3 agents. Validation J (the study's metric, 20 validation scenarios, all completed,
+# 3 seeds): 0.174 +/- 0.037 vs 0.197 +/- 0.025 on SB3. Past learning_starts SB3 spends ~90 %
+# of the time in the updates (train()), SBX ~63 %.
 FourWS-CurveRandom-v0:
   n_envs: 8
   n_timesteps: !!float 2e5
