@@ -25,11 +25,15 @@ SB3 trains whole rollouts: ``--timesteps`` is rounded up to a multiple of
 The run writes to ``--out``: ``final_model.zip``, ``best_model.zip`` (EvalCallback),
 ``vecnormalize.pkl`` when normalising, ``checkpoints/``, TensorBoard logs in ``tb/``,
 ``evaluations.npz`` and ``run.json`` (exact command, seed, versions, hyperparameters, wall
-time, steps/s, final evaluation). The eval env uses the env's default reward (only the
-non-reward ``env_kwargs`` such as ``action_mode`` carry over) and a fixed validation set of
-scenarios (seeds ``VALIDATION_SEED + i``), the same at every evaluation. ``--ship NAME``
-also copies the final model to ``agents/pretrained/NAME.zip`` with ``NAME.json`` (its
-provenance and its recorded evaluation on the nominal scenario).
+time, steps/s, final evaluation). ``--backend sbx`` trains SAC with SBX, the JAX version of
+SB3 (the optional extra ``sbx``; :mod:`experiments.backend_sbx`): ~4x the steps/s of SB3 at
+the same settings; ``final_model.zip`` is then the SB3 model of the same weights and
+``final_model_sbx.zip`` SBX's own (``best_model.zip`` and ``checkpoints/`` are SBX files;
+``--from-run --checkpoint`` converts the checkpoint it ships). The eval env uses the env's
+default reward (only the non-reward ``env_kwargs`` such as ``action_mode`` carry over) and
+a fixed validation set of scenarios (seeds ``VALIDATION_SEED + i``), the same at every
+evaluation. ``--ship NAME`` also copies the final model to ``agents/pretrained/NAME.zip``
+with ``NAME.json`` (its provenance and its recorded evaluation on the nominal scenario).
 """
 
 from __future__ import annotations
@@ -68,6 +72,7 @@ TRAIN_SEED_STRIDE = 1000
 #: Env arguments that shape the reward only: the eval env leaves them at their defaults.
 REWARD_KEYS = ("w_beta", "w_drag", "w_error", "w_rate", "beta_scale_deg", "drag_scale", "term_clip")
 ALGOS = ("ppo", "sac")
+BACKENDS = ("sb3", "sbx")
 _SHIP_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 ENV_IDS = ("FourWS-CurveRandom-v0", "FourWS-Curve-v0")
 #: Hyperparameter keys read by this script itself (the rest go to the algorithm).
@@ -97,19 +102,36 @@ def _parse_pairs(pairs: list[str] | None, what: str) -> dict[str, Any]:
     return out
 
 
-def algo_keys(algo: str) -> list[str]:
-    """The hyperparameter keys valid for ``algo``: this script's own (:data:`RUN_KEYS`) and
-    the algorithm's constructor arguments, less those the command line sets."""
+def algo_class(algo: str, backend: str = "sb3"):
+    """The algorithm's class: SB3's ``PPO`` / ``SAC``, or SBX's ``SAC`` (``backend="sbx"``,
+    :mod:`experiments.backend_sbx`); a usage error when SBX is asked for and missing."""
+    if backend == "sbx":
+        from experiments.backend_sbx import sbx_sac
+
+        if algo != "sac":
+            usage_error(f"--backend sbx: SAC only (got --algo {algo})")
+        try:
+            return sbx_sac()
+        except ImportError as e:
+            usage_error(str(e))
     from stable_baselines3 import PPO, SAC
 
-    sig = inspect.signature({"ppo": PPO, "sac": SAC}[algo].__init__)
+    return {"ppo": PPO, "sac": SAC}[algo]
+
+
+def algo_keys(algo: str, backend: str = "sb3") -> list[str]:
+    """The hyperparameter keys valid for ``algo``: this script's own (:data:`RUN_KEYS`) and
+    the algorithm's constructor arguments, less those the command line sets."""
+    sig = inspect.signature(algo_class(algo, backend).__init__)
     own = [k for k in sig.parameters if k not in ("self", "_init_setup_model", "policy", *CLI_SET)]
     return sorted({*RUN_KEYS, *own})
 
 
-def check_hyperparam_keys(algo: str, hp: dict[str, Any], where: str) -> None:
+def check_hyperparam_keys(
+    algo: str, hp: dict[str, Any], where: str, backend: str = "sb3"
+) -> None:
     """Usage error for a key of ``hp`` that ``algo`` does not take (``where``: its source)."""
-    valid = algo_keys(algo)
+    valid = algo_keys(algo, backend)
     for key in hp:
         if key in CLI_SET:
             usage_error(f"{where}: {key} is set by the command line ({CLI_SET[key]}), not here")
@@ -344,14 +366,14 @@ def _git_commit() -> str | None:
     return r.stdout.strip() or None
 
 
-def _versions() -> dict[str, str]:
+def _versions(backend: str = "sb3") -> dict[str, str]:
     import gymnasium
     import stable_baselines3
     import torch
 
     import fourws_gym
 
-    return {
+    out = {
         "python": platform.python_version(),
         "stable_baselines3": stable_baselines3.__version__,
         "torch": torch.__version__,
@@ -359,6 +381,11 @@ def _versions() -> dict[str, str]:
         "numpy": np.__version__,
         "fourws_gym": fourws_gym.__version__,
     }
+    if backend == "sbx":
+        from experiments.backend_sbx import versions
+
+        out.update(versions())
+    return out
 
 
 def _jsonable(v: Any) -> Any:
@@ -408,6 +435,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "and run.json report the steps actually trained",
     )
     p.add_argument("--n-envs", type=positive_int, default=None, help="override n_envs")
+    p.add_argument("--backend", choices=BACKENDS, default="sb3",
+                   help="sb3 (default) or, for SAC, sbx: SBX's JAX SAC (the optional extra "
+                   "fourws-gym[sbx]); its final_model.zip is converted to SB3")  # fmt: skip
     p.add_argument("--out", default=None, help="run folder (default runs/<algo>_s<seed>)")
     p.add_argument("--hyperparams-file", default=None, help="default hyperparams/<algo>.yml")
     p.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE",
@@ -455,15 +485,16 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
-    from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
     raw = load_hyperparams(args.algo, args.env, args.hyperparams_file)
-    check_hyperparam_keys(args.algo, raw, str(args.hyperparams_file or f"{args.algo}.yml"))
+    backend = getattr(args, "backend", "sb3")
+    where = str(args.hyperparams_file or f"{args.algo}.yml")
+    check_hyperparam_keys(args.algo, raw, where, backend)
     overrides = _parse_pairs(args.hyperparams, "--hyperparams")
-    check_hyperparam_keys(args.algo, overrides, "--hyperparams")
+    check_hyperparam_keys(args.algo, overrides, "--hyperparams", backend)
     raw.update(overrides)
     if args.timesteps is not None:
         raw["n_timesteps"] = args.timesteps
@@ -493,7 +524,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             norm_reward=False,
             norm_obs=run["normalize_kwargs"].get("norm_obs", True),
         )
-    Algo = {"ppo": PPO, "sac": SAC}[args.algo]
+    Algo = algo_class(args.algo, backend)
     try:
         model = Algo(
             run["policy"],
@@ -533,7 +564,13 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     )
     wall = time.perf_counter() - t0
     trained = int(model.num_timesteps)  # whole rollouts: >= the requested n_timesteps
-    model.save(out / "final_model.zip")
+    if backend == "sbx":  # final_model.zip: the same weights as an SB3 model
+        from experiments.backend_sbx import to_sb3
+
+        model.save(out / "final_model_sbx.zip")
+        to_sb3(model, env).save(out / "final_model.zip")
+    else:
+        model.save(out / "final_model.zip")
     obs_rms = None
     if isinstance(env, VecNormalize):
         env.save(str(out / "vecnormalize.pkl"))
@@ -565,6 +602,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         "command": _command_line(),
         "cwd_relative_out": str(out),
         "algo": args.algo,
+        "backend": backend,
         "env_id": _base_env_id(args.env),
         "seed": args.seed,
         "train_env_seed": args.seed * TRAIN_SEED_STRIDE,
@@ -578,7 +616,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         "eval_env_kwargs": ekw,
         "hyperparams": _jsonable(raw),
         "algo_kwargs": _jsonable(algo_kwargs),
-        "versions": _versions(),
+        "versions": _versions(backend),
         "git_commit": _git_commit(),
         "cpu": {"torch_threads": torch.get_num_threads(), "os_cpu_count": os.cpu_count()},
         "wall_time_s": round(wall, 2),
@@ -641,7 +679,16 @@ def checkpoint_record(run_dir: Path, rec: dict[str, Any], steps: int) -> dict[st
     res, lens = ev["results"][hit[0]], ev["ep_lengths"][hit[0]]
     stage = run_dir / f"checkpoint_{steps}"
     stage.mkdir(exist_ok=True)
-    shutil.copy(zip_path, stage / "final_model.zip")
+    if rec.get("backend") == "sbx":  # ship SB3's file of the same weights
+        from experiments.backend_sbx import to_sb3
+        from fourws_gym.sb3 import NativeVecEnv
+
+        spaces = NativeVecEnv(rec["env_id"], n_envs=1, **rec.get("env_kwargs", {}))
+        model = algo_class("sac", "sbx").load(zip_path)
+        to_sb3(model, spaces).save(stage / "final_model.zip")
+        spaces.close()
+    else:
+        shutil.copy(zip_path, stage / "final_model.zip")
     rec = dict(rec, n_timesteps=steps, _ship_dir=str(stage))
     rec["command"] = f"{rec['command']}  (shipped: its checkpoint at {steps} steps)"
     rec["wall_time_s"] = None  # the run's wall time covers more steps than shipped
@@ -683,6 +730,7 @@ def ship(run_dir: Path, name: str, record: dict[str, Any]) -> dict[str, Any]:
             "final_eval",
         )
     }
+    meta["backend"] = record.get("backend", "sb3")  # the model file is SB3's either way
     meta["shipped_with"] = _command_line()
     meta["obs_normalization"] = record.get("obs_normalization")
     meta["action_mode"] = record["eval_env_kwargs"].get("action_mode", "gains")
