@@ -5,6 +5,7 @@ Sub-commands (each lives in its own module with ``add_arguments(parser)`` and ``
 - ``fourws optimize``  Box-Complex tuning of the steering gains (experiments.optimize)
 - ``fourws reproduce`` the paper's Figs 1-5 for Models I, II, III (experiments.reproduce_paper)
 - ``fourws train``     PPO / SAC training (experiments.train)
+- ``fourws tune``      Optuna sweeps of the PPO / SAC hyperparameters (experiments.tune)
 - ``fourws evaluate``  every controller on the nominal and held-out scenarios (experiments.evaluate)
 - ``fourws lanechange`` the classical controllers on the ISO 3888-1 lane change
 - ``fourws compare``   the README's main job: evaluate the shipped agents, print the table
@@ -20,6 +21,7 @@ COMMANDS = {
     "optimize": ("experiments.optimize", "Tune steering gains with Box's Complex method"),
     "reproduce": ("experiments.reproduce_paper", "Reproduce the paper's Figs 1-5"),
     "train": ("experiments.train", "Train a PPO or SAC agent"),
+    "tune": ("experiments.tune", "Sweep PPO / SAC hyperparameters with Optuna"),
     "evaluate": ("experiments.evaluate", "Evaluate controllers (full options)"),
     "compare": ("experiments.evaluate", "Main job: compare the shipped controllers"),
     "lanechange": (

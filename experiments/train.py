@@ -10,10 +10,15 @@ the top-level key is the env id; ``n_timesteps``, ``policy``, ``n_envs``, ``norm
 (bool or a string such as ``"dict(norm_obs=False, norm_reward=True)"``), ``policy_kwargs``
 (a string, evaluated with ``dict`` and ``nn`` = ``torch.nn``), ``lin_<x>`` linear schedules
 for ``learning_rate`` / ``clip_range``, ``train_freq`` as an int or ``[n, "step"]``; every
-other key goes to the algorithm's constructor. Two keys extend the Zoo's format:
-``env_kwargs`` (arguments of the training env, e.g. reward weights or ``action_mode``) and
-``vec_env`` (``native``, the default: :class:`fourws_gym.sb3.NativeVecEnv`; ``dummy``;
-``subproc``). ``--hyperparams key=value`` and ``--env-kwargs key=value`` override the file
+other key goes to the algorithm's constructor; ``env_kwargs`` are the arguments of the training
+env (e.g. reward weights or ``action_mode``), as in the Zoo. The shipped files run unchanged
+through plain RL Zoo (``python -m rl_zoo3.train --gym-packages fourws_gym -conf
+experiments/hyperparams/ppo.yml ...``): the one setting of this script that the Zoo would pass
+to the algorithm, ``vec_env`` (``native``, the default: :class:`fourws_gym.sb3.NativeVecEnv`;
+``dummy``; ``subproc``), lives in a top-level section :data:`PROJECT_SECTION` that the Zoo
+never reads (``fourws: {<env id>: {vec_env: native}}``); :func:`load_hyperparams` merges it
+into the env's entry (a ``vec_env`` in the entry itself is read too).
+``--hyperparams key=value`` and ``--env-kwargs key=value`` override the file
 (values are parsed as YAML). Unknown keys, values the algorithm or the env refuses,
 missing files and bad counts end in one line on stderr and exit status 2
 (:mod:`experiments.checks`).
@@ -72,6 +77,10 @@ _SHIP_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 ENV_IDS = ("FourWS-CurveRandom-v0", "FourWS-Curve-v0")
 #: Hyperparameter keys read by this script itself (the rest go to the algorithm).
 RUN_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "vec_env")
+#: The top-level section of a hyperparameter file with this script's own settings per env id,
+#: which the RL Zoo ignores (it reads only the env id's entry), and the keys it may hold.
+PROJECT_SECTION = "fourws"
+PROJECT_KEYS = ("vec_env",)
 #: Constructor arguments the command line sets itself.
 CLI_SET = {"env": "--env", "seed": "--seed", "device": "cpu", "verbose": "0",
            "tensorboard_log": "--no-tensorboard / --out"}  # fmt: skip
@@ -167,7 +176,34 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> 
     if not isinstance(data, dict) or not isinstance(data.get(key), dict):
         has = ", ".join(map(str, data)) if isinstance(data, dict) else "no env ids"
         usage_error(f"{flag} {path}: no mapping of hyperparameters for {key!r} (has {has})")
-    return dict(data[key])
+    hp = dict(data[key])
+    section = data.get(PROJECT_SECTION) or {}
+    own = section.get(key) if isinstance(section, dict) else None
+    where = f"{flag} {path}: {PROJECT_SECTION}.{key}"
+    if own is None:
+        return hp
+    if not isinstance(own, dict):
+        usage_error(f"{where}: must be a mapping of {', '.join(PROJECT_KEYS)}")
+    for k in own:
+        if k not in PROJECT_KEYS:
+            usage_error(f"{where}: unknown setting {k!r}; valid: {', '.join(PROJECT_KEYS)}")
+        if k in hp:
+            usage_error(f"{where}: {k} is also set in the entry {key!r}; set it once")
+    return {**hp, **own}
+
+
+def zoo_file_text(env_id: str, hp: dict[str, Any], header: str = "") -> str:
+    """A hyperparameter file in the RL Zoo's format for ``env_id`` holding ``hp`` (raw
+    values as :func:`load_hyperparams` returns them): this script's own settings
+    (:data:`PROJECT_KEYS`) go to :data:`PROJECT_SECTION`, so plain RL Zoo runs the entry."""
+    key = _base_env_id(env_id)
+    entry = {k: v for k, v in hp.items() if k not in PROJECT_KEYS}
+    own = {k: v for k, v in hp.items() if k in PROJECT_KEYS}
+    data: dict[str, Any] = {key: entry}
+    if own:
+        data[PROJECT_SECTION] = {key: own}
+    comment = "".join(f"# {line}\n".replace("# \n", "#\n") for line in header.splitlines())
+    return comment + yaml.safe_dump(data, sort_keys=False, default_flow_style=False, width=1000)
 
 
 def linear_schedule(initial: float):
@@ -391,6 +427,89 @@ def _fixed_seed_eval_callback():
     return FixedSeedEvalCallback
 
 
+def validation_callback(eval_env, n_episodes: int, eval_freq: int, n_envs: int,
+                        out: Path | None = None, after_eval=None):  # fmt: skip
+    """The EvalCallback of a run: every ``eval_freq`` env steps (``n_envs`` per vector step),
+    ``n_episodes`` deterministic episodes on the fixed validation scenarios (seeds
+    ``VALIDATION_SEED + i``); ``out``: where it saves ``best_model.zip`` and
+    ``evaluations.npz``; ``after_eval``: an SB3 callback run after each evaluation (it reads
+    ``self.parent.last_mean_reward``; returning False stops the training)."""
+    return _fixed_seed_eval_callback()(
+        eval_env,
+        n_eval_episodes=n_episodes,
+        eval_freq=max(1, eval_freq // n_envs),
+        best_model_save_path=None if out is None else str(out),
+        log_path=None if out is None else str(out),
+        deterministic=True,
+        verbose=0,
+        callback_after_eval=after_eval,
+    )
+
+
+def resolve_hyperparams(args: argparse.Namespace, timesteps: int | None = None) -> dict[str, Any]:
+    """The raw hyperparameters of a run: ``--hyperparams-file`` (or the shipped file) of
+    ``args.algo`` for ``args.env``, then ``--hyperparams``, ``timesteps`` (``n_timesteps``) and
+    ``--n-envs``; the keys are checked (usage error), the values are not yet (:func:`prepare`)."""
+    raw = load_hyperparams(args.algo, args.env, args.hyperparams_file)
+    check_hyperparam_keys(args.algo, raw, str(args.hyperparams_file or f"{args.algo}.yml"))
+    overrides = _parse_pairs(args.hyperparams, "--hyperparams")
+    check_hyperparam_keys(args.algo, overrides, "--hyperparams")
+    raw.update(overrides)
+    if timesteps is not None:
+        raw["n_timesteps"] = timesteps
+    if args.n_envs is not None:
+        raw["n_envs"] = args.n_envs
+    return raw
+
+
+def prepare(args: argparse.Namespace, raw: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(algorithm kwargs, run settings) of ``raw`` (:func:`process_hyperparams`) with the env
+    arguments of the file and of ``--env-kwargs`` checked against the env; usage error for a
+    value that does not fit."""
+    try:
+        algo_kwargs, run = process_hyperparams(raw, args.algo)
+    except ValueError as e:
+        usage_error(str(e))
+    check_env_kwargs(args.env, run["env_kwargs"], "env_kwargs of the hyperparameters")
+    run["env_kwargs"].update(_parse_pairs(args.env_kwargs, "--env-kwargs"))
+    check_env_kwargs(args.env, run["env_kwargs"], "--env-kwargs")
+    return algo_kwargs, run
+
+
+def build(algo: str, env_id: str, seed: int, algo_kwargs: dict[str, Any], run: dict[str, Any],
+          n_eval_envs: int, tensorboard_log: str | None = None):  # fmt: skip
+    """The training env (cars seeded ``seed * TRAIN_SEED_STRIDE + i``), the validation env
+    (:data:`VALIDATION_SEED`, the default reward, normalised observations when training
+    normalises them) and the model: (model, env, eval_env). ValueError, with both envs
+    closed, when the algorithm refuses the hyperparameters."""
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    set_random_seed(seed)
+    env = make_vec_env(env_id, run["n_envs"], seed * TRAIN_SEED_STRIDE, run["vec_env"],
+                       run["env_kwargs"])  # fmt: skip
+    ekw = eval_env_kwargs(run["env_kwargs"])
+    eval_env = make_vec_env(env_id, n_eval_envs, VALIDATION_SEED, "native", ekw)
+    if run["normalize_kwargs"]:
+        env = VecNormalize(env, gamma=algo_kwargs.get("gamma", 0.99), **run["normalize_kwargs"])
+        eval_env = VecNormalize(
+            eval_env,
+            training=False,
+            norm_reward=False,
+            norm_obs=run["normalize_kwargs"].get("norm_obs", True),
+        )
+    Algo = {"ppo": PPO, "sac": SAC}[algo]
+    try:
+        model = Algo(run["policy"], env, seed=seed, device="cpu", verbose=0,
+                     tensorboard_log=tensorboard_log, **algo_kwargs)  # fmt: skip
+    except (TypeError, ValueError, KeyError, AssertionError) as e:
+        env.close()
+        eval_env.close()
+        raise ValueError(f"{Algo.__name__} refused the hyperparameters: {e}") from None
+    return model, env, eval_env
+
+
 # --- the run ---------------------------------------------------------------------------------
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", choices=ALGOS, help="required unless --record-nominal")
@@ -455,69 +574,22 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
-    from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
-    from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
-    raw = load_hyperparams(args.algo, args.env, args.hyperparams_file)
-    check_hyperparam_keys(args.algo, raw, str(args.hyperparams_file or f"{args.algo}.yml"))
-    overrides = _parse_pairs(args.hyperparams, "--hyperparams")
-    check_hyperparam_keys(args.algo, overrides, "--hyperparams")
-    raw.update(overrides)
-    if args.timesteps is not None:
-        raw["n_timesteps"] = args.timesteps
-    if args.n_envs is not None:
-        raw["n_envs"] = args.n_envs
+    raw = resolve_hyperparams(args, args.timesteps)
+    algo_kwargs, run = prepare(args, raw)
+    out = output_dir(args.out or f"runs/{args.algo}_s{args.seed}")
+    ekw = eval_env_kwargs(run["env_kwargs"])
     try:
-        algo_kwargs, run = process_hyperparams(raw, args.algo)
+        model, env, eval_env = build(
+            args.algo, args.env, args.seed, algo_kwargs, run, min(args.eval_episodes, 10),
+            None if args.no_tensorboard else str(out / "tb"),
+        )  # fmt: skip
     except ValueError as e:
         usage_error(str(e))
-    check_env_kwargs(args.env, run["env_kwargs"], "env_kwargs of the hyperparameters")
-    run["env_kwargs"].update(_parse_pairs(args.env_kwargs, "--env-kwargs"))
-    check_env_kwargs(args.env, run["env_kwargs"], "--env-kwargs")
-    out = output_dir(args.out or f"runs/{args.algo}_s{args.seed}")
-
-    set_random_seed(args.seed)
-    env = make_vec_env(
-        args.env, run["n_envs"], args.seed * TRAIN_SEED_STRIDE, run["vec_env"], run["env_kwargs"]
-    )
-    ekw = eval_env_kwargs(run["env_kwargs"])
-    n_eval_envs = min(args.eval_episodes, 10)
-    eval_env = make_vec_env(args.env, n_eval_envs, VALIDATION_SEED, "native", ekw)
-    if run["normalize_kwargs"]:
-        env = VecNormalize(env, gamma=algo_kwargs.get("gamma", 0.99), **run["normalize_kwargs"])
-        eval_env = VecNormalize(
-            eval_env,
-            training=False,
-            norm_reward=False,
-            norm_obs=run["normalize_kwargs"].get("norm_obs", True),
-        )
-    Algo = {"ppo": PPO, "sac": SAC}[args.algo]
-    try:
-        model = Algo(
-            run["policy"],
-            env,
-            seed=args.seed,
-            device="cpu",
-            verbose=0,
-            tensorboard_log=None if args.no_tensorboard else str(out / "tb"),
-            **algo_kwargs,
-        )
-    except (TypeError, ValueError, KeyError, AssertionError) as e:
-        env.close()
-        eval_env.close()
-        usage_error(f"{Algo.__name__} refused the hyperparameters: {e}")
     n_envs = run["n_envs"]
-    eval_cb = _fixed_seed_eval_callback()(
-        eval_env,
-        n_eval_episodes=args.eval_episodes,
-        eval_freq=max(1, args.eval_freq // n_envs),
-        best_model_save_path=str(out),
-        log_path=str(out),
-        deterministic=True,
-        verbose=0,
-    )
+    eval_cb = validation_callback(eval_env, args.eval_episodes, args.eval_freq, n_envs, out)
     ckpt_cb = CheckpointCallback(
         save_freq=max(1, args.checkpoint_freq // n_envs),
         save_path=str(out / "checkpoints"),

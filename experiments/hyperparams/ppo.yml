@@ -1,11 +1,12 @@
-# PPO hyperparameters, RL Zoo format (top-level key = env id).
-# Extensions of the Zoo format read by experiments/train.py: env_kwargs (training env
-# arguments, e.g. reward weights or action_mode) and vec_env (native | dummy | subproc).
+# PPO hyperparameters, RL Zoo format (top-level key = env id). Plain RL Zoo runs them:
+#   python -m rl_zoo3.train --algo ppo --env FourWS-CurveRandom-v0 --gym-packages fourws_gym \
+#       -conf experiments/hyperparams/ppo.yml
+# `fourws train` reads the same entries, plus its own settings from the section `fourws`
+# (per env id; the Zoo reads only its env's entry): vec_env (native | dummy | subproc).
 FourWS-CurveRandom-v0:
   n_envs: 16
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
-  vec_env: native
   normalize: "dict(norm_obs=False, norm_reward=True)"
   n_steps: 256
   batch_size: 256
@@ -29,3 +30,7 @@ FourWS-Curve-v0:
   n_epochs: 10
   learning_rate: !!float 3e-4
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+
+fourws:
+  FourWS-CurveRandom-v0:
+    vec_env: native

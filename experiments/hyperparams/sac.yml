@@ -1,5 +1,6 @@
-# SAC hyperparameters, RL Zoo format (top-level key = env id); see ppo.yml for the
-# extensions (env_kwargs, vec_env).
+# SAC hyperparameters, RL Zoo format (top-level key = env id); plain RL Zoo runs them
+# (python -m rl_zoo3.train --algo sac ... -conf experiments/hyperparams/sac.yml); see ppo.yml
+# for the section `fourws` (settings of `fourws train` that the Zoo does not read).
 # SAC's defaults (one env, train_freq=1, gradient_steps=1, 256x256 nets) run ~60-80 env
 # steps/s on these 2-core machines. Here: 8 cars of the native vector env, an update round
 # every 2 vector steps (16 transitions) of 4 gradient steps (0.25 updates per sample, 4x
@@ -9,7 +10,6 @@ FourWS-CurveRandom-v0:
   n_envs: 8
   n_timesteps: !!float 2e5
   policy: 'MlpPolicy'
-  vec_env: native
   normalize: "dict(norm_obs=False, norm_reward=True)"
   learning_rate: !!float 3e-4
   buffer_size: 300000
@@ -31,3 +31,7 @@ FourWS-Curve-v0:
   train_freq: 2
   gradient_steps: 4
   policy_kwargs: "dict(net_arch=[64, 64])"
+
+fourws:
+  FourWS-CurveRandom-v0:
+    vec_env: native
