@@ -189,13 +189,7 @@ class BoxOraclePolicy(RearSteerPolicy):
             raise TypeError("box-oracle needs a single fourws-gym env (it reads its scenario)")
         self.seed = seed
         self.plant = plant
-        kw = _tuning_kwargs(self.config)
-        if plant is not None:
-            reference = EnvConfig().flat()
-            kw = kw | {k: reference[k] for k in PLANT_FIELDS} | dict(plant)
-        # params carries its own tyres: pass one of the two (the env refuses both)
-        kw.pop("params") if kw.get("params") is None else kw.pop("tire")
-        self.tuning_kwargs = kw
+        self.tuning_kwargs = kw = _oracle_tuning_kwargs(self.config, plant)
         self.env_id = _env_id(self._env)
         self._key = repr((self.env_id, sorted(kw.items())))
         self._rollout = None
@@ -220,20 +214,26 @@ class BoxOraclePolicy(RearSteerPolicy):
             _ORACLE_CACHE[key] = (r["gains"]["k1r"], r["gains"]["k2r"])
         return _ORACLE_CACHE[key]
 
-    def tune_many(self, scenarios: list[dict], workers: int | None = None) -> list[tuple]:
+    def tune_many(self, scenarios: list[dict], workers: int | None = None,
+                  mapper=None) -> list[tuple]:  # fmt: skip
         """:meth:`gains_for` (re-tuned) of every scenario, over ``workers`` processes
         (default: the CPU count; 1: this process). The results equal the serial ones: each
-        tuning is deterministic given its scenario, seed and configuration."""
+        tuning is deterministic given its scenario, seed and configuration. ``mapper(fn,
+        jobs)``, if given, maps the module-level ``fn`` over the jobs instead of this
+        method's process pool (``fourws evaluate`` passes its Ray or process backend)."""
         workers = os.cpu_count() or 1 if workers is None else workers
         if workers <= 1 or len(scenarios) <= 1:
             return [self.gains_for(sc, retune=True) for sc in scenarios]
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
         jobs = [(self.env_id, self.tuning_kwargs, sc, self.seed) for sc in scenarios]
-        ctx = multiprocessing.get_context("forkserver")
-        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as pool:
-            out = list(pool.map(_tune_one, jobs))
+        if mapper is not None:
+            out = list(mapper(_tune_one, jobs))
+        else:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            ctx = multiprocessing.get_context("forkserver")
+            with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as pool:
+                out = list(pool.map(_tune_one, jobs))
         for sc, g in zip(scenarios, out, strict=True):
             _ORACLE_CACHE[(self._key, _scenario_key(sc), self.seed)] = g
         return out
@@ -286,12 +286,25 @@ def _tuning_kwargs(cfg: EnvConfig) -> dict:
     return dict(kw, randomize=True)
 
 
+def _oracle_tuning_kwargs(cfg: EnvConfig, plant: dict | None = None) -> dict:
+    """The oracle's tuning rollout arguments for an env of configuration ``cfg``
+    (:func:`_tuning_kwargs`), with the plant fields replaced by ``plant`` if given."""
+    kw = _tuning_kwargs(cfg)
+    if plant is not None:
+        reference = EnvConfig().flat()
+        kw = kw | {k: reference[k] for k in PLANT_FIELDS} | dict(plant)
+    # params carries its own tyres: pass one of the two (the env refuses both)
+    kw.pop("params") if kw.get("params") is None else kw.pop("tire")
+    return kw
+
+
 def default_oracle_key() -> str:
-    """The cache key of the oracle's tuning configuration for a default curve env."""
+    """The cache key of the oracle's tuning configuration for a default curve env (that of
+    ``BoxOraclePolicy(gym.make("FourWS-CurveRandom-v0"))``)."""
     from fourws_gym.envs.curve import CurveScenario
 
     cfg = EnvConfig.from_kwargs(CurveScenario.course_config, CurveScenario.random_config)
-    return repr(("FourWS-Curve-v0", sorted(_tuning_kwargs(cfg).items())))
+    return repr(("FourWS-Curve-v0", sorted(_oracle_tuning_kwargs(cfg).items())))
 
 
 def _load_shipped_oracle() -> None:

@@ -221,6 +221,17 @@ def test_shipped_oracle_gains_are_the_tuned_ones(roll):
     assert _ORACLE_CACHE[key] == pytest.approx((r["gains"]["k1r"], r["gains"]["k2r"]), rel=1e-9)
 
 
+def test_the_evaluation_reads_the_shipped_oracle_table():
+    """The oracle of the test set's env, and of the robustness plants (tuned on the
+    reference plant), looks its gains up under the key the shipped table is loaded with."""
+    from agents.baselines import default_oracle_key
+
+    assert BoxOraclePolicy(gym.make("FourWS-CurveRandom-v0"))._key == default_oracle_key()
+    for name in E.PLANT_LABELS:
+        env = gym.make("FourWS-CurveRandom-v0", **E.plant_kwargs(name))
+        assert BoxOraclePolicy(env, plant={})._key == default_oracle_key(), name
+
+
 def test_scheduled_law_uses_only_observed_speed_and_mu():
     env = gym.make("FourWS-CurveRandom-v0")
     pol = BoxScheduledPolicy(env)
