@@ -36,6 +36,16 @@ Episodes of one controller run in lockstep (one batched ``predict`` per step ove
 scenarios); the nominal episode runs alone, as :func:`nominal_record` does, so that a
 shipped agent's recorded nominal evaluation is reproduced bit for bit. ``box-oracle`` is
 one policy per env (it reads its env's scenario).
+
+``--workers N`` (default: the CPU count) runs the episodes over N worker processes, or Ray
+tasks (``--backend``; :mod:`experiments.parallel`), in chunks (:func:`episode_chunks`): an
+RL agent's episodes of one set stay one chunk (a network's output depends in its last bits
+on the batch it is computed in), a classical controller's are cut into blocks of
+:data:`BLOCK` scenarios (its gains are computed row by row, the same in any batch; tested).
+The results are assembled in the serial order, and the files are byte for byte those of
+``--workers 1`` (which runs the same chunks in this process). Before the episodes,
+``box-oracle``'s tunings of the scenarios not yet tuned run over the same workers
+(:meth:`agents.baselines.BoxOraclePolicy.tune_many`).
 """
 
 from __future__ import annotations
@@ -53,7 +63,8 @@ import numpy as np
 
 import fourws_gym  # noqa: F401  (registers the envs)
 from experiments import metrics as M
-from experiments.checks import nonnegative_int, output_dir, usage_error
+from experiments import parallel
+from experiments.checks import nonnegative_int, output_dir, positive_int, usage_error
 
 TEST_SEED = 2_000_000
 N_TEST = 50
@@ -289,6 +300,94 @@ def _clean(m: dict[str, Any]) -> dict[str, Any]:
     return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in m.items()}
 
 
+#: Scenarios per chunk of a classical controller's episodes (:func:`episode_chunks`).
+BLOCK = 25
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Episodes evaluated together: one agent, one set, scenarios ``first`` .. of that set
+    (``[None]``: the env's own default scenario), on the robustness plant ``plant``."""
+
+    agent: Agent
+    set: str
+    env_id: str
+    first: int
+    scenarios: tuple
+    plant: str | None = None
+    traces: bool = False
+    #: box-oracle gains tuned beforehand: cache key -> (k1r, k2r) (see :func:`_oracle_gains`)
+    oracle: tuple = ()
+
+
+def episode_chunks(agents: list[Agent], nominal, scenarios, plants=(), traces=True,
+                   block: int = BLOCK) -> list[Chunk]:  # fmt: skip
+    """Every episode of :func:`evaluate`, in its serial order, as chunks: per agent the
+    nominal episode alone, then per set (the test set, each plant's) the scenarios in one
+    chunk for an RL agent and in blocks of ``block`` for a classical controller."""
+    out = []
+    sets = [("test", None)] + [(f"plant:{p}", p) for p in plants]
+    for agent in agents:
+        out.append(Chunk(agent, "nominal", NOMINAL_ENV, 0, (None,), None, traces))
+        size = block if agent.name in CLASSICAL else max(1, len(scenarios))
+        for set_, plant in sets if scenarios else ():
+            for a in range(0, len(scenarios), size):
+                out.append(Chunk(agent, set_, RANDOM_ENV, a, tuple(scenarios[a : a + size]),
+                                 plant, traces and plant is None))  # fmt: skip
+    return out
+
+
+def run_chunk(chunk: Chunk) -> tuple[list, float]:
+    """The episodes of ``chunk`` (:func:`run_episodes`) and the seconds they took; in a worker
+    process or a Ray task as in this process."""
+    import torch
+
+    torch.set_num_threads(1)
+    if chunk.oracle:
+        from agents import baselines
+
+        baselines._load_shipped_oracle()
+        baselines._ORACLE_CACHE.update(dict(chunk.oracle))
+    t0 = time.perf_counter()
+    plant = plant_kwargs(chunk.plant) if chunk.plant else None
+    runs = run_episodes(chunk.agent, list(chunk.scenarios), chunk.env_id, None, chunk.traces,
+                        plant)  # fmt: skip
+    return runs, time.perf_counter() - t0
+
+
+def _oracle_gains(chunks: list[Chunk], pool: parallel.Workers) -> list[Chunk]:
+    """Tune ``box-oracle`` on every scenario of its chunks not yet tuned (over ``pool``) and
+    give each oracle chunk the gains of its scenarios."""
+    from dataclasses import replace
+
+    from agents import baselines
+
+    oracle_chunks = [c for c in chunks if c.agent.name == "box-oracle"]
+    if not oracle_chunks:
+        return chunks
+    todo: dict[str, tuple] = {}  # tuning configuration -> (oracle, {scenario key: scenario})
+    keys: dict[int, list] = {}
+    for c in oracle_chunks:
+        env = gym.make(c.env_id, **c.agent.env_kwargs, **(plant_kwargs(c.plant) if c.plant else {}))
+        oracle = baselines.BoxOraclePolicy(env, plant={} if c.plant else None)
+        scs = []
+        for sc in c.scenarios:  # the scenario as the episode's env reads it (run_episodes)
+            env.reset(seed=0, options=sc) if sc else env.reset(seed=0)
+            scs.append(env.unwrapped.scenario)
+        env.close()
+        cfg = todo.setdefault(oracle._key, (oracle, {}))
+        keys[id(c)] = [(oracle._key, baselines._scenario_key(sc), oracle.seed) for sc in scs]
+        for sc, k in zip(scs, keys[id(c)], strict=True):
+            if k not in baselines._ORACLE_CACHE:
+                cfg[1][k[1]] = sc
+    for oracle, missing in todo.values():
+        if missing:
+            oracle.tune_many(list(missing.values()), pool.workers, mapper=pool.map)
+    cache = baselines._ORACLE_CACHE
+    return [replace(c, oracle=tuple((k, cache[k]) for k in keys[id(c)])) if id(c) in keys else c
+            for c in chunks]  # fmt: skip
+
+
 def evaluate(
     agents: list[Agent],
     n_test: int = N_TEST,
@@ -296,27 +395,33 @@ def evaluate(
     traces: bool = True,
     plants: tuple[str, ...] = (),
     log=print,
+    workers: int = 1,
+    backend: str = "process",
+    block: int = BLOCK,
 ) -> tuple[list[Episode], list[dict[str, Any]]]:
     """Every agent on the nominal scenario, on the test set, and on the test set of each
-    plant in ``plants`` (set ``"plant:<name>"``)."""
+    plant in ``plants`` (set ``"plant:<name>"``), over ``workers`` processes or Ray tasks
+    (``backend``, :mod:`experiments.parallel`; 1: this process), in chunks of ``block``
+    scenarios for the classical controllers (:func:`episode_chunks`); the episodes are those
+    of the serial run, in its order."""
     nominal = nominal_scenario()
     scenarios = test_scenarios(n_test, test_seed)
+    chunks = episode_chunks(agents, nominal, scenarios, plants, traces, block)
+    with parallel.Workers(workers, backend) as pool:
+        chunks = _oracle_gains(chunks, pool)
+        results = pool.map(run_chunk, chunks, costs=[len(c.scenarios) for c in chunks])
     episodes: list[Episode] = []
-    sets = [("test", {})] + [(f"plant:{p}", plant_kwargs(p)) for p in plants]
-    for agent in agents:
-        t0 = time.perf_counter()
-        ((m, tr),) = run_episodes(agent, [None], NOMINAL_ENV, None, traces)
-        episodes.append(
-            Episode(agent.controller, agent.name, agent.seed, "nominal", 0, nominal, m, tr)
-        )
-        for set_, plant in sets if scenarios else ():
-            runs = run_episodes(agent, scenarios, RANDOM_ENV, None, traces and not plant, plant)
-            for i, (m, tr) in enumerate(runs):
-                episodes.append(
-                    Episode(agent.controller, agent.name, agent.seed, set_, i, scenarios[i], m, tr)
-                )
-        if log:
-            log(f"  {agent.name:<16} {time.perf_counter() - t0:6.1f} s")
+    seconds: dict[str, float] = {}
+    for c, (runs, dt) in zip(chunks, results, strict=True):
+        seconds[c.agent.name] = seconds.get(c.agent.name, 0.0) + dt
+        for j, (m, tr) in enumerate(runs):
+            sc = nominal if c.set == "nominal" else c.scenarios[j]
+            ep = Episode(c.agent.controller, c.agent.name, c.agent.seed, c.set, c.first + j, sc,
+                         m, tr)  # fmt: skip
+            episodes.append(ep)
+    if log:
+        for name, dt in seconds.items():
+            log(f"  {name:<16} {dt:6.1f} s")
     bad = [e for e in episodes if not math.isfinite(e.metrics["rms_beta"])]
     if bad and log:
         log(
@@ -701,6 +806,13 @@ def _common_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n-test", type=nonnegative_int, default=N_TEST,
                    help="held-out test scenarios (>= 0)")  # fmt: skip
     p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="worker processes or Ray tasks for the episodes and the box-oracle's "
+                   "tunings (default: the CPU count; 1: this process); the results are "
+                   "those of --workers 1")  # fmt: skip
+    p.add_argument("--backend", choices=parallel.BACKENDS, default="auto",
+                   help="process: worker processes; ray: Ray tasks (the 'ray' extra); auto: "
+                   "ray when installed, else process")  # fmt: skip
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -734,6 +846,8 @@ def run(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(1)
     out = output_dir(args.out)
+    backend = parallel.resolve_backend(args.backend)
+    workers = args.workers or parallel.default_workers()
     agents = expand_controllers(args.controllers, getattr(args, "seeds", None))
     test_seed = getattr(args, "test_seed", TEST_SEED)
     plants = tuple(PLANT_LABELS) if getattr(args, "robustness", False) else ()
@@ -742,8 +856,11 @@ def run(args: argparse.Namespace) -> int:
         f"Evaluating {len(agents)} agents on the nominal scenario + {args.n_test} test "
         f"scenarios (seeds {test_seed}..{test_seed + args.n_test - 1})"
         + (f" + the test set on {len(plants)} perturbed plants" if plants else "")
-    )
-    episodes, scenarios = evaluate(agents, args.n_test, test_seed, plants=plants)
+        + (f", over {workers} {'Ray tasks' if backend == 'ray' else 'processes'}"
+           if workers > 1 else ", in one process")
+    )  # fmt: skip
+    episodes, scenarios = evaluate(agents, args.n_test, test_seed, plants=plants,
+                                   workers=workers, backend=backend)  # fmt: skip
     scans = None
     if not args.no_figures:
         scans = {"nominal": gain_scan([None]), "test": gain_scan(scenarios) if scenarios else []}
