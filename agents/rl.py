@@ -11,6 +11,12 @@ its recorded deterministic evaluation on the nominal scenario). Names::
     "ppo", "sac"                           the shipped agent of seed 0
     "ppo:1", "sac_seed2", ...              another shipped seed
     "path/to/model.zip"                    any saved SB3 PPO / SAC model
+    "path/to/rllib_run", ".../final_policy.pt2"   an RLlib run (``fourws train --backend rllib``)
+
+An RLlib run folder holds ``run.json`` (``"backend": "rllib"``) and ``final_policy.pt2``, its
+deterministic actor as a ``torch.export`` program (``experiments.train_rllib.export_actor``:
+the RLModule's actor layers, the action's location, RLlib's unsquashing and clipping);
+:class:`RLlibPolicy` runs it with torch alone, without Ray.
 
 This module imports torch and stable-baselines3 only when an RL agent is loaded.
 """
@@ -60,11 +66,36 @@ def _resolve_rl(name: str) -> Path | None:
     return pretrained_dir() / f"{m.group(1)}_seed{seed}.zip"
 
 
+#: Files of an RLlib run folder (``experiments.train_rllib``): the policy, the provenance.
+RLLIB_POLICY_FILE = "final_policy.pt2"
+
+
+def rllib_policy_file(path: str | Path) -> Path | None:
+    """The ``.pt2`` policy of an RLlib run folder or the ``.pt2`` path itself; None when
+    ``path`` is neither (a folder is an RLlib run when its ``run.json`` says
+    ``"backend": "rllib"``)."""
+    p = Path(path)
+    if p.suffix == ".pt2":
+        return p
+    run = p / "run.json"
+    if p.is_dir() and run.is_file():
+        try:
+            meta = json.loads(run.read_text())
+        except (ValueError, UnicodeDecodeError):
+            return None
+        if isinstance(meta, dict) and meta.get("backend") == "rllib":
+            return p / RLLIB_POLICY_FILE
+    return None
+
+
 def agent_meta(name_or_path: str | Path) -> dict[str, Any]:
     """The provenance JSON of a shipped agent (or of a .zip with a sibling ``.json`` or
-    ``run.json``); ``{}`` when there is none."""
+    ``run.json``, or of an RLlib run folder / its ``.pt2``); ``{}`` when there is none."""
     p = Path(name_or_path)
-    if p.suffix != ".zip":
+    pt2 = rllib_policy_file(p)
+    if pt2 is not None:
+        p = pt2
+    elif p.suffix != ".zip":
         z = _resolve_rl(str(name_or_path))
         if z is None:
             return {}
@@ -207,6 +238,70 @@ def _check_env(model, env, meta: dict, path: Path) -> None:
         )
 
 
+class RLlibPolicy:
+    """The deterministic actor of an RLlib run behind the baselines' ``predict`` protocol.
+
+    :param actor: a callable torch module, observation batch (float32) -> action batch
+        (an exported program's ``.module()`` or ``experiments.train_rllib.actor_network``).
+    """
+
+    def __init__(self, actor, name: str = "rllib", meta: dict | None = None):
+        self.actor = actor
+        self.name = name
+        self.meta = meta or {}
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """``(action, state)``; ``observation`` of shape (obs_dim,) or (n, obs_dim)."""
+        import torch
+
+        if not deterministic:
+            raise ValueError(f"{self.name}: an RLlib policy is exported as its deterministic "
+                             "actor only; call predict(..., deterministic=True)")  # fmt: skip
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        with torch.no_grad():
+            act = self.actor(torch.as_tensor(obs[None] if single else obs)).numpy()
+        return (act[0] if single else act), state
+
+
+def load_rllib_policy(path: str | Path, env=None, name: str | None = None) -> RLlibPolicy:
+    """An RLlib run folder (or its ``.pt2`` actor) as an :class:`RLlibPolicy`, with torch
+    only; checked against ``env`` when given."""
+    import torch
+
+    torch.set_num_threads(1)
+    pt2 = rllib_policy_file(path)
+    if pt2 is None:
+        raise ValueError(f"{path}: not an RLlib run folder (run.json with backend 'rllib') "
+                         "or a .pt2 policy")  # fmt: skip
+    if not pt2.is_file():
+        raise FileNotFoundError(f"no such RLlib policy: {pt2}")
+    meta = agent_meta(pt2)
+    try:
+        actor = torch.export.load(str(pt2)).module()
+    except Exception as e:  # torch raises RuntimeError, KeyError, zipfile errors...
+        raise ValueError(f"{pt2}: not a readable torch.export program (truncated or corrupt "
+                         f"file?): {type(e).__name__}: {str(e)[:200]}") from None  # fmt: skip
+    if env is not None:
+        shapes = meta.get("rllib", {})
+        obs_shape = getattr(env, "single_observation_space", env.observation_space).shape
+        act_shape = getattr(env, "single_action_space", env.action_space).shape
+        want = (tuple(shapes.get("observation_shape", obs_shape)),
+                tuple(shapes.get("action_shape", act_shape)))  # fmt: skip
+        if want != (tuple(obs_shape), tuple(act_shape)):
+            raise ValueError(f"{pt2}: spaces {want[0]}/{want[1]} do not match the env's "
+                             f"{obs_shape}/{act_shape}")  # fmt: skip
+        cfg = getattr(getattr(env, "unwrapped", env), "config", None)
+        mode = meta.get("action_mode")
+        if cfg is not None and mode and cfg.actuator.action_mode != mode:
+            raise ValueError(
+                f"{pt2}: trained with action_mode={mode!r}, the env uses "
+                f"{cfg.actuator.action_mode!r}; make the env with action_mode={mode!r}"
+            )
+    label = name or (Path(path).name if pt2 != Path(path) else f"{pt2.parent.name}/{pt2.stem}")
+    return RLlibPolicy(actor, label, meta)
+
+
 def load_policy(name: str | Path, env=None):
     """Any controller by name, with SB3's ``predict(obs, state, episode_start,
     deterministic) -> (action, state)``.
@@ -214,8 +309,9 @@ def load_policy(name: str | Path, env=None):
     ``"box"`` (the shipped Box-Complex gains), ``"box-scheduled"`` (gains scheduled on U
     and mu), ``"box-oracle"`` (gains re-tuned on each scenario; it reads the env's
     scenario), ``"2ws"``, ``"zero-sideslip"``, ``"ppo"`` /
-    ``"sac"`` (shipped seed 0), ``"ppo:<k>"`` / ``"ppo_seed<k>"`` (shipped seed k), or the
-    path of an SB3 ``.zip``. The classical controllers need ``env`` (a FourWS-Curve env or
+    ``"sac"`` (shipped seed 0), ``"ppo:<k>"`` / ``"ppo_seed<k>"`` (shipped seed k), the
+    path of an SB3 ``.zip``, or an RLlib run folder (or its ``.pt2`` actor). The classical
+    controllers need ``env`` (a FourWS-Curve env or
     its vector env); RL agents are checked against it when given. Unknown names raise
     ``ValueError`` listing the valid ones.
     """
@@ -235,9 +331,12 @@ def load_policy(name: str | Path, env=None):
         return classical[key.lower()](env)
     if key.endswith(".zip") or Path(key).suffix == ".zip":
         return load_sb3_policy(key, env)
+    if rllib_policy_file(key) is not None:
+        return load_rllib_policy(key, env)
     z = _resolve_rl(key)
     if z is not None and z.exists():
         return load_sb3_policy(z, env, name=z.stem)
     raise ValueError(
-        f"unknown controller {key!r}; valid: {', '.join(valid_names())}, or the path of an SB3 .zip"
+        f"unknown controller {key!r}; valid: {', '.join(valid_names())}, or the path of an SB3 "
+        ".zip or of an RLlib run folder"
     )

@@ -3,8 +3,8 @@ plants (``fourws evaluate``; ``fourws compare`` is the README's main job on the 
 controllers).
 
 Every controller (``box``, ``box-scheduled``, ``box-oracle``, ``2ws``, ``zero-sideslip``,
-the shipped ``ppo`` / ``sac`` agents of every seed, or the path of an SB3 ``.zip``) drives,
-deterministically:
+the shipped ``ppo`` / ``sac`` agents of every seed, the path of an SB3 ``.zip`` or of an
+RLlib run folder) drives, deterministically:
 
 (a) the nominal scenario: ``FourWS-Curve-v0`` at its defaults (U = 25 m/s, R = 100 m,
     mu = 1, a left curve);
@@ -174,24 +174,31 @@ def expand_controllers(names, seeds=None) -> list[Agent]:
                 if seeds is None or s in seeds:
                     out.append(Agent(name, stem, s, policy_env_kwargs(stem)))
         else:
+            from agents.rl import rllib_policy_file
+
             p = Path(name)
-            if p.suffix != ".zip":
+            pt2 = rllib_policy_file(p)
+            if p.suffix != ".zip" and pt2 is None:
                 from agents.rl import valid_names
 
                 usage_error(
                     f"--controllers: unknown controller {name!r}; valid: "
-                    f"{', '.join(valid_names())} or the path of an SB3 .zip"
+                    f"{', '.join(valid_names())} or the path of an SB3 .zip or of an RLlib "
+                    "run folder"
                 )
-            if not p.is_file():
-                usage_error(f"--controllers {name}: no such file")
+            if not (pt2 or p).is_file():
+                usage_error(f"--controllers {name}: no such file" + (f" ({pt2})" if pt2 else ""))
             try:
                 meta = agent_meta(p)
                 load_policy(p, gym.make(NOMINAL_ENV, **policy_env_kwargs(p)))
             except ValueError as e:
                 usage_error(f"--controllers {name}: {e}")
-            label = (
-                f"{p.parent.name}/{p.stem}" if p.stem in ("final_model", "best_model") else p.stem
-            )
+            if pt2 is not None and pt2 != p:
+                label = p.name  # an RLlib run folder
+            elif p.stem in ("final_model", "best_model", "final_policy", "best_policy"):
+                label = f"{p.parent.name}/{p.stem}"
+            else:
+                label = p.stem
             out.append(Agent(label, str(p), meta.get("seed"), policy_env_kwargs(p)))
     return out
 
@@ -708,7 +715,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--controllers",
         nargs="+",
         default=list(CONTROLLERS),
-        help=f"{' '.join(CONTROLLERS)}, or paths of SB3 .zip files",
+        help=f"{' '.join(CONTROLLERS)}, or paths of SB3 .zip files or RLlib run folders",
     )
     p.add_argument(
         "--seeds",

@@ -68,6 +68,7 @@ TRAIN_SEED_STRIDE = 1000
 #: Env arguments that shape the reward only: the eval env leaves them at their defaults.
 REWARD_KEYS = ("w_beta", "w_drag", "w_error", "w_rate", "beta_scale_deg", "drag_scale", "term_clip")
 ALGOS = ("ppo", "sac")
+BACKENDS = ("sb3", "rllib")
 _SHIP_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 ENV_IDS = ("FourWS-CurveRandom-v0", "FourWS-Curve-v0")
 #: Hyperparameter keys read by this script itself (the rest go to the algorithm).
@@ -393,7 +394,12 @@ def _fixed_seed_eval_callback():
 
 # --- the run ---------------------------------------------------------------------------------
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from experiments import train_rllib
+
     p.add_argument("--algo", choices=ALGOS, help="required unless --record-nominal")
+    p.add_argument("--backend", choices=BACKENDS, default="sb3",
+                   help="sb3 (stable-baselines3) or rllib (Ray RLlib: experiments/train_rllib.py, "
+                   f"needs {train_rllib.RLLIB_INSTALL})")  # fmt: skip
     p.add_argument("--env", default="FourWS-CurveRandom-v0", choices=ENV_IDS,
                    help=f"{' or '.join(ENV_IDS)} (also as fourws_gym:<id>)", metavar="ENV_ID",
                    type=_base_env_id)  # fmt: skip
@@ -449,6 +455,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help="copy the final model to agents/pretrained/NAME.zip (+ NAME.json)",
     )
+    train_rllib.add_arguments(p)
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
@@ -564,6 +571,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     record = {
         "command": _command_line(),
         "cwd_relative_out": str(out),
+        "backend": "sb3",
         "algo": args.algo,
         "env_id": _base_env_id(args.env),
         "seed": args.seed,
@@ -708,6 +716,11 @@ def record_nominal(names: list[str]) -> dict[str, dict[str, Any]]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from experiments import train_rllib
+
+    train_rllib.check_backend_args(args)
+    if args.backend == "rllib":
+        return train_rllib.run(args)
     if args.ship is not None and not _SHIP_NAME.fullmatch(args.ship):
         usage_error(f"--ship {args.ship!r}: a file name is expected (letters, digits, _ . -)")
     if args.checkpoint is not None and not args.from_run:
