@@ -30,6 +30,10 @@ non-reward ``env_kwargs`` such as ``action_mode`` carry over) and a fixed valida
 scenarios (seeds ``VALIDATION_SEED + i``), the same at every evaluation. ``--ship NAME``
 also copies the final model to ``agents/pretrained/NAME.zip`` with ``NAME.json`` (its
 provenance and its recorded evaluation on the nominal scenario).
+
+``--backend rllib`` trains with Ray RLlib instead (:mod:`experiments.train_rllib`; the
+optional extra ``pip install -e ".[rllib]"``): the same YAML, seeds, validation scenarios and
+``run.json`` fields, ``--num-env-runners``, ``--num-envs-per-env-runner`` and ``--address``.
 """
 
 from __future__ import annotations

@@ -413,7 +413,10 @@ def check_backend_args(args: argparse.Namespace) -> None:
             usage_error(f"{flag} is for the SB3 backend; --backend rllib trains only")
 
 
-def _ray_init(address: str | None, num_env_runners: int):
+def ray_init(address: str | None, num_env_runners: int):
+    """``ray.init``: the cluster at ``address`` (the project's packages shipped as
+    ``py_modules``), else a private local Ray with ``max(cpu count, runners)`` CPUs and a
+    256 MiB object store; no dashboard, warnings only."""
     import ray
 
     kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True,
@@ -431,7 +434,9 @@ def _ray_init(address: str | None, num_env_runners: int):
         kw["address"] = address
         kw["runtime_env"] = {"py_modules": mods, "excludes": excludes}
     else:
-        # a private local Ray: only the CPUs the runners need, a small object store
+        # a private local Ray ("local": a new one even where a cluster already runs on this
+        # machine): only the CPUs the runners need, a small object store
+        kw["address"] = "local"
         kw["num_cpus"] = max(os.cpu_count() or 1, num_env_runners)
         kw["object_store_memory"] = 256 * 2**20
         kw["runtime_env"] = {"env_vars": {"PYTHONPATH": os.pathsep.join(
@@ -458,9 +463,10 @@ def _evaluate(actor, env_id: str, ekw: dict, n_episodes: int):
     return np.asarray(rets, dtype=np.float64), np.asarray(lens, dtype=np.int64)
 
 
-def train(args: argparse.Namespace) -> dict[str, Any]:
-    """Train with RLlib; returns the ``run.json`` record (see the module docstring)."""
-    require_ray()
+def prepare(args: argparse.Namespace) -> tuple[dict, dict, dict]:
+    """``(raw, run, rs)``: the Zoo hyperparameters with the command line's overrides, the run
+    settings (``experiments.train.process_hyperparams``) and the RLlib settings
+    (:func:`rllib_settings`); usage errors for what does not fit. Needs no Ray."""
     from experiments import train as T
 
     raw = T.load_hyperparams(args.algo, args.env, args.hyperparams_file)
@@ -485,23 +491,48 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
                             run["normalize_kwargs"])  # fmt: skip
     except ValueError as e:
         usage_error(str(e))
+    return raw, run, rs
+
+
+def train(args: argparse.Namespace) -> dict[str, Any]:
+    """Train with RLlib; returns the ``run.json`` record (see the module docstring)."""
+    require_ray()
+    raw, run, rs = prepare(args)
     out = output_dir(args.out or f"runs/rllib_{args.algo}_s{args.seed}")
     address = args.address or os.environ.get("RAY_ADDRESS") or None
-    import torch
-
-    torch.set_num_threads(1)
     import ray
-    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
-    from ray.tune.registry import register_env
 
-    _ray_init(address, n_runners)
+    ray_init(address, rs["env_runners"]["num_env_runners"])
     try:
-        return _train(args, T, raw, run, rs, out, address, register_env, DefaultModelConfig)
+        return _train(args, raw, run, rs, out, address)
     finally:
         ray.shutdown()
 
 
-def _config(args, T, run, rs, DefaultModelConfig):
+def build_algorithm(args: argparse.Namespace, run: dict, rs: dict):
+    """The RLlib ``Algorithm`` of the settings ``rs`` (Ray already initialised): the env
+    creator registered, the config built (:func:`_config`), and SB3's ``log_std_init`` set
+    as the free log-std's start value on the learner and the runners."""
+    import torch
+
+    torch.set_num_threads(1)
+    from ray.tune.registry import register_env
+
+    register_env(ENV_NAME, make_runner_env)
+    algo = _config(args, run, rs).build_algo()
+    if rs["log_std_init"] is not None:
+        with torch.no_grad():
+            _learner_module(algo).pi.log_std.fill_(rs["log_std_init"])
+        algo.env_runner_group.sync_weights(from_worker_or_learner_group=algo.learner_group,
+                                           inference_only=True)  # fmt: skip
+    return algo
+
+
+def _config(args, run, rs):
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+
+    from experiments.train import TRAIN_SEED_STRIDE
+
     if args.algo == "ppo":
         from ray.rllib.algorithms.ppo import PPOConfig as Config
     else:
@@ -509,7 +540,7 @@ def _config(args, T, run, rs, DefaultModelConfig):
     env_config = {
         "env_id": args.env,
         "env_kwargs": run["env_kwargs"],
-        "car_seed": args.seed * T.TRAIN_SEED_STRIDE,
+        "car_seed": args.seed * TRAIN_SEED_STRIDE,
         "rllib_seed": args.seed,
         "reward_normalization": rs["reward_normalization"],
     }
@@ -534,16 +565,12 @@ def _learner_module(algo):
     return algo.learner_group._learner.module[DEFAULT_MODULE_ID]
 
 
-def _train(args, T, raw, run, rs, out, address, register_env, DefaultModelConfig):
+def _train(args, raw, run, rs, out, address):
     import torch
 
-    register_env(ENV_NAME, make_runner_env)
-    algo = _config(args, T, run, rs, DefaultModelConfig).build_algo()
-    if rs["log_std_init"] is not None:  # SB3's log_std_init: the free log-std's start value
-        with torch.no_grad():
-            _learner_module(algo).pi.log_std.fill_(rs["log_std_init"])
-        algo.env_runner_group.sync_weights(from_worker_or_learner_group=algo.learner_group,
-                                           inference_only=True)  # fmt: skip
+    from experiments import train as T
+
+    algo = build_algorithm(args, run, rs)
     obs_dim = int(np.prod(_learner_module(algo).observation_space.shape))
     act_shape = list(_learner_module(algo).action_space.shape)
     ekw = T.eval_env_kwargs(run["env_kwargs"])

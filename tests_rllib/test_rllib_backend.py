@@ -2,8 +2,10 @@
 its own virtual environment with ``pip install -e ".[rllib]"``; the main suite, without Ray,
 does not collect it: ``testpaths = ["tests"]``).
 
-One PPO training iteration (2 env runners x 8 cars of the native vector env, 4096 steps) and
-a short SAC run through ``fourws train --backend rllib``; then the run folder's provenance,
+One PPO training iteration (2 env runners x 8 cars of the native vector env, 4096 steps) on
+an existing Ray cluster (``--address``: a head node this file starts on this machine) and a
+short SAC run on a local Ray (the default) through ``fourws train --backend rllib``; then the
+run folder's provenance,
 its reload through ``agents.load_policy`` (torch only) against RLlib's own deterministic
 action pipeline, and ``fourws evaluate`` on the reloaded PPO policy.
 """
@@ -49,8 +51,21 @@ def _train(tmp: Path, algo: str, *extra: str) -> Path:
 
 
 @pytest.fixture(scope="module")
-def ppo_run(tmp_path_factory) -> Path:
-    return _train(tmp_path_factory.mktemp("ppo"), "ppo", "--timesteps", "4096")
+def cluster():
+    """A one-node Ray cluster on this machine (at its own node address, as a local Ray),
+    ended after the module's tests."""
+    from ray.cluster_utils import Cluster
+
+    c = Cluster(initialize_head=True, head_node_args={
+        "num_cpus": 2, "include_dashboard": False, "object_store_memory": 256 * 2**20})  # fmt: skip
+    yield c
+    c.shutdown()
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory, cluster) -> Path:
+    return _train(tmp_path_factory.mktemp("ppo"), "ppo", "--timesteps", "4096", "--address",
+                  cluster.address)  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -77,10 +92,11 @@ def _rllib_deterministic(module, obs: np.ndarray) -> np.ndarray:
         return unsquash_action(dist.sample().numpy(), module.action_space)
 
 
-def test_ppo_run_record(ppo_run):
+def test_ppo_run_record(ppo_run, cluster):
     rec = json.loads((ppo_run / "run.json").read_text())
     assert SB3_FIELDS <= set(rec)
     assert rec["backend"] == "rllib" and rec["algo"] == "ppo"
+    assert rec["rllib"]["address"] == cluster.address  # the cluster, not a local Ray
     assert rec["rllib"]["num_env_runners"] == 2 and rec["rllib"]["num_envs_per_env_runner"] == 8
     assert rec["n_envs"] == 16 and rec["n_timesteps"] >= 4096
     assert rec["rllib"]["iterations"] == 1  # one training iteration: 256 steps x 16 cars
@@ -133,6 +149,13 @@ def _loc(module, obs):
     with torch.no_grad():
         logits = module.forward_inference({"obs": torch.as_tensor(obs)})["action_dist_inputs"]
     return logits[:, :2].numpy()
+
+
+def test_sac_run_record(sac_run):
+    rec = json.loads((sac_run / "run.json").read_text())
+    assert rec["rllib"]["address"] is None and rec["n_envs"] == 8  # a local Ray; sac.yml's cars
+    t = rec["algo_kwargs"]["training"]
+    assert t["num_steps_sampled_before_learning_starts"] == 160 and rec["n_timesteps"] >= 320
 
 
 def test_evaluate_reloaded_policy(ppo_run, tmp_path):
