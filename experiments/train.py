@@ -39,6 +39,10 @@ default reward (only the non-reward ``env_kwargs`` such as ``action_mode`` carry
 a fixed validation set of scenarios (seeds ``VALIDATION_SEED + i``), the same at every
 evaluation. ``--ship NAME`` also copies the final model to ``agents/pretrained/NAME.zip``
 with ``NAME.json`` (its provenance and its recorded evaluation on the nominal scenario).
+
+``--backend rllib`` trains with Ray RLlib instead (:mod:`experiments.train_rllib`; the
+optional extra ``pip install -e ".[rllib]"``): the same YAML, seeds, validation scenarios and
+``run.json`` fields, ``--num-env-runners``, ``--num-envs-per-env-runner`` and ``--address``.
 """
 
 from __future__ import annotations
@@ -77,7 +81,7 @@ TRAIN_SEED_STRIDE = 1000
 #: Env arguments that shape the reward only: the eval env leaves them at their defaults.
 REWARD_KEYS = ("w_beta", "w_drag", "w_error", "w_rate", "beta_scale_deg", "drag_scale", "term_clip")
 ALGOS = ("ppo", "sac")
-BACKENDS = ("sb3", "sbx")
+BACKENDS = ("sb3", "sbx", "rllib")
 _SHIP_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 ENV_IDS = ("FourWS-CurveRandom-v0", "FourWS-Curve-v0")
 #: Hyperparameter keys read by this script itself (the rest go to the algorithm).
@@ -541,6 +545,8 @@ def build(algo: str, env_id: str, seed: int, algo_kwargs: dict[str, Any], run: d
 
 # --- the run ---------------------------------------------------------------------------------
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from experiments import train_rllib
+
     p.add_argument("--algo", choices=ALGOS, help="required unless --record-nominal")
     p.add_argument("--env", default="FourWS-CurveRandom-v0", choices=ENV_IDS,
                    help=f"{' or '.join(ENV_IDS)} (also as fourws_gym:<id>)", metavar="ENV_ID",
@@ -557,8 +563,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--n-envs", type=positive_int, default=None, help="override n_envs")
     p.add_argument("--backend", choices=BACKENDS, default="sb3",
-                   help="sb3 (default) or, for SAC, sbx: SBX's JAX SAC (the optional extra "
-                   "fourws-gym[sbx]); its final_model.zip is converted to SB3")  # fmt: skip
+                   help="sb3 (stable-baselines3, default); for SAC, sbx: SBX's JAX SAC (the "
+                   "optional extra fourws-gym[sbx]; its final_model.zip is converted to SB3); "
+                   "rllib: Ray RLlib (experiments/train_rllib.py, needs "
+                   f"{train_rllib.RLLIB_INSTALL})")  # fmt: skip
     p.add_argument("--out", default=None, help="run folder (default runs/<algo>_s<seed>)")
     p.add_argument("--hyperparams-file", default=None, help="default hyperparams/<algo>.yml")
     p.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE",
@@ -600,6 +608,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help="copy the final model to agents/pretrained/NAME.zip (+ NAME.json)",
     )
+    train_rllib.add_arguments(p)
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
@@ -830,6 +839,11 @@ def record_nominal(names: list[str]) -> dict[str, dict[str, Any]]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from experiments import train_rllib
+
+    train_rllib.check_backend_args(args)
+    if args.backend == "rllib":
+        return train_rllib.run(args)
     if args.ship is not None and not _SHIP_NAME.fullmatch(args.ship):
         usage_error(f"--ship {args.ship!r}: a file name is expected (letters, digits, _ . -)")
     if args.checkpoint is not None and not args.from_run:
