@@ -15,11 +15,19 @@ import math
 import numba as nb
 import numba.core.cpu as _cpu
 
-#: LLVM fast-math flags safe for this code (no "nnan"/"ninf": NaN must propagate).
-FM = {"nsz", "arcp", "contract", "afn", "reassoc"}
-#: The flags of the functions below: FM without "reassoc", which would let LLVM regroup
-#: Cephes' exact argument reduction (and the polynomials' evaluation order) once inlined.
-FM_EXACT = FM - {"reassoc"}
+#: LLVM fast-math flags of the compiled physics (no "nnan"/"ninf": NaN must propagate).
+#: No "reassoc" either: every expression is evaluated in the order it is written, so that
+#: one function gives the same bits inlined into the single-car step and into the loop over
+#: the cars of the batched step (LLVM regroups reassociable expressions by the rank of
+#: their operands, which the surrounding code sets). "contract" fuses a * b + c into an FMA
+#: where one operand of the addition is a product; :func:`mul` keeps a product out of it
+#: where both are (which product LLVM fuses depends on their order: the same rank again).
+FM = {"nsz", "arcp", "contract", "afn"}
+#: The flags of the functions below: atan, sin and cos evaluate Cephes' exact argument
+#: reduction and their polynomials in the order written (as all of FM does).
+FM_EXACT = FM
+#: FM with "reassoc", for :func:`acc` alone (a reduction the compiler vectorises).
+FM_SUM = FM | {"reassoc"}
 
 #: numba options of the hot path's compiled functions, which never allocate: no reference
 #: counting. Where a function's control flow branches, numba's refcount pruning leaves
@@ -27,6 +35,26 @@ FM_EXACT = FM - {"reassoc"}
 #: about 330 per env step (tens of percent of the step) without this. (A numba option
 #: of long standing but underscored: where a numba lacks it, the code runs with NRT.)
 NO_NRT = {"_nrt": False} if hasattr(_cpu.CPUTargetOptions, "_nrt") else {}
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=False, forceinline=True, **NO_NRT)
+def mul(a, b):
+    """``a * b`` rounded on its own, never fused into an FMA (compiled without fast-math,
+    set explicitly: numba's callees inherit their caller's flags where they set none).
+
+    Used in the sums of two products, ``c * d + mul(a, b)``, which LLVM would otherwise
+    fuse on either side depending on the order in which the surrounding code leaves the
+    operands: here always into the FMA of ``c * d`` and the rounded ``a b``."""
+    return a * b
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=FM_SUM, forceinline=True, **NO_NRT)
+def acc(s, x):
+    """``s + x`` that LLVM may reassociate: the accumulation of a reduction that the
+    compiler vectorises (the wheel loop's axle sums: exact terms, two of them non-zero,
+    whose sum is the same in any order)."""
+    return s + x
+
 
 _P0, _P1, _P2, _P3, _P4 = (
     -8.750608600031904122785e-01, -1.615753718733365076637e1, -7.500855792314704667340e1,

@@ -33,7 +33,7 @@ import numba as nb
 import numpy as np
 
 from .fastmath import FM as _FM
-from .fastmath import NO_NRT, fatan, fcos, fsincos
+from .fastmath import NO_NRT, acc, fatan, fcos, fsincos, mul
 from .fields import index
 from .tires import MAGIC, TIRE_NCOEF, mf52, tire_eval
 
@@ -161,12 +161,26 @@ def _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu):
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _axle_add(P, j, F, g, ff, fr, xf, xr, gf, gr, yf, yr):
+    """Wheel ``j``'s force ``F`` and sensitivity ``g`` added to the axle sums (F_front,
+    F_rear, right - left F_front, right - left F_rear, and the same four of g). The masks
+    are 0 or 1 and the sides +-1: every term is exact and each sum has two non-zero terms,
+    so that any order of the additions gives the same bits (:func:`acc`)."""
+    front = P[P_WHEEL + 4 * W_FRONT + j]
+    rear = 1.0 - front
+    side = P[P_WHEEL + 4 * W_SIDE + j]
+    return (acc(ff, front * F), acc(fr, rear * F), acc(xf, front * side * F),
+            acc(xr, rear * side * F), acc(gf, front * g), acc(gr, rear * g),
+            acc(yf, front * side * g), acc(yr, rear * side * g))  # fmt: skip
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu):
-    """Axle sums over the four wheels of :func:`_wheel`: (F_front, F_rear, right - left
-    F_front, right - left F_rear) and the same four of g. A loop over the wheels with
-    only reductions (no stores), which the compiler turns into 4-lane SIMD. Its trip count
-    is read from ``P`` (always 4): a constant count lets LLVM unroll the loop before it
-    inlines the wheel (a ``forceinline`` call), and the unrolled copies then stay scalar.
+    """Axle sums (:func:`_axle_add`) over the four wheels of :func:`_wheel`. A loop over
+    the wheels with only reductions (no stores), which the compiler turns into 4-lane SIMD.
+    Its trip count is read from ``P`` (always 4): a constant count lets LLVM unroll the loop
+    before it inlines the wheel (a ``forceinline`` call), and the unrolled copies then stay
+    scalar.
 
     The small functions of the hot path are inlined by LLVM (``forceinline``), not by
     numba (``inline="always"``): numba re-runs its front end on every inlined body at every
@@ -174,18 +188,17 @@ def _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu):
     ff = fr = xf = xr = gf = gr = yf = yr = 0.0
     for j in range(int(P[P_NWHEEL])):
         F, g = _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu)[2:]
-        front = P[P_WHEEL + 4 * W_FRONT + j]
-        rear = 1.0 - front
-        side = P[P_WHEEL + 4 * W_SIDE + j]
-        ff += front * F
-        fr += rear * F
-        xf += front * side * F
-        xr += rear * side * F
-        gf += front * g
-        gr += rear * g
-        yf += front * side * g
-        yr += rear * side * g
+        ff, fr, xf, xr, gf, gr, yf, yr = _axle_add(P, j, F, g, ff, fr, xf, xr, gf, gr, yf, yr)
     return ff, fr, xf, xr, gf, gr, yf, yr
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _wheel_row(P, j, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu):
+    """Wheel ``j``'s outputs at the resolved a_y: slip angle, force (first order in
+    a_y - a_y*), load clamped at lift-off, and whether it lifted."""
+    alpha, dfz, F, g = _wheel(P, j, generic, V, r, U, df, dr, ay_lin, wf, wr, mu)
+    fz = P[P_WHEEL + 4 * W_FZS + j] + dfz * ay
+    return alpha, F + g * dlt, max(fz, 0.0), fz <= 0.0
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
@@ -193,23 +206,26 @@ def _wheel_outputs(P, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu, out
     """Per-wheel outputs at the resolved a_y (once per env step: not inlined)."""
     lifted = False
     for j in range(4):
-        alpha, dfz, F, g = _wheel(P, j, generic, V, r, U, df, dr, ay_lin, wf, wr, mu)
-        fz = P[P_WHEEL + 4 * W_FZS + j] + dfz * ay
-        lifted = lifted or fz <= 0.0
+        alpha, Fy, Fz, lift = _wheel_row(P, j, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr,
+                                         mu)  # fmt: skip
+        lifted = lifted or lift
         out[O_ALPHA + j] = alpha
-        out[O_FY + j] = F + g * dlt
-        out[O_FZ + j] = max(fz, 0.0)
+        out[O_FY + j] = Fy
+        out[O_FZ + j] = Fz
     return lifted
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
-def _solve_roll(P, s0, s1, ay_lin, smx):
-    """Eqs (19, 20) with Sum F_y = s0 + s1 (a_y - a_y*), solved for (a_y, dp/dt)."""
+def _solve_roll(P, ff, fr, gf, gr, cdf, cdr, ay_lin, smx):
+    """Eqs (19, 20) with Sum F_y = s0 + s1 (a_y - a_y*) from the axle sums (eq 23 and its
+    a_y sensitivity), solved for (a_y, dp/dt)."""
+    s0 = ff * cdf + mul(fr, cdr)
+    s1 = gf * cdf + mul(gr, cdr)
     m, Ixs = P[P_M], P[P_IXS]
     mh = P[P_MS] * P[P_HRA]
     rhs1 = s0 - s1 * ay_lin
-    inv_det = 1.0 / ((m - s1) * Ixs - mh * mh)
-    return (rhs1 * Ixs + mh * smx) * inv_det, ((m - s1) * smx + mh * rhs1) * inv_det
+    inv_det = 1.0 / ((m - s1) * Ixs - mul(mh, mh))
+    return (rhs1 * Ixs + mul(mh, smx)) * inv_det, ((m - s1) * smx + mul(mh, rhs1)) * inv_det
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
@@ -219,8 +235,7 @@ def _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     The first step is written out: the default single step runs no loop."""
     ay_lin = ay
     ff, fr, xf, xr, gf, gr, yf, yr = _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu)
-    # Sum F_y, eq (23), and its a_y sensitivity
-    ay, dp = _solve_roll(P, ff * cdf + fr * cdr, gf * cdf + gr * cdr, ay_lin, smx)
+    ay, dp = _solve_roll(P, ff, fr, gf, gr, cdf, cdr, ay_lin, smx)
     if P[P_NNEWTON] > 1.0:
         return _newton_more(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx)
     return ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr
@@ -246,8 +261,70 @@ def _newton_more(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     for _ in range(int(P[P_NNEWTON]) - 1):
         ay_lin = ay
         ff, fr, xf, xr, gf, gr, yf, yr = _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu)
-        ay, dp = _solve_roll(P, ff * cdf + fr * cdr, gf * cdf + gr * cdr, ay_lin, smx)
+        ay, dp = _solve_roll(P, ff, fr, gf, gr, cdf, cdr, ay_lin, smx)
     return ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _roll_moment(P, phi, p):
+    """Sum M_x, eq (24) (= the right side of eq 12)."""
+    return (P[P_MSGH] - P[P_KROLL]) * phi - mul(P[P_DROLL], p)
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _transfer(P, p, phi):
+    """Model III before its wheels: (Sum M_x, the front and rear lateral load transfer per
+    unit a_y, the Newton start a_y*)."""
+    smx = _roll_moment(P, phi, p)
+    # Lateral load transfer per unit a_y, eqs (31)-(38); left wheels unload in a left turn.
+    cphi = fcos(phi)
+    wf = P[P_WF_PHI] * cphi + P[P_WF_0]
+    wr = P[P_WR_PHI] * cphi + P[P_WR_0]
+    # Newton start: a_y carried by the suspension, quasi-static eq (20) (dp/dt = 0)
+    return smx, wf, wr, -smx * P[P_INV_MH]
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _resolved(P, ay, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr, cdf, sdf, cdr, sdr):
+    """Model III's forces at the resolved a_y (first order in a_y - a_y*): (a_y - a_y*,
+    Sum F_y, Sum M_z, F_yx)."""
+    dlt = ay - ay_lin
+    ff += gf * dlt
+    fr += gr * dlt
+    xf += yf * dlt
+    xr += yr * dlt
+    sfy = ff * cdf + mul(fr, cdr)
+    # Sum M_z, eq (25) (per-axle track terms, MODEL.md §4; x = right - left); F_yx, eq (22)
+    smz = P[P_A] * ff * cdf - mul(P[P_B] * fr, cdr) - P[P_TF] * xf * sdf - P[P_TR] * xr * sdr
+    fyx = -(ff * sdf + mul(fr, sdr))
+    return dlt, sfy, smz, fyx
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _derivatives(model, P, V, p, r, psi, U, ay, dp, smz):
+    """The state's time derivative (STATE_FIELDS order) from a_y, dp/dt and Sum M_z:
+    dV/dt = a_y - U r, eq (2) / (11) / (21) for r, and the ground-frame kinematics."""
+    spsi, cpsi = fsincos(psi)
+    return (ay - U * r, dp, smz * P[P_INV_IZ], p if model != 1 else 0.0,
+            U * cpsi - mul(V, spsi), U * spsi + mul(V, cpsi), r)  # fmt: skip
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _outputs(P, V, p, r, U, ay, fyx, sfy, smz, smx, dV, dp, dr_, lifted, out, o, st):
+    """The outputs every model writes (OUTPUT_FIELDS but the wheels'), output k at
+    ``out[o + k * st]`` (a car's own array: 0, 1; a block's rows: its column, BLOCK)."""
+    out[o + O_LIFT * st] = 1.0 if lifted else 0.0
+    out[o + O_BETA * st] = fatan(V / U)
+    out[o + O_AY * st] = ay
+    out[o + O_FYX * st] = fyx
+    out[o + O_SFY * st] = sfy
+    out[o + O_SMZ * st] = smz
+    out[o + O_SMX * st] = smx
+    # Eq (18) at dU/dt = 0: traction the drive must supply, Sum F_x = F_yx + F_traction.
+    out[o + O_FTRAC * st] = -P[P_M] * V * r + mul(P[P_MS] * P[P_HRA] * p, r) - fyx
+    out[o + O_DV * st] = dV
+    out[o + O_DP * st] = dp
+    out[o + O_DR * st] = dr_
 
 
 #: The thin wrappers around rhs below (_rhs_at, rk4_step, step) are inlined by numba into
@@ -295,67 +372,46 @@ def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out, 
         ay = sfy / m
         dp = 0.0
         smx = 0.0
+    elif model == 2:
+        # Model II, eqs (13)-(17): per axle, nonlinear tyre at static load.
+        smx = _roll_moment(P, phi, p)
+        af = df - fatan((V + a * r) / U)
+        ar = dr - fatan((V - b * r) / U)
+        Ff = 2.0 * tire_eval(P, P_TIRE_F, af, P[P_FZSF], mu)[0]
+        Fr = 2.0 * tire_eval(P, P_TIRE_R, ar, P[P_FZSR], mu)[0]
+        sfy = Ff * cdf + Fr * cdr
+        smz = a * Ff * cdf - b * Fr * cdr
+        fyx = -(Ff * sdf + Fr * sdr)
+        det = m * Ixs - mh * mh
+        ay = (sfy * Ixs + mh * smx) / det
+        dp = (m * smx + mh * sfy) / det
     else:
-        # Roll moment, eq (24) (= right side of eq 12).
-        smx = (P[P_MSGH] - P[P_KROLL]) * phi - P[P_DROLL] * p
-        if model == 2:
-            # Model II, eqs (13)-(17): per axle, nonlinear tyre at static load.
-            af = df - fatan((V + a * r) / U)
-            ar = dr - fatan((V - b * r) / U)
-            Ff = 2.0 * tire_eval(P, P_TIRE_F, af, P[P_FZSF], mu)[0]
-            Fr = 2.0 * tire_eval(P, P_TIRE_R, ar, P[P_FZSR], mu)[0]
-            sfy = Ff * cdf + Fr * cdr
-            smz = a * Ff * cdf - b * Fr * cdr
-            fyx = -(Ff * sdf + Fr * sdr)
-            det = m * Ixs - mh * mh
-            ay = (sfy * Ixs + mh * smx) / det
-            dp = (m * smx + mh * sfy) / det
+        # Model III: four wheels, lateral load transfer per unit a_y (_transfer); wheel slip
+        # angles (26)-(29), loads (39)-(42) (W_L = 0: A_x = 0 at constant U, eq 30), forces;
+        # eqs (19, 20) resolved for (a_y, dp/dt) by Newton steps; the forces there.
+        # (The batched step, _stage_block, runs the same functions.)
+        smx, wf, wr, ay = _transfer(P, p, phi)
+        generic = not (P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC)
+        if generic:  # (not inlined: one inlined wheel loop, the Magic Formula's, in rhs)
+            ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr = _newton_generic(
+                P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx
+            )
         else:
-            # Model III: four wheels, lateral load transfer per unit a_y, eqs (31)-(38);
-            # left wheels unload in a left turn.
-            tf, tr = P[P_TF], P[P_TR]
-            cphi = fcos(phi)
-            wf = P[P_WF_PHI] * cphi + P[P_WF_0]
-            wr = P[P_WR_PHI] * cphi + P[P_WR_0]
-            # Newton start: a_y carried by the suspension, quasi-static eq (20) (dp/dt = 0)
-            ay = -smx * P[P_INV_MH]
-            dp = 0.0
-            # Wheel slip angles (26)-(29), loads (39)-(42) (W_L = 0: A_x = 0 at constant U,
-            # eq 30), forces; eqs (19, 20) resolved for (a_y, dp/dt) by Newton steps.
-            generic = not (P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC)
-            if generic:  # (not inlined: one inlined wheel loop, the Magic Formula's, in rhs)
-                ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr = _newton_generic(
-                    P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx
-                )
-            else:
-                ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr = _newton(
-                    P, False, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx
-                )
-            # Forces at the resolved a_y (first order in a_y - a_y*).
-            dlt = ay - ay_lin
-            ff += gf * dlt
-            fr += gr * dlt
-            xf += yf * dlt
-            xr += yr * dlt
-            sfy = ff * cdf + fr * cdr
-            # Sum M_z, eq (25) (per-axle track terms, MODEL.md §4; x = right - left);
-            # F_yx, eq (22)
-            smz = a * ff * cdf - b * fr * cdr - tf * xf * sdf - tr * xr * sdr
-            fyx = -(ff * sdf + fr * sdr)
-            if full:  # per-wheel outputs; loads at the resolved a_y, clamped at lift-off
-                lifted = _wheel_outputs(
-                    P, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu, out
-                )
-    dV = ay - U * r
-    dr_ = smz * P[P_INV_IZ]  # eq (2) / (11) / (21)
-    spsi, cpsi = fsincos(psi)
+            ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr = _newton(
+                P, False, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx
+            )
+        dlt, sfy, smz, fyx = _resolved(P, ay, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr, cdf, sdf,
+                                       cdr, sdr)  # fmt: skip
+        if full:  # per-wheel outputs; loads at the resolved a_y, clamped at lift-off
+            lifted = _wheel_outputs(P, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu, out)
+    dV, dp, dr_, dphi, dX, dY, dpsi = _derivatives(model, P, V, p, r, psi, U, ay, dp, smz)
     W[k_out, S_V] = dV
     W[k_out, S_P] = dp
     W[k_out, S_R] = dr_
-    W[k_out, S_PHI] = p if model != 1 else 0.0
-    W[k_out, S_X] = U * cpsi - V * spsi
-    W[k_out, S_Y] = U * spsi + V * cpsi
-    W[k_out, S_PSI] = r
+    W[k_out, S_PHI] = dphi
+    W[k_out, S_X] = dX
+    W[k_out, S_Y] = dY
+    W[k_out, S_PSI] = dpsi
     if not full:
         return
     if model != 3:  # one slip angle and force per axle (at the static loads)
@@ -363,18 +419,7 @@ def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out, 
             out[O_ALPHA + j] = af if j < 2 else ar
             out[O_FY + j] = 0.5 * (Ff if j < 2 else Fr)
             out[O_FZ + j] = P[P_FZSF] if j < 2 else P[P_FZSR]
-    out[O_LIFT] = 1.0 if lifted else 0.0
-    out[O_BETA] = fatan(V / U)
-    out[O_AY] = ay
-    out[O_FYX] = fyx
-    out[O_SFY] = sfy
-    out[O_SMZ] = smz
-    out[O_SMX] = smx
-    # Eq (18) at dU/dt = 0: traction the drive must supply, Sum F_x = F_yx + F_traction.
-    out[O_FTRAC] = -m * V * r + mh * p * r - fyx
-    out[O_DV] = dV
-    out[O_DP] = dp
-    out[O_DR] = dr_
+    _outputs(P, V, p, r, U, ay, fyx, sfy, smz, smx, dV, dp, dr_, lifted, out, 0, 1)
 
 
 @nb.njit(inline="always", cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
@@ -383,6 +428,14 @@ def _rhs_at(model, x, df, dr, U, mu, P, W, out):
     sf, cf = fsincos(df)
     sr, cr = fsincos(dr)
     rhs(model, x, W, 0, 0.0, 0, df, dr, cf, sf, cr, sr, U, mu, P, out, True)
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _rk4_update(x, h, k1, k2, k3, k4):
+    """Classical RK4's update of one state variable ``x`` from its four stage slopes. (A
+    function with the kernel's own flags: rk4_step's body is inlined by numba into callers
+    compiled without fast-math, such as the env's step.)"""
+    return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
 @nb.njit(inline="always", cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
@@ -406,7 +459,7 @@ def rk4_step(model, x, df0, dfm, df1, dr0, drm, dr1, U, mu, P, h, W, out):
         s1, c1 = fsincos(dr1)
     rhs(model, x, W, 2, h, 3, df1, dr1, c0, s0, c1, s1, U, mu, P, out, False)
     for i in range(N_STATE):
-        x[i] += h / 6.0 * (W[0, i] + 2.0 * W[1, i] + 2.0 * W[2, i] + W[3, i])
+        x[i] = _rk4_update(x[i], h, W[0, i], W[1, i], W[2, i], W[3, i])
 
 
 @nb.njit(inline="always", cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
@@ -425,6 +478,172 @@ def step_batch(model, X, DF, DR, U, MU, P, h, n_sub, W, OUT):
     """:func:`step` for N vehicles: rows of ``X`` (N, N_STATE), ``OUT`` (N, N_OUT)."""
     for i in range(X.shape[0]):
         step(model, X[i], DF[i], DR[i], U[i], MU[i], P, h, n_sub, W, OUT[i])
+
+
+# --- the batched path: blocks of cars side by side in SIMD lanes ------------------------------
+#: Cars per block of the batched path (:func:`step_block`; a multiple of every SIMD width).
+BLOCK = 32
+_SUMS = ("F_front", "F_rear", "dF_front", "dF_rear", "g_front", "g_rear", "dg_front", "dg_rear")
+#: Rows of a block's work array, one column per car (structure of arrays): the state, the
+#: four RK4 slopes, the state a stage evaluates, Model III's
+#: intermediate values (the transfer, the axle sums of :func:`_axle_add`, a_y - a_y*), the
+#: step's inputs (steer angles with their cosines and sines, speed, road friction) and the
+#: outputs at the final state.
+BLOCK_FIELDS = (
+    *STATE_FIELDS,
+    *(f"k{k}_{name}" for k in range(1, 5) for name in STATE_FIELDS),
+    *(f"at_{name}" for name in STATE_FIELDS),  # (X, Y unused)
+    "sum_Mx", "w_front", "w_rear", "a_y_lin", *_SUMS, "d_a_y",
+    "delta_f", "delta_r", "cos_delta_f", "sin_delta_f", "cos_delta_r", "sin_delta_r", "U", "mu",
+    *OUTPUT_FIELDS,
+)  # fmt: skip
+#: A block is one flat float64 array of BLOCK_LEN: the rows of BLOCK_FIELDS, each BLOCK
+#: long, row ``name`` at BLOCK_ROW[name]. Constant offsets only: the compiler sees that the
+#: loops over the cars never store where they read (and needs no run-time alias checks).
+BLOCK_ROW = {name: k * BLOCK for k, name in enumerate(BLOCK_FIELDS)}
+BLOCK_LEN = len(BLOCK_FIELDS) * BLOCK
+_ZX, _ZK1, _ZK2 = (BLOCK_ROW[k] for k in ("V", "k1_V", "k2_V"))
+_ZK3, _ZK4, _ZAT, _ZSMX = (BLOCK_ROW[k] for k in ("k3_V", "k4_V", "at_V", "sum_Mx"))
+_ZWF, _ZWR, _ZAYL, _ZS, _ZDLT = (BLOCK_ROW[k] for k in ("w_front", "w_rear", "a_y_lin",
+                                                       "F_front", "d_a_y"))  # fmt: skip
+_ZDF, _ZDR, _ZCDF, _ZSDF = (BLOCK_ROW[k] for k in ("delta_f", "delta_r", "cos_delta_f",
+                                                   "sin_delta_f"))  # fmt: skip
+_ZCDR, _ZSDR, _ZU, _ZMU = (BLOCK_ROW[k] for k in ("cos_delta_r", "sin_delta_r", "U", "mu"))
+_ZOUT = BLOCK_ROW[OUTPUT_FIELDS[0]]
+_B = BLOCK
+
+
+def batch_supported(model: int, P: np.ndarray) -> bool:
+    """Whether :func:`step_block` runs this vehicle: Model III with Magic Formula tyres on
+    both axles and one Newton step (the default of every registered env); other
+    configurations take :func:`step` car by car."""
+    return model == 3 and P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC and P[P_NNEWTON] == 1
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _block_wheels(Z, P):
+    """Model III's state-dependent part up to its Newton step for the cars of block ``Z``,
+    at the states in its rows ``at_*``: the transfer (:func:`_transfer`), then the axle sums
+    (:func:`_axle_add`) of the four wheels, wheel by wheel.
+
+    Each loop runs over the cars (the innermost loop, which LLVM vectorises: its body is
+    branch-free); the wheel loop is outside, so that one wheel's code (not four) is in the
+    compiled loop."""
+    for i in range(_B):
+        smx, wf, wr, ay = _transfer(P, Z[_ZAT + S_P * _B + i], Z[_ZAT + S_PHI * _B + i])
+        Z[_ZSMX + i], Z[_ZWF + i], Z[_ZWR + i], Z[_ZAYL + i] = smx, wf, wr, ay
+        for k in range(8):
+            Z[_ZS + k * _B + i] = 0.0
+    for j in range(4):
+        for i in range(_B):
+            F, g = _wheel(P, j, False, Z[_ZAT + S_V * _B + i], Z[_ZAT + S_R * _B + i],
+                          Z[_ZU + i], Z[_ZDF + i], Z[_ZDR + i], Z[_ZAYL + i], Z[_ZWF + i],
+                          Z[_ZWR + i], Z[_ZMU + i])[2:]  # fmt: skip
+            s = _axle_add(P, j, F, g, Z[_ZS + i], Z[_ZS + _B + i], Z[_ZS + 2 * _B + i],
+                          Z[_ZS + 3 * _B + i], Z[_ZS + 4 * _B + i], Z[_ZS + 5 * _B + i],
+                          Z[_ZS + 6 * _B + i], Z[_ZS + 7 * _B + i])  # fmt: skip
+            for k in range(8):
+                Z[_ZS + k * _B + i] = s[k]
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _block_resolve(Z, P, i):
+    """Car ``i``'s Newton step and forces from the rows :func:`_block_wheels` filled:
+    (a_y, dp/dt, a - a_y*, Sum F_y, Sum M_z, F_yx)."""
+    cdf, sdf, cdr, sdr = Z[_ZCDF + i], Z[_ZSDF + i], Z[_ZCDR + i], Z[_ZSDR + i]
+    ff, fr, xf, xr = Z[_ZS + i], Z[_ZS + _B + i], Z[_ZS + 2 * _B + i], Z[_ZS + 3 * _B + i]
+    gf, gr, yf, yr = (Z[_ZS + 4 * _B + i], Z[_ZS + 5 * _B + i], Z[_ZS + 6 * _B + i],
+                      Z[_ZS + 7 * _B + i])  # fmt: skip
+    ay_lin = Z[_ZAYL + i]
+    ay, dp = _solve_roll(P, ff, fr, gf, gr, cdf, cdr, ay_lin, Z[_ZSMX + i])
+    dlt, sfy, smz, fyx = _resolved(P, ay, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr, cdf, sdf, cdr,
+                                   sdr)  # fmt: skip
+    return ay, dp, dlt, sfy, smz, fyx
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+def _stage_block(Z, c, P):
+    """One RK4 stage for the cars of block ``Z``: :func:`rhs` of Model III (Magic Formula,
+    one Newton step) at the states ``x + c * k``, ``k`` the slopes in the rows ``k4`` (those
+    of the stage before), written to the rows ``k4``."""
+    shift = c != 0.0  # (as rhs: the slopes are never read otherwise)
+    for i in range(_B):
+        for s in (S_V, S_P, S_R, S_PHI, S_PSI):
+            x = Z[_ZX + s * _B + i]
+            Z[_ZAT + s * _B + i] = x + c * Z[_ZK4 + s * _B + i] if shift else x
+    _block_wheels(Z, P)
+    for i in range(_B):
+        ay, dp, dlt, sfy, smz, fyx = _block_resolve(Z, P, i)
+        d = _derivatives(3, P, Z[_ZAT + S_V * _B + i], Z[_ZAT + S_P * _B + i],
+                         Z[_ZAT + S_R * _B + i], Z[_ZAT + S_PSI * _B + i], Z[_ZU + i], ay, dp,
+                         smz)  # fmt: skip
+        for s in range(N_STATE):
+            Z[_ZK4 + s * _B + i] = d[s]
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+def _outputs_block(Z, P):
+    """The outputs of :func:`rhs` (``full``) at the states of block ``Z``, into its rows of
+    OUTPUT_FIELDS (the slopes there go to the rows ``k4``)."""
+    for i in range(_B):
+        for s in (S_V, S_P, S_R, S_PHI, S_PSI):
+            Z[_ZAT + s * _B + i] = Z[_ZX + s * _B + i]
+    _block_wheels(Z, P)
+    for i in range(_B):
+        ay, dp, dlt, sfy, smz, fyx = _block_resolve(Z, P, i)
+        V, p, r = Z[_ZX + S_V * _B + i], Z[_ZX + S_P * _B + i], Z[_ZX + S_R * _B + i]
+        U = Z[_ZU + i]
+        d = _derivatives(3, P, V, p, r, Z[_ZX + S_PSI * _B + i], U, ay, dp, smz)
+        for s in range(N_STATE):
+            Z[_ZK4 + s * _B + i] = d[s]
+        Z[_ZDLT + i] = dlt
+        Z[_ZOUT + O_AY * _B + i] = ay
+        _outputs(P, V, p, r, U, ay, fyx, sfy, smz, Z[_ZSMX + i], d[S_V], dp, d[S_R], False,
+                 Z, _ZOUT + i, _B)  # fmt: skip
+    for j in range(4):  # per-wheel outputs at the resolved a_y, as _wheel_outputs
+        for i in range(_B):
+            alpha, Fy, Fz, lift = _wheel_row(
+                P, j, False, Z[_ZX + S_V * _B + i], Z[_ZX + S_R * _B + i], Z[_ZU + i],
+                Z[_ZDF + i], Z[_ZDR + i], Z[_ZAYL + i], Z[_ZOUT + O_AY * _B + i], Z[_ZDLT + i],
+                Z[_ZWF + i], Z[_ZWR + i], Z[_ZMU + i],
+            )  # fmt: skip
+            Z[_ZOUT + (O_ALPHA + j) * _B + i] = alpha
+            Z[_ZOUT + (O_FY + j) * _B + i] = Fy
+            Z[_ZOUT + (O_FZ + j) * _B + i] = Fz
+            if lift:
+                Z[_ZOUT + O_LIFT * _B + i] = 1.0
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _copy_k4(Z, dst):
+    for m in range(N_STATE * _B):
+        Z[dst + m] = Z[_ZK4 + m]
+
+
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+def step_block(Z, P, h, n_sub):
+    """:func:`step` for the BLOCK cars of block ``Z`` side by side (a flat array of
+    BLOCK_LEN, rows BLOCK_FIELDS; the caller fills the states and the inputs delta_f,
+    delta_r, U, mu of every column). Leaves there the final states and the outputs at them.
+
+    The same equations in the same order as :func:`step`, through the functions they share,
+    for Model III with Magic Formula tyres and one Newton step (:func:`batch_supported`):
+    the same bits. Columns of unused cars must hold a finite state and inputs."""
+    for i in range(_B):  # the steer's trigonometry, as rk4_step (held over the step)
+        Z[_ZSDF + i], Z[_ZCDF + i] = fsincos(Z[_ZDF + i])
+        Z[_ZSDR + i], Z[_ZCDR + i] = fsincos(Z[_ZDR + i])
+    for _ in range(n_sub):
+        _stage_block(Z, 0.0, P)  # each stage's slopes in the rows k4, copied to k1..k3
+        _copy_k4(Z, _ZK1)
+        _stage_block(Z, 0.5 * h, P)
+        _copy_k4(Z, _ZK2)
+        _stage_block(Z, 0.5 * h, P)
+        _copy_k4(Z, _ZK3)
+        _stage_block(Z, h, P)
+        for m in range(N_STATE * _B):  # (state variable m // BLOCK of car m % BLOCK)
+            Z[_ZX + m] = _rk4_update(Z[_ZX + m], h, Z[_ZK1 + m], Z[_ZK2 + m], Z[_ZK3 + m],
+                                     Z[_ZK4 + m])  # fmt: skip
+    _outputs_block(Z, P)
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM)

@@ -25,7 +25,7 @@ import numpy as np
 from .checks import boolean, num
 from .checks import finite_array as _check_finite
 from .fastmath import FM as _FM
-from .fastmath import NO_NRT, fatan, fsincos
+from .fastmath import NO_NRT, fatan, fsincos, mul
 from .fields import index
 
 #: Length of a tyre's coefficient block in the kernel's parameter vector.
@@ -88,15 +88,15 @@ def mf52(coef, base, stride, alpha, fz, mu):
     dKy = pky1 * 2.0 * (1.0 - q * q) * iq * iq * coef[base + MF_INV_PKY2 * stride]
     icd = 1.0 / (C * D - 1e-300)
     B = Ky * icd
-    dB = (dKy - B * C * dD) * icd
+    dB = (dKy - mul(B * C, dD)) * icd
     u = B * x
-    du = dB * x + B * phy2 * c1
+    du = dB * x + mul(B * phy2, c1)
     au = fatan(u)
     w = u - E * (u - au)
     dw = du - dE * (u - au) - E * du * u * u / (1.0 + u * u)
     sp, cp = fsincos(C * fatan(w))
     svf = (coef[base + MF_PVY1 * stride] + pvy2 * dfz) * lmu  # S_Vy / F_z
-    F = D * sp + f * svf
+    F = D * sp + mul(f, svf)
     dF = dD * sp + D * cp * C * dw / (1.0 + w * w) + svf + f * pvy2 * c1 * lmu
     on = fz > 0.0
     return (F if on else 0.0), (dF if on else 0.0)

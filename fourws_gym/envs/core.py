@@ -225,11 +225,10 @@ def env_observe(B, C, PATH, P, W, out, obs):
 
 
 @nb.njit(cache=True, error_model="numpy", **NO_NRT)
-def env_step(B, C, PATH, P, W, out, obs, act0, act1):
-    """One control period of one car under the action (``act0``, ``act1``)."""
-    x = B[B_STATE : B_STATE + K.N_STATE]
+def _rear_steer(B, C, act0, act1):
+    """The rear wheel angle of this control period under the action (``act0``, ``act1``):
+    the command (eq 44, or delta_r directly) through the actuator's limits."""
     T = C[C_DT] * C[C_NSUB]
-    U = B[B_U]
     # Rear steer command (eq 44, or delta_r directly), then the actuator limits.
     a0 = _clip(act0, -1.0, 1.0)
     a1 = _clip(act1, -1.0, 1.0)
@@ -246,9 +245,28 @@ def env_step(B, C, PATH, P, W, out, obs, act0, act1):
     dr = _clip(dr_prev + _clip(cmd - dr_prev, -dmax, dmax), -C[C_DRMAX], C[C_DRMAX])
     B[B_DR] = dr
     B[B_DDR] = dr - dr_prev
+    return dr
+
+
+@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+def env_step(B, C, PATH, P, W, out, obs, act0, act1):
+    """One control period of one car under the action (``act0``, ``act1``)."""
+    dr = _rear_steer(B, C, act0, act1)
     # Vehicle: n_sub RK4 steps with the steer held, on the road's friction where the car is:
     # road_mu_factor times the scenario's mu (which is observed) times the segment's factor.
-    K.step(int(C[C_MODEL]), x, B[B_DF], dr, U, B[B_MUROAD], P, C[C_DT], int(C[C_NSUB]), W, out)
+    x = B[B_STATE : B_STATE + K.N_STATE]
+    K.step(int(C[C_MODEL]), x, B[B_DF], dr, B[B_U], B[B_MUROAD], P, C[C_DT], int(C[C_NSUB]),
+           W, out)  # fmt: skip
+    _env_after(B, C, PATH, out, obs)
+
+
+@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+def _env_after(B, C, PATH, out, obs):
+    """The rest of :func:`env_step` once the vehicle has moved (its outputs in ``out``):
+    the path errors, the driver, the reward, the episode's end, the observation."""
+    x = B[B_STATE : B_STATE + K.N_STATE]
+    T = C[C_DT] * C[C_NSUB]
+    U = B[B_U]
     B[B_T] += T
     B[B_NSTEPS] += 1.0
     beta, fyx = out[K.O_BETA], out[K.O_FYX]
@@ -328,6 +346,56 @@ def env_step_batch(BB, C, PATHS, P, W, out, OBS, ACT):
     actions ``ACT`` (N, 2)."""
     for i in range(BB.shape[0]):
         env_step(BB[i], C, PATHS[i], P, W, out, OBS[i], ACT[i, 0], ACT[i, 1])
+
+
+#: Rows of a kernel block (kernel.BLOCK_FIELDS) that the batched step fills and reads.
+_BS = K.BLOCK
+_ZX, _ZDF, _ZDR = K.BLOCK_ROW["V"], K.BLOCK_ROW["delta_f"], K.BLOCK_ROW["delta_r"]
+_ZU, _ZMU, _ZOUT = K.BLOCK_ROW["U"], K.BLOCK_ROW["mu"], K.BLOCK_ROW[K.OUTPUT_FIELDS[0]]
+
+
+@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+def _env_block(BB, C, PATHS, P, Z, out, OBS, ACT, lo):
+    """:func:`env_step` for cars ``lo`` .. ``lo + BLOCK - 1`` (those that exist) through one
+    block of the SIMD kernel (:func:`fourws_gym.kernel.step_block`): the same functions
+    before and after the vehicle, and the kernel's same bits."""
+    n = min(_BS, BB.shape[0] - lo)
+    for k in range(n):
+        i = lo + k
+        B = BB[i]
+        dr = _rear_steer(B, C, ACT[i, 0], ACT[i, 1])
+        for s in range(K.N_STATE):
+            Z[_ZX + s * _BS + k] = B[B_STATE + s]
+        Z[_ZDF + k], Z[_ZDR + k], Z[_ZU + k], Z[_ZMU + k] = B[B_DF], dr, B[B_U], B[B_MUROAD]
+    K.step_block(Z, P, C[C_DT], int(C[C_NSUB]))
+    for k in range(n):
+        i = lo + k
+        B = BB[i]
+        for s in range(K.N_STATE):
+            B[B_STATE + s] = Z[_ZX + s * _BS + k]
+        for m in range(K.N_OUT):
+            out[m] = Z[_ZOUT + m * _BS + k]
+        _env_after(B, C, PATHS[i], out, OBS[i])
+
+
+@nb.njit(cache=True, **NO_NRT)
+def env_step_blocks(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT):
+    """:func:`env_step_batch` through the SIMD kernel, block by block, on one thread: ``ZZ``
+    (n_blocks, kernel.BLOCK_LEN) the blocks' work arrays, ``OUTS`` (n_blocks, N_OUT) their
+    outputs' scratch. For the configurations of :func:`fourws_gym.kernel.batch_supported`."""
+    for b in range(ZZ.shape[0]):
+        _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, b * _BS)
+
+
+@nb.njit(cache=True, parallel=True, **NO_NRT)
+def env_step_blocks_threads(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT, n_threads):
+    """:func:`env_step_blocks` with the blocks shared out over ``n_threads`` threads (block
+    b on thread b mod n_threads). Each car's arithmetic is that of one thread: the same
+    bits."""
+    nb_ = ZZ.shape[0]
+    for t in nb.prange(n_threads):
+        for b in range(t, nb_, n_threads):
+            _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, b * _BS)
 
 
 @nb.njit(cache=True, **NO_NRT)

@@ -14,7 +14,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..checks import integer
+from .. import kernel as K
+from ..checks import boolean, integer
 from . import core
 from .base import CarBuffers, FourWSEnv, make_config, observation_space, step_info
 
@@ -31,6 +32,12 @@ class FourWSVectorEnv(VectorEnv):
     ``info`` has the single env's keys (:func:`fourws_gym.envs.base.step_info`) as arrays
     over the cars (``termination`` as the reason's code, an index into ``core.REASONS``),
     the episode statistics so far included.
+
+    The cars run side by side in SIMD lanes (:func:`fourws_gym.kernel.step_block`, blocks of
+    ``kernel.BLOCK`` cars) for Model III with Magic Formula tyres and one Newton step, the
+    default of every registered id, with the same results, bit for bit, as one car at a time
+    (``simd=False``, which every other configuration takes). ``num_threads`` > 1 shares the
+    blocks out over that many threads (numba's thread pool; the same results again).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -44,9 +51,14 @@ class FourWSVectorEnv(VectorEnv):
         render_mode: str | None = None,
         scenario: str | None = None,
         config=None,
+        num_threads: int = 1,
+        simd: bool | None = None,
         **kwargs,
     ):
         num_envs = integer("num_envs", num_envs, 1)
+        num_threads = integer("num_threads", num_threads, 1)
+        if simd is not None:
+            boolean("simd", simd)
         if max_episode_steps is not None and (
             not isinstance(max_episode_steps, int) or max_episode_steps < 1
         ):
@@ -73,6 +85,8 @@ class FourWSVectorEnv(VectorEnv):
         self._buf = buf = CarBuffers(self._scn, num_envs)
         self._BB, self._PATHS, self._OBS = buf.BB, buf.PATHS, buf.OBS
         self._P, self._C, self._W, self._out = buf.P, buf.C, buf.W, buf.out
+        self._simd = self._blocks_for(simd, num_threads)
+        self.num_threads = num_threads
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
         self._was_reset = False
@@ -81,6 +95,32 @@ class FourWSVectorEnv(VectorEnv):
         self.single_observation_space = observation_space()
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
+
+    def _blocks_for(self, simd, num_threads) -> bool:
+        """Whether the cars run in the SIMD kernel's blocks (allocated here), or one by one."""
+        model = int(self._C[core.C_MODEL])
+        supported = K.batch_supported(model, self._P)
+        if simd and not supported:
+            raise ValueError(
+                "simd=True runs Model III with Magic Formula tyres on both axles and "
+                f"n_newton=1; this env has model {self.config.vehicle.model!r}, tyres "
+                f"{type(self.params.tire_front).__name__} / "
+                f"{type(self.params.tire_rear).__name__}, n_newton {self.config.vehicle.n_newton}"
+            )
+        if simd is None:
+            simd = supported
+        if num_threads > 1 and not simd:
+            raise ValueError(
+                f"num_threads={num_threads} needs the SIMD path (simd=True: Model III, Magic "
+                "Formula tyres, n_newton=1); this env runs its cars one by one"
+            )
+        if simd:
+            n_blocks = -(-self.num_envs // K.BLOCK)
+            self._ZZ = np.zeros((n_blocks, K.BLOCK_LEN))
+            for name, value in (("U", 20.0), ("mu", 1.0)):  # the unused columns: a benign car
+                self._ZZ[:, K.BLOCK_ROW[name] : K.BLOCK_ROW[name] + K.BLOCK] = value
+            self._OUTS = np.zeros((n_blocks, K.N_OUT))
+        return bool(simd)
 
     def _reset_car(self, i):
         self._buf.reset_car(i, self._scn.draw(self._rngs[i]))
@@ -124,7 +164,15 @@ class FourWSVectorEnv(VectorEnv):
         BB = self._BB
         same_step = self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
         resetting = self._needs_reset.copy()
-        core.env_step_batch(BB, self._C, self._PATHS, self._P, self._W, self._out, self._OBS, a)
+        if not self._simd:
+            core.env_step_batch(BB, self._C, self._PATHS, self._P, self._W, self._out,
+                                self._OBS, a)  # fmt: skip
+        elif self.num_threads == 1:
+            core.env_step_blocks(BB, self._C, self._PATHS, self._P, self._ZZ, self._OUTS,
+                                 self._OBS, a)  # fmt: skip
+        else:
+            core.env_step_blocks_threads(BB, self._C, self._PATHS, self._P, self._ZZ,
+                                         self._OUTS, self._OBS, a, self.num_threads)  # fmt: skip
         self._steps += 1
         rewards = BB[:, core.B_REWARD].copy()
         terminated = BB[:, core.B_TERM] > 0.5
