@@ -198,7 +198,7 @@ def _wheel_row(P, j, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu):
     a_y - a_y*), load clamped at lift-off, and whether it lifted."""
     alpha, dfz, F, g = _wheel(P, j, generic, V, r, U, df, dr, ay_lin, wf, wr, mu)
     fz = P[P_WHEEL + 4 * W_FZS + j] + dfz * ay
-    return alpha, F + g * dlt, max(fz, 0.0), fz <= 0.0
+    return alpha, F + mul(g, dlt), max(fz, 0.0), fz <= 0.0
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
