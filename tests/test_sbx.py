@@ -1,15 +1,13 @@
 """The optional SBX backend of SAC training (``--backend sbx``) and its conversion to SB3.
 
-The tests that train need ``sbx-rl`` (the optional extra ``sbx``) and are skipped without
-it; the error for a missing SBX is tested everywhere."""
+The training test needs ``sbx-rl`` (the optional extra ``sbx``) and lives in
+``tests_sbx/``, which ``.ci/sbx_check.sh`` runs in an environment with the extra; the error
+for a missing SBX is tested here."""
 
 from __future__ import annotations
 
-import json
 import sys
 
-import gymnasium as gym
-import numpy as np
 import pytest
 import torch
 
@@ -36,46 +34,3 @@ def test_sbx_is_sac_only(tmp_path, capsys):
     with pytest.raises(SystemExit):
         train.train(_train_args(tmp_path, "ppo", backend="sbx", timesteps=64))
     assert "--backend sbx: SAC only (got --algo ppo)" in capsys.readouterr().err
-
-
-def test_sbx_run_ships_an_sb3_model_with_the_same_actions_and_values(tmp_path):
-    """A tiny SBX run: final_model.zip is an SB3 SAC whose deterministic actions and both
-    critics equal the SBX model's (final_model_sbx.zip) to float32 rounding; it loads
-    through agents.load_policy; run.json records the backend and SBX's version."""
-    pytest.importorskip("sbx")
-    from sbx import SAC as SbxSAC
-    from stable_baselines3 import SAC
-
-    from agents import load_policy
-    from experiments import train
-
-    rec = train.train(
-        _train_args(
-            tmp_path, "sac", backend="sbx", timesteps=200, n_envs=2,
-            hyperparams=["learning_starts=50", "batch_size=32"],
-        )
-    )  # fmt: skip
-    out = tmp_path / "sac"
-    assert rec["backend"] == "sbx" and rec["versions"]["sbx"] and rec["versions"]["jax"]
-    assert json.loads((out / "run.json").read_text())["backend"] == "sbx"
-    x = SbxSAC.load(out / "final_model_sbx.zip")
-    s = SAC.load(out / "final_model.zip", device="cpu")
-    rng = np.random.default_rng(0)
-    obs = rng.normal(size=(64, *x.observation_space.shape)).astype(np.float32)
-    act = rng.uniform(-1, 1, size=(64, *x.action_space.shape)).astype(np.float32)
-    np.testing.assert_allclose(
-        s.predict(obs, deterministic=True)[0], x.predict(obs, deterministic=True)[0], atol=1e-5
-    )
-    q_x = np.asarray(x.policy.qf.apply(x.policy.qf_state.params, obs, act))
-    q_t = np.asarray(x.policy.qf.apply(x.policy.qf_state.target_params, obs, act))
-    with torch.no_grad():
-        o, a = torch.as_tensor(obs), torch.as_tensor(act)
-        q_s = torch.stack(s.critic(o, a)).numpy()
-        q_st = torch.stack(s.critic_target(o, a)).numpy()
-    np.testing.assert_allclose(q_s, q_x, atol=1e-5)
-    np.testing.assert_allclose(q_st, q_t, atol=1e-5)
-    assert s.num_timesteps == x.num_timesteps == rec["n_timesteps"]
-    policy = load_policy(str(out / "final_model.zip"), gym.make("FourWS-Curve-v0"))
-    np.testing.assert_allclose(
-        policy.predict(obs[:3])[0], x.predict(obs[:3], deterministic=True)[0], atol=1e-5
-    )
