@@ -54,6 +54,7 @@ import numpy as np
 import fourws_gym  # noqa: F401  (registers the envs)
 from experiments import metrics as M
 from experiments.checks import nonnegative_int, output_dir, usage_error
+from fourws_gym.envs.core import REASONS
 
 TEST_SEED = 2_000_000
 N_TEST = 50
@@ -197,21 +198,28 @@ def expand_controllers(names, seeds=None) -> list[Agent]:
 
 
 # --- episodes --------------------------------------------------------------------------------
-def _policies(agent: Agent, envs, policy=None, oracle_plant=None) -> list:
-    """One policy for all envs (batched ``predict``), or one per env for controllers that
-    read their env (``per_env``, the oracle)."""
+def _policies(agent: Agent, scenarios, env_id, kw, policy=None, oracle_plant=None) -> list:
+    """One policy for all cars (batched ``predict``), or one per scenario for controllers
+    that read their env (``per_env``, the oracle: each gets a single env reset to its
+    scenario, as the vector env's car is)."""
     from agents import load_policy
 
+    def env_at(sc):
+        e = gym.make(env_id, **kw)
+        e.reset(seed=0, options=sc)
+        return e
+
+    env0 = env_at(scenarios[0])
     if policy is None:
         if agent.name == "box-oracle" and oracle_plant is not None:
             from agents.baselines import BoxOraclePolicy
 
-            policy = BoxOraclePolicy(envs[0], plant=oracle_plant)
+            policy = BoxOraclePolicy(env0, plant=oracle_plant)
         else:
-            policy = load_policy(agent.name, envs[0])
+            policy = load_policy(agent.name, env0)
     if not getattr(policy, "per_env", False):
         return [policy]
-    return [policy.for_env(e) for e in envs]
+    return [policy.for_env(env0 if k == 0 else env_at(sc)) for k, sc in enumerate(scenarios)]
 
 
 def run_episodes(
@@ -224,54 +232,56 @@ def run_episodes(
 ) -> list[tuple[dict[str, Any], dict[str, np.ndarray]]]:
     """Run one deterministic episode per scenario (``None`` = the env's own default) in
     lockstep on the plant ``plant`` (extra env arguments); return (metrics, traces) per
-    scenario. A plant-perturbed ``box-oracle`` is tuned on the nominal plant."""
+    scenario. A plant-perturbed ``box-oracle`` is tuned on the nominal plant.
+
+    The cars are the native vector env's (one batched step for all of them: the SIMD path
+    where the configuration has it), each reset as a single env ``reset(seed=0,
+    options=scenario)``, with the single env's results (tested). A car that has ended runs
+    on unrecorded."""
     plant = plant or {}
-    envs = [gym.make(env_id, **agent.env_kwargs, **plant) for _ in scenarios]
-    policies = _policies(agent, envs, policy, oracle_plant={} if plant else None)
-    cfg = envs[0].unwrapped.config
+    kw = {**agent.env_kwargs, **plant}
+    n = len(scenarios)
+    policies = _policies(agent, scenarios, env_id, kw, policy, oracle_plant={} if plant else None)
+    vec = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    obs, _ = vec.reset(seed=[0] * n, options={"scenarios": list(scenarios)})
+    cfg = vec.unwrapped.config
     dt = cfg.vehicle.control_period
     weights = M.cost_weights(cfg)
-    obs = np.stack(
-        [
-            e.reset(seed=0, options=sc)[0] if sc else e.reset(seed=0)[0]
-            for e, sc in zip(envs, scenarios, strict=True)
-        ]
-    )
-    n = len(envs)
-    speeds = [e.unwrapped.scenario["speed"] for e in envs]
-    ends = [e.unwrapped.course.length for e in envs]
+    speeds = vec.unwrapped.scenarios["speed"]
+    ends = [c.length for c in vec.unwrapped.courses]
     active = np.ones(n, dtype=bool)
-    rec = [{k: [] for k in (*TRACE_KEYS, "reward")} for _ in range(n)]
+    last = np.zeros(n, dtype=np.int64)  # each car's last recorded step
     reasons = [""] * n
+    hist: dict[str, list[np.ndarray]] = {k: [] for k in (*TRACE_KEYS, "reward")}
+    actions = np.zeros((n, 2), dtype=np.float32)
     while active.any():
         idx = np.flatnonzero(active)
         if len(policies) == 1:
             act, _ = policies[0].predict(obs[idx], deterministic=True)
         else:
             act = np.stack([policies[i].predict(obs[i], deterministic=True)[0] for i in idx])
-        act = np.asarray(act).reshape(len(idx), -1)
-        for j, i in enumerate(idx):
-            o, r, term, trunc, info = envs[i].step(act[j])
-            obs[i] = o
-            d = rec[i]
-            for k in TRACE_KEYS:
-                d[k].append(info[k])
-            d["reward"].append(r)
-            if term or trunc:
-                active[i] = False
-                reasons[i] = info["termination"]
+        actions[idx] = np.asarray(act).reshape(len(idx), -1)
+        obs, rew, term, trunc, info = vec.step(actions)
+        for k in TRACE_KEYS:
+            hist[k].append(info[k])
+        hist["reward"].append(rew)
+        for i in idx[(term | trunc)[idx]]:
+            active[i] = False
+            reasons[i] = REASONS[int(info["termination"][i])]
+        last[idx] = len(hist["reward"]) - 1
+    vec.close()
+    series = {k: np.asarray(v, dtype=np.float64) for k, v in hist.items()}  # (steps, cars)
     out = []
     for i in range(n):
-        d = {k: np.asarray(v, dtype=np.float64) for k, v in rec[i].items()}
+        d = {k: v[: last[i] + 1, i].copy() for k, v in series.items()}
         done = reasons[i] == "" and d["s"][-1] >= ends[i]
-        m = M.episode_metrics(d["beta"], d["F_yx"], d["lateral_error"], d["reward"], speeds[i],
-                              dt, reasons[i], weights=weights, completed=done)  # fmt: skip
+        m = M.episode_metrics(d["beta"], d["F_yx"], d["lateral_error"], d["reward"],
+                              float(speeds[i]), dt, reasons[i], weights=weights,
+                              completed=done)  # fmt: skip
         m["termination"] = reasons[i]
         if traces:
             d["t"] = dt * np.arange(1, len(d["beta"]) + 1)
         out.append((m, d if traces else {}))
-    for e in envs:
-        e.close()
     return out
 
 

@@ -171,6 +171,15 @@ def test_other_configurations_take_the_single_car_step(kw):
         _vec("FourWS-CurveRandom-v0", n, num_threads=2, **kw)
 
 
+def test_small_vector_envs_step_car_by_car_unless_asked():
+    """Under half a block of cars the default is the car-by-car step (a block's lanes cost
+    about two cars); simd=True or threads take the blocks."""
+    assert not _vec("FourWS-CurveRandom-v0", K.BLOCK // 2 - 1).unwrapped._simd
+    assert _vec("FourWS-CurveRandom-v0", K.BLOCK // 2).unwrapped._simd
+    assert _vec("FourWS-CurveRandom-v0", 1, simd=True).unwrapped._simd
+    assert _vec("FourWS-CurveRandom-v0", 1, num_threads=2).unwrapped._simd
+
+
 def test_simd_and_threads_arguments_are_checked():
     with pytest.raises(ValueError, match="num_threads must be an integer >= 1"):
         _vec("FourWS-Curve-v0", 2, num_threads=0)

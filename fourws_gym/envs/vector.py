@@ -8,6 +8,7 @@ registered id. Observations, rewards and flags equal those of N single envs (tes
 from __future__ import annotations
 
 import gymnasium as gym
+import numba
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -34,10 +35,14 @@ class FourWSVectorEnv(VectorEnv):
     the episode statistics so far included.
 
     The cars run side by side in SIMD lanes (:func:`fourws_gym.kernel.step_block`, blocks of
-    ``kernel.BLOCK`` cars) for Model III with Magic Formula tyres and one Newton step, the
-    default of every registered id, with the same results, bit for bit, as one car at a time
-    (``simd=False``, which every other configuration takes). ``num_threads`` > 1 shares the
-    blocks out over that many threads (numba's thread pool; the same results again).
+    ``kernel.BLOCK`` = 32 cars) for Model III with Magic Formula tyres and one Newton step,
+    the default of every registered id, with the same results, bit for bit, as one car at a
+    time (``simd=False``, which every other configuration takes). ``simd=None`` (default)
+    takes the SIMD path where it applies and the env has at least BLOCK / 2 cars (or
+    ``num_threads`` > 1): a block's lanes cost about as much as two cars stepped one by one.
+    ``num_threads`` > 1 shares the blocks out over that many threads of numba's pool (at
+    most ``numba.config.NUMBA_NUM_THREADS``, the CPU count by default; the same results
+    again).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -107,8 +112,8 @@ class FourWSVectorEnv(VectorEnv):
                 f"{type(self.params.tire_front).__name__} / "
                 f"{type(self.params.tire_rear).__name__}, n_newton {self.config.vehicle.n_newton}"
             )
-        if simd is None:
-            simd = supported
+        if simd is None:  # (a block's SIMD lanes cost about two cars of the car-by-car step)
+            simd = supported and (self.num_envs >= K.BLOCK // 2 or num_threads > 1)
         if num_threads > 1 and not simd:
             raise ValueError(
                 f"num_threads={num_threads} needs the SIMD path (simd=True: Model III, Magic "
@@ -122,13 +127,39 @@ class FourWSVectorEnv(VectorEnv):
             self._OUTS = np.zeros((n_blocks, K.N_OUT))
         return bool(simd)
 
-    def _reset_car(self, i):
-        self._buf.reset_car(i, self._scn.draw(self._rngs[i]))
+    def _reset_car(self, i, scenario=None):
+        self._buf.reset_car(i, self._scn.draw(self._rngs[i]) if scenario is None else scenario)
         self._steps[i] = 0
 
+    def _scenario_options(self, options) -> list:
+        """Each car's reset options from ``options={"scenarios": [...]}`` (None: none)."""
+        n = self.num_envs
+        if not options:
+            return [None] * n
+        if not isinstance(options, dict):
+            raise TypeError(f"options must be a dict, got {type(options).__name__}")
+        if set(options) != {"scenarios"}:
+            raise ValueError(
+                "the vector env's reset options are {'scenarios': [one dict of single-env "
+                f"reset options, or None, per car]}}; got key(s) {', '.join(map(str, options))}"
+            )
+        per_car = options["scenarios"]
+        if not isinstance(per_car, list | tuple) or len(per_car) != n:
+            raise ValueError(
+                f"options['scenarios'] must be a list of {n} entries (one per car), got "
+                f"{per_car!r}"[:200]
+            )
+        for k, o in enumerate(per_car):
+            if o is not None and not isinstance(o, dict):
+                raise TypeError(f"options['scenarios'][{k}] must be a dict or None, got {o!r}")
+        return list(per_car)
+
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
-        if options:
-            raise ValueError("the vector env takes no reset options; configure it at make_vec")
+        """Reset every car (car i seeded with ``seed + i``, or ``seed[i]``). ``options``
+        may set each car's scenario as the single env's ``reset(options=...)`` does:
+        ``{"scenarios": [dict or None, ...]}``, one entry per car, for this reset only
+        (later episodes draw theirs)."""
+        per_car = self._scenario_options(options)
         if seed is not None:
             if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
                 seeds = [int(seed) + i for i in range(self.num_envs)]
@@ -144,8 +175,11 @@ class FourWSVectorEnv(VectorEnv):
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed list must have {self.num_envs} entries, got {len(seeds)}")
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
-        for i in range(self.num_envs):
-            self._reset_car(i)
+        drawn = [self._scn.draw(rng) for rng in self._rngs]  # (all checked before any reset)
+        scenarios = [sc if o is None else self._scn.from_options(sc, o)
+                     for sc, o in zip(drawn, per_car, strict=True)]  # fmt: skip
+        for i, scenario in enumerate(scenarios):
+            self._reset_car(i, scenario)
         self._needs_reset[:] = False
         self._was_reset = True
         return self._OBS.copy(), {}
@@ -170,9 +204,15 @@ class FourWSVectorEnv(VectorEnv):
         elif self.num_threads == 1:
             core.env_step_blocks(BB, self._C, self._PATHS, self._P, self._ZZ, self._OUTS,
                                  self._OBS, a)  # fmt: skip
-        else:
-            core.env_step_blocks_threads(BB, self._C, self._PATHS, self._P, self._ZZ,
-                                         self._OUTS, self._OBS, a, self.num_threads)  # fmt: skip
+        else:  # (numba's thread count is per calling thread: set for this call)
+            before = numba.get_num_threads()
+            numba.set_num_threads(min(self.num_threads, numba.config.NUMBA_NUM_THREADS))
+            try:
+                core.env_step_blocks_threads(BB, self._C, self._PATHS, self._P, self._ZZ,
+                                             self._OUTS, self._OBS, a,
+                                             self.num_threads)  # fmt: skip
+            finally:
+                numba.set_num_threads(before)
         self._steps += 1
         rewards = BB[:, core.B_REWARD].copy()
         terminated = BB[:, core.B_TERM] > 0.5
@@ -205,6 +245,11 @@ class FourWSVectorEnv(VectorEnv):
     def scenarios(self) -> dict[str, np.ndarray]:
         """Current speed U (m/s) and road friction mu of every car."""
         return {"speed": self._BB[:, core.B_U].copy(), "mu": self._BB[:, core.B_MU].copy()}
+
+    @property
+    def courses(self) -> list:
+        """Each car's current course (:class:`fourws_gym.envs.course.Course`)."""
+        return list(self._buf.courses)
 
 
 def _env_class(scenario, default):
