@@ -14,12 +14,14 @@ tanh actor and critic, rewards normalised) with one torch thread in the learner:
 - RLlib: the Algorithm that ``fourws train --backend rllib`` builds
   (:func:`experiments.train_rllib.build_algorithm`), ``iters`` calls of ``algo.train()``
   (one iteration = 4096 env steps), for each ``--runners`` count (2: two env runners of 8
-  cars each, in parallel processes; 0: the 16 cars in the driver).
+  cars each, in parallel processes; 0: the 16 cars in the driver). ``--probe`` also times
+  ``sample()`` inside the runners, all at once and each alone.
 
 Warm-up (numba caches, Ray's start, the first update) is left out and the setup time is
 printed apart. Rounds alternate SB3 and each RLlib setting; the table gives each one's
-median over the rounds, and the ratio to SB3. RLlib's own timers split an iteration into
-sampling (the env runners) and the learner's update.
+median over the rounds and the ratio to SB3 of the same round (median, range). RLlib's own
+timers (smoothed over its iterations) split an iteration into sampling (the env runners)
+and the learner's update (s per 4096 steps, medians).
 """
 
 from __future__ import annotations
@@ -79,11 +81,31 @@ def time_rllib(algo, iters: int) -> tuple[float, float, float]:
     return (steps - before) / wall, sample / iters, learn / iters
 
 
+def _timed_sample(env_runner):
+    t0 = time.perf_counter()
+    episodes = env_runner.sample()
+    return time.perf_counter() - t0, sum(len(e) for e in episodes)
+
+
+def probe_runners(algo, n: int, repeats: int = 2) -> None:
+    """Time ``sample()`` inside each env runner: all at once, then each alone."""
+    group = algo.env_runner_group
+    for _ in range(repeats):
+        res = group.foreach_env_runner(_timed_sample, local_env_runner=False)
+        print("  all runners at once: " + ", ".join(f"{t:.2f} s for {k} steps" for t, k in res))
+    for w in range(1, n + 1):
+        (t, k), = group.foreach_env_runner(_timed_sample, remote_worker_ids=[w],
+                                           local_env_runner=False)  # fmt: skip
+        print(f"  runner {w} alone: {t:.2f} s for {k} steps")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--iters", type=int, default=2, help="updates (of 4096 steps) per round")
     ap.add_argument("--runners", default="2,0", help="RLlib env-runner counts to time")
+    ap.add_argument("--probe", action="store_true",
+                    help="also time sample() inside the runners, together and one at a time")
     args = ap.parse_args()
     import os
 
@@ -118,20 +140,27 @@ def main() -> None:
             split[n].append((sample, learn))
         print(f"round {k + 1}: " + ", ".join(f"{key} {v[-1]:.0f}" for key, v in rates.items()),
               flush=True)
+    if args.probe:
+        for n, algo in algos.items():
+            if n:
+                print(f"RLlib {n} env runners, sample() of one iteration inside the runners:")
+                probe_runners(algo, n)
     for algo in algos.values():
         algo.stop()
     ray.shutdown()
     base = statistics.median(rates["sb3"])
     print(f"\nPPO, ppo.yml (16 cars, 4096 steps an update, 10 epochs of 256-minibatches), "
           f"{args.rounds} rounds x {args.iters} updates, {os.cpu_count()} CPUs")
-    print(f"{'trainer':<44}{'env steps/s (median)':>22}{'vs SB3':>8}{'sample/learn s':>16}")
-    print(f"{'SB3 PPO, NativeVecEnv (16 cars)':<44}{base:>22.0f}{1.0:>8.2f}{'':>16}")
+    print(f"{'trainer':<44}{'env steps/s':>12}{'vs SB3 (range)':>22}{'sample / learn s':>18}")
+    print(f"{'SB3 PPO, NativeVecEnv (16 cars)':<44}{base:>12.0f}{'1':>22}{'':>18}")
     for n in runner_counts:
         med = statistics.median(rates[f"rllib{n}"])
+        ratios = [r / b for r, b in zip(rates[f"rllib{n}"], rates["sb3"], strict=True)]
+        rng = f"{statistics.median(ratios):.2f} ({min(ratios):.2f}-{max(ratios):.2f})"
         s, lr = (statistics.median(x) for x in zip(*split[n], strict=True))
         label = (f"RLlib PPO, {n} env runners x {16 // n} cars" if n
                  else "RLlib PPO, 0 env runners (16 cars in driver)")  # fmt: skip
-        print(f"{label:<44}{med:>22.0f}{med / base:>8.2f}{f'{s:.2f} / {lr:.2f}':>16}")
+        print(f"{label:<44}{med:>12.0f}{rng:>22}{f'{s:.2f} / {lr:.2f}':>18}")
     print("all rounds: " + "; ".join(f"{k}: {', '.join(f'{x:.0f}' for x in v)}"
                                      for k, v in rates.items()))  # fmt: skip
 

@@ -6,7 +6,7 @@ gymnasium 1.2.2). Without it the command ends with one line naming the extra.
 ::
 
     fourws train --backend rllib --algo ppo --seed 0 --num-env-runners 2 --out runs/rl_ppo_s0
-    fourws train --backend rllib --algo ppo --address ray://head:10001   # an existing cluster
+    fourws train --backend rllib --algo ppo --address HEAD_IP:6379   # an existing cluster
 
 **The environment.** Each env runner steps one native vector env
 (:class:`fourws_gym.envs.vector.FourWSVectorEnv`: its cars in one call of the batched
@@ -391,8 +391,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--num-envs-per-env-runner", type=positive_int, default=None,
                    help="cars of each runner's native vector env; default n_envs / runners")
     g.add_argument("--address", default=None,
-                   help="Ray cluster to join (e.g. ray://head:10001 or auto); default "
-                   "$RAY_ADDRESS, else a local Ray on this machine")  # fmt: skip
+                   help="Ray cluster to join (HEAD_IP:6379 as `ray start --head` prints it, or "
+                   "auto); default $RAY_ADDRESS, else a new local Ray on this machine")  # fmt: skip
 
 
 RLLIB_ONLY = ("num_env_runners", "num_envs_per_env_runner", "address")
