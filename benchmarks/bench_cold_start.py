@@ -4,7 +4,8 @@ Run: ``python benchmarks/bench_cold_start.py``. Each measurement is a fresh Pyth
 with ``NUMBA_CACHE_DIR`` set to a new temporary folder (cold) or to the folder the cold run
 filled (warm), timing ``import fourws_gym`` and the first ``gym.make``, ``reset`` and
 ``step`` of ``FourWS-Curve-v0`` (wall and CPU seconds: on a shared machine the CPU time is
-the steadier figure), then the first step of the vector env and of the lane change.
+the steadier figure), then the first step of the vector env and of the lane change, then
+that of the vector env's SIMD blocks (32 cars) and of their 2-thread form.
 """
 
 from __future__ import annotations
@@ -26,9 +27,17 @@ t2, c2 = time.perf_counter(), time.process_time()
 vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=4, vectorization_mode="vector_entry_point")
 vec.reset(seed=0); vec.step(np.zeros((4, 2), np.float32))
 lane = gym.make("FourWS-LaneChange-v0"); lane.reset(seed=0); lane.step(np.zeros(2, np.float32))
-t3 = time.perf_counter()
+t3, c3 = time.perf_counter(), time.process_time()
+simd = gym.make_vec("FourWS-CurveRandom-v0", num_envs=32, vectorization_mode="vector_entry_point")
+simd.reset(seed=0); simd.step(np.zeros((32, 2), np.float32))
+t4, c4 = time.perf_counter(), time.process_time()
+two = gym.make_vec("FourWS-CurveRandom-v0", num_envs=32, vectorization_mode="vector_entry_point",
+                   num_threads=2)
+two.reset(seed=0); two.step(np.zeros((32, 2), np.float32))
+t5, c5 = time.perf_counter(), time.process_time()
 print(json.dumps({"import": t1 - t0, "first_step": t2 - t0, "first_step_cpu": c2 - c0,
-                  "vector_and_lane": t3 - t2}))
+                  "vector_and_lane": t3 - t2, "simd": t4 - t3, "simd_cpu": c4 - c3,
+                  "threads": t5 - t4, "threads_cpu": c5 - c4}))
 """
 
 
@@ -46,7 +55,10 @@ def main() -> None:
     print(f"{'':24}{'cold':>10}{'warm':>10}   (s, from process start)")
     for key, label in (("import", "import fourws_gym"), ("first_step", "first env.step"),
                        ("first_step_cpu", "  (its CPU time)"),
-                       ("vector_and_lane", "+ vector env, lane change")):  # fmt: skip
+                       ("vector_and_lane", "+ vector env, lane change"),
+                       ("simd", "+ SIMD vector env (N=32)"), ("simd_cpu", "  (its CPU time)"),
+                       ("threads", "+ its 2-thread form"),
+                       ("threads_cpu", "  (its CPU time)")):  # fmt: skip
         print(f"{label:<24}{cold[key]:>10.1f}{warm[key]:>10.2f}")
 
 

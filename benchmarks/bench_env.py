@@ -1,9 +1,14 @@
-"""env.step of FourWS-Curve-v0 beside CartPole-v1, and the native vector env per car-step.
+"""env.step of FourWS-Curve-v0 beside CartPole-v1, and the native vector env per car-step
+beside Gymnasium's CartPoleVectorEnv.
 
-Run: ``python benchmarks/bench_env.py``. Both envs come from ``gym.make`` (with its
-wrappers) and are timed in the same process, in alternating rounds, with pre-generated
-actions (``Box.sample`` alone costs ~19 us). The vector env is timed at N = 1, 64, 1024
-on one thread.
+Run: ``python benchmarks/bench_env.py [--skip-single] [--sizes 64 256 1024 4096]``. The
+single envs come from ``gym.make`` (with its wrappers) and are timed in the same process,
+in alternating rounds, with pre-generated actions (``Box.sample`` alone costs ~19 us).
+
+The vector env (``FourWS-CurveRandom-v0``, resets included) is timed per car-step at each
+N in four forms, in alternating rounds of the same process: the SIMD blocks on one thread
+and on two, the car-by-car step (``simd=False``) and ``CartPoleVectorEnv`` at the same N;
+each form's best round, and the ratios of the bests.
 """
 
 from __future__ import annotations
@@ -44,26 +49,56 @@ def time_pair(cart, cart_actions, four, four_actions, rounds):
     return best_c * 1e6, best_f * 1e6, float(np.median(ratios))
 
 
-def time_vec(n, steps, repeats=3):
-    env = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n, vectorization_mode="vector_entry_point")
-    env.reset(seed=0)
-    acts = np.random.default_rng(0).uniform(-1, 1, (steps, n, 2)).astype(np.float32)
-    env.step(acts[0])
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for a in acts:
-            env.step(a)
-        best = min(best, (time.perf_counter() - t0) / (steps * n))
-    return best * 1e6
+#: The vector env's forms (label, make_vec arguments); CartPoleVectorEnv is added to them.
+VECTOR_FORMS = (
+    ("SIMD, 1 thread", {"simd": True}),
+    ("SIMD, 2 threads", {"simd": True, "num_threads": 2}),
+    ("car by car", {"simd": False}),
+)
+
+
+def time_vec(n, rounds):
+    """Best us per car-step of each form at ``n`` cars over ``rounds`` alternating rounds."""
+    from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
+
+    steps = max(5, 40000 // n)
+    rng = np.random.default_rng(0)
+    envs = {}
+    for label, kw in VECTOR_FORMS:
+        envs[label] = gym.make_vec(
+            "FourWS-CurveRandom-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw
+        )
+    envs["CartPoleVectorEnv"] = CartPoleVectorEnv(num_envs=n)
+    acts = {label: rng.uniform(-1, 1, (steps, n, 2)).astype(np.float32) for label in envs}
+    acts["CartPoleVectorEnv"] = rng.integers(0, 2, (steps, n))
+    for label, env in envs.items():
+        env.reset(seed=0)
+        env.step(acts[label][0])  # compile / load the cache
+    best = dict.fromkeys(envs, float("inf"))
+    for _ in range(rounds):
+        for label, env in envs.items():
+            t0 = time.perf_counter()
+            for a in acts[label]:
+                env.step(a)
+            best[label] = min(best[label], (time.perf_counter() - t0) / (steps * n) * 1e6)
+    return best
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000, help="steps per round and env")
     ap.add_argument("--rounds", type=int, default=20)
+    ap.add_argument("--vec-rounds", type=int, default=5, help="rounds per vector env size")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[64, 256, 1024, 4096])
+    ap.add_argument("--skip-single", action="store_true", help="the vector envs only")
     args = ap.parse_args()
-    nb.set_num_threads(1)
+    nb.set_num_threads(1)  # (the two-thread form sets its own count for its steps)
+    if not args.skip_single:
+        single(args)
+    vector(args)
+
+
+def single(args):
     rng = np.random.default_rng(0)
     cart = gym.make("CartPole-v1")
     cart_actions = [int(a) for a in rng.integers(0, 2, args.steps)]
@@ -78,10 +113,21 @@ def main():
     print(f"{'ratio of the bests':<40}{t_four / t_cart:>10.2f}")
     print(f"{'median of the per-round ratios':<40}{ratio:>10.2f}")
     print()
-    print(f"{'vector env (vector_entry_point)':<40}{'us / car-step':>14}")
-    for n in (1, 64, 1024):
-        steps = max(20, 20000 // n)
-        print(f"{'N = ' + str(n):<40}{time_vec(n, steps):>14.2f}")
+
+
+def vector(args):
+    labels = [label for label, _ in VECTOR_FORMS] + ["CartPoleVectorEnv"]
+    print(f"vector env FourWS-CurveRandom-v0, us per car-step (best of {args.vec_rounds} "
+          "alternating rounds)")  # fmt: skip
+    head = ["N", *labels, "SIMD / CartPole", "car by car / SIMD", "1 / 2 threads"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---:|" * len(head))
+    for n in args.sizes:
+        b = time_vec(n, args.vec_rounds)
+        simd, two, cars, cart = (b[label] for label in labels)
+        cells = [f"{n}", *(f"{b[label]:.2f}" for label in labels),
+                 f"{simd / cart:.1f}x", f"{cars / simd:.2f}x", f"{simd / two:.2f}x"]  # fmt: skip
+        print("| " + " | ".join(cells) + " |", flush=True)
 
 
 if __name__ == "__main__":

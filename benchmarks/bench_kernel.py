@@ -2,8 +2,9 @@
 
 Run: ``python benchmarks/bench_kernel.py [--tire magic|calspan|linear] [--n-newton 1]``.
 Single vehicle: one ``kernel.step`` call per env step (dispatch included) and the same
-loop inside compiled code (pure kernel cost). Batched: ``kernel.step_batch`` at N cars on
-one thread, reported per car-step.
+loop inside compiled code (pure kernel cost). Batched: ``kernel.step_batch`` (car by car)
+and ``kernel.step_block`` (the SIMD blocks, for Model III with Magic Formula tyres) at N
+cars on one thread, reported per car-step, in alternating rounds.
 """
 
 from __future__ import annotations
@@ -18,6 +19,13 @@ from fourws_gym import VehicleParams
 from fourws_gym import kernel as K
 
 H, N_SUB, U = 0.005, 10, 25.0
+
+
+@nb.njit(cache=True)
+def _blocks(ZZ, P, reps):
+    for _ in range(reps):
+        for b in range(ZZ.shape[0]):
+            K.step_block(ZZ[b], P, H, N_SUB)
 
 
 @nb.njit(cache=True)
@@ -61,9 +69,10 @@ def main():
     t_nb = best_of(lambda: _loop(model, x, P, W, out, n)) / n * 1e6
     print(f"Model {args.model}, tyre {args.tire}, n_newton {args.n_newton}, "
           f"{N_SUB} RK4 substeps of {H * 1e3:g} ms per env step")  # fmt: skip
-    print(f"{'path':<28}{'us per env step':>18}")
-    print(f"{'single, kernel only':<28}{t_nb:>18.2f}")
-    print(f"{'single, from Python':<28}{t_py:>18.2f}")
+    print(f"{'path':<34}{'us per env step':>18}")
+    print(f"{'single, kernel only':<34}{t_nb:>18.2f}")
+    print(f"{'single, from Python':<34}{t_py:>18.2f}")
+    simd = K.batch_supported(model, P)
     for N in (1, 64, 1024):
         X = np.zeros((N, K.N_STATE))
         DF = np.full(N, 0.02)
@@ -71,15 +80,28 @@ def main():
         Us = np.full(N, U)
         MU = np.ones(N)
         OUT = np.empty((N, K.N_OUT))
+        ZZ = np.zeros((-(-N // K.BLOCK), K.BLOCK_LEN))
+        for name, v in (("delta_f", 0.02), ("U", U), ("mu", 1.0)):
+            ZZ[:, K.BLOCK_ROW[name] : K.BLOCK_ROW[name] + K.BLOCK] = v
         K.step_batch(model, X, DF, DR, Us, MU, P, H, N_SUB, W, OUT)
+        if simd:
+            _blocks(ZZ, P, 1)
         reps = max(1, 20000 // N)
 
         def batch(X=X, DF=DF, DR=DR, Us=Us, MU=MU, OUT=OUT, reps=reps):
             for _ in range(reps):
                 K.step_batch(model, X, DF, DR, Us, MU, P, H, N_SUB, W, OUT)
 
-        t = best_of(batch) / (reps * N) * 1e6
-        print(f"{'batched N=' + str(N) + ', per car-step':<28}{t:>18.2f}")
+        best = {"car": float("inf"), "simd": float("inf")}
+        for _ in range(5):  # alternating rounds
+            best["car"] = min(best["car"], best_of(batch, 1) / (reps * N) * 1e6)
+            if simd:
+                t = best_of(lambda ZZ=ZZ, reps=reps: _blocks(ZZ, P, reps), 1)
+                best["simd"] = min(best["simd"], t / (reps * N) * 1e6)
+        print(f"{'batched N=' + str(N) + ', per car-step':<34}{best['car']:>18.2f}")
+        if simd:
+            label = f"SIMD blocks N={N}"
+            print(f"{label + ', per car-step':<34}{best['simd']:>18.2f}")
 
 
 if __name__ == "__main__":

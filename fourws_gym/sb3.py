@@ -3,8 +3,10 @@
 SB3 algorithms take a :class:`~stable_baselines3.common.vec_env.VecEnv`. Wrapping N single
 envs in ``DummyVecEnv`` steps them one by one in Python; ``NativeVecEnv`` steps all N cars
 with one call of the batched kernel (:class:`fourws_gym.envs.vector.FourWSVectorEnv`,
-``autoreset_mode="same_step"``) and presents the result exactly as ``DummyVecEnv`` of
-``Monitor``-wrapped ``gym.make`` envs would (tested in ``tests/test_rl.py``)::
+``autoreset_mode="same_step"``: the cars side by side in SIMD lanes from 16 cars on, with
+the single env's bits; ``num_threads=2`` among the env arguments shares them out over two
+threads) and presents the result exactly as ``DummyVecEnv`` of ``Monitor``-wrapped
+``gym.make`` envs would (tested in ``tests/test_rl.py``)::
 
     from stable_baselines3 import PPO
     from fourws_gym.sb3 import NativeVecEnv

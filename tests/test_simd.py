@@ -189,3 +189,51 @@ def test_simd_and_threads_arguments_are_checked():
         _vec("FourWS-Curve-v0", 2, simd="yes")
     with pytest.raises(ValueError, match="num_threads=2 needs the SIMD path"):
         _vec("FourWS-Curve-v0", 2, num_threads=2, simd=False)
+
+
+@pytest.mark.parametrize(
+    "controller, plant", [("box", None), ("box-oracle", None), ("2ws", "calspan")]
+)
+def test_evaluation_episodes_equal_single_env_episodes(controller, plant):
+    """The harness's vector-env episodes (SIMD blocks; car by car on the CALSPAN plant)
+    equal each scenario driven in its own single env, step for step."""
+    from agents import load_policy
+    from experiments import evaluate as E
+
+    scenarios = E.test_scenarios(3) + [None]
+    agent = E.expand_controllers([controller])[0]
+    kw = E.plant_kwargs(plant) if plant else {}
+    runs = E.run_episodes(agent, scenarios, E.RANDOM_ENV, traces=True, plant=kw)
+    for sc, (metrics, trace) in zip(scenarios, runs, strict=True):
+        env = gym.make(E.RANDOM_ENV, **kw)
+        obs, _ = env.reset(seed=0, options=sc)
+        pol = load_policy(controller, env)
+        beta, reward = [], []
+        while True:
+            obs, r, term, trunc, info = env.step(pol.predict(obs, deterministic=True)[0])
+            beta.append(info["beta"])
+            reward.append(r)
+            if term or trunc:
+                break
+        np.testing.assert_array_equal(trace["beta"], beta)
+        np.testing.assert_array_equal(trace["reward"], reward)
+        assert metrics["termination"] == info["termination"]
+
+
+def test_sb3_adapter_takes_the_simd_path():
+    from fourws_gym.sb3 import NativeVecEnv
+
+    n = K.BLOCK
+    fast = NativeVecEnv("FourWS-CurveRandom-v0", n_envs=n, seed=3, num_threads=2)
+    cars = NativeVecEnv("FourWS-CurveRandom-v0", n_envs=n, seed=3, simd=False)
+    assert fast.venv.unwrapped._simd and fast.venv.unwrapped.num_threads == 2
+    assert not cars.venv.unwrapped._simd
+    np.testing.assert_array_equal(fast.reset(), cars.reset())
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        act = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
+        (oa, ra, da, ia), (ob, rb, db, ib) = fast.step(act), cars.step(act)
+        np.testing.assert_array_equal(oa, ob)
+        np.testing.assert_array_equal(ra, rb)
+        np.testing.assert_array_equal(da, db)
+        assert [x["beta"] for x in ia] == [y["beta"] for y in ib]
