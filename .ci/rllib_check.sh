@@ -10,12 +10,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 t0=$SECONDS
-VENV="${FOURWS_RLLIB_VENV:-${TMPDIR:-/tmp}/fourws-rllib-venv}"
-# --system-site-packages: torch, numba, SB3 ... come from the main environment (installed by
-# .ci/run just before); the extra adds Ray and gymnasium 1.2.2, which shadows the newest.
-[ -x "$VENV/bin/python" ] || python3 -m venv --system-site-packages "$VENV"
-PY="$VENV/bin/python"
-"$PY" -m pip install -q -e ".[rllib,dev]"
+source .ci/extra_venv.sh  # Ray and gymnasium 1.2.2, which shadows the newest
+extra_venv "${FOURWS_RLLIB_VENV:-${TMPDIR:-/tmp}/fourws-rllib-venv}" "rllib,dev"
 echo "rllib venv ready in $((SECONDS - t0)) s: $("$PY" -c 'import gymnasium, ray, torch
 print(f"ray {ray.__version__}, gymnasium {gymnasium.__version__}, torch {torch.__version__}")')"
 "$PY" -c 'import gymnasium; assert gymnasium.__version__ == "1.2.2", gymnasium.__version__'

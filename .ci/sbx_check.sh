@@ -6,12 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 t0=$SECONDS
-VENV="${FOURWS_SBX_VENV:-${TMPDIR:-/tmp}/fourws-sbx-venv}"
-# --system-site-packages: torch, numba, SB3 ... come from the main environment (installed by
-# .ci/run just before); the extra adds sbx-rl and jax.
-[ -x "$VENV/bin/python" ] || python3 -m venv --system-site-packages "$VENV"
-PY="$VENV/bin/python"
-"$PY" -m pip install -q -e ".[sbx,dev]"
+source .ci/extra_venv.sh  # sbx-rl and jax
+extra_venv "${FOURWS_SBX_VENV:-${TMPDIR:-/tmp}/fourws-sbx-venv}" "sbx,dev"
 "$PY" -c 'import sbx, jax; print(f"sbx venv ready: sbx {sbx.__version__}, jax {jax.__version__}")'
 export MPLBACKEND=Agg
 "$PY" -m pytest -q -p no:cacheprovider tests_sbx

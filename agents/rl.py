@@ -218,6 +218,18 @@ def load_sb3_policy(path: str | Path, env=None, name: str | None = None) -> SB3P
     return SB3Policy(model, _obs_rms_from(path, meta), name or path.stem, meta)
 
 
+def _check_action_mode(path, env, meta: dict) -> None:
+    """ValueError when the policy at ``path`` was trained in another action mode than
+    ``env``'s (``meta["action_mode"]``)."""
+    cfg = getattr(getattr(env, "unwrapped", env), "config", None)
+    mode = meta.get("action_mode")
+    if cfg is not None and mode and cfg.actuator.action_mode != mode:
+        raise ValueError(
+            f"{path}: trained with action_mode={mode!r}, the env uses "
+            f"{cfg.actuator.action_mode!r}; make the env with action_mode={mode!r}"
+        )
+
+
 def _check_env(model, env, meta: dict, path: Path) -> None:
     if not hasattr(env, "observation_space") or not hasattr(env, "action_space"):
         raise TypeError(f"env must be a Gymnasium env or vector env, got {type(env).__name__}")
@@ -229,13 +241,7 @@ def _check_env(model, env, meta: dict, path: Path) -> None:
             f"{model.action_space.shape} do not match the env's {obs_shape}/"
             f"{act_shape}"
         )
-    cfg = getattr(getattr(env, "unwrapped", env), "config", None)
-    mode = meta.get("action_mode")
-    if cfg is not None and mode and cfg.actuator.action_mode != mode:
-        raise ValueError(
-            f"{path}: trained with action_mode={mode!r}, the env uses "
-            f"{cfg.actuator.action_mode!r}; make the env with action_mode={mode!r}"
-        )
+    _check_action_mode(path, env, meta)
 
 
 class RLlibPolicy:
@@ -291,13 +297,7 @@ def load_rllib_policy(path: str | Path, env=None, name: str | None = None) -> RL
         if want != (tuple(obs_shape), tuple(act_shape)):
             raise ValueError(f"{pt2}: spaces {want[0]}/{want[1]} do not match the env's "
                              f"{obs_shape}/{act_shape}")  # fmt: skip
-        cfg = getattr(getattr(env, "unwrapped", env), "config", None)
-        mode = meta.get("action_mode")
-        if cfg is not None and mode and cfg.actuator.action_mode != mode:
-            raise ValueError(
-                f"{pt2}: trained with action_mode={mode!r}, the env uses "
-                f"{cfg.actuator.action_mode!r}; make the env with action_mode={mode!r}"
-            )
+        _check_action_mode(pt2, env, meta)
     label = name or (Path(path).name if pt2 != Path(path) else f"{pt2.parent.name}/{pt2.stem}")
     return RLlibPolicy(actor, label, meta)
 
