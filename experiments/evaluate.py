@@ -319,6 +319,9 @@ def _clean(m: dict[str, Any]) -> dict[str, Any]:
 
 #: Scenarios per chunk of a classical controller's episodes (:func:`episode_chunks`).
 BLOCK = 25
+#: What worker processes import once, in the fork server, when RL agents are evaluated
+#: (torch's optimiser, built when SB3 loads a model, imports torch._dynamo).
+RL_MODULES = ("torch", "torch._dynamo", "stable_baselines3")
 
 
 @dataclass(frozen=True)
@@ -356,15 +359,16 @@ def episode_chunks(agents: list[Agent], nominal, scenarios, plants=(), traces=Tr
 
 def run_chunk(chunk: Chunk) -> tuple[list, float]:
     """The episodes of ``chunk`` (:func:`run_episodes`) and the seconds they took; in a worker
-    process or a Ray task as in this process."""
-    import torch
-
-    torch.set_num_threads(1)
+    process or a Ray task as in this process (an RL agent's with one torch thread)."""
     if chunk.oracle:
         from agents import baselines
 
         baselines._load_shipped_oracle()
         baselines._ORACLE_CACHE.update(dict(chunk.oracle))
+    if chunk.agent.name not in CLASSICAL:
+        import torch
+
+        torch.set_num_threads(1)
     t0 = time.perf_counter()
     plant = plant_kwargs(chunk.plant) if chunk.plant else None
     runs = run_episodes(chunk.agent, list(chunk.scenarios), chunk.env_id, None, chunk.traces,
@@ -424,7 +428,9 @@ def evaluate(
     nominal = nominal_scenario()
     scenarios = test_scenarios(n_test, test_seed)
     chunks = episode_chunks(agents, nominal, scenarios, plants, traces, block)
-    with parallel.Workers(workers, backend) as pool:
+    rl = any(a.name not in CLASSICAL for a in agents)
+    preload = ["experiments.evaluate", *(RL_MODULES if rl else ())]
+    with parallel.Workers(workers, backend, preload) as pool:
         chunks = _oracle_gains(chunks, pool)
         results = pool.map(run_chunk, chunks, costs=[len(c.scenarios) for c in chunks])
     episodes: list[Episode] = []
@@ -859,9 +865,6 @@ def add_compare_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import torch
-
-    torch.set_num_threads(1)
     out = output_dir(args.out)
     backend = parallel.resolve_backend(args.backend)
     workers = args.workers or parallel.default_workers()

@@ -6,8 +6,10 @@ box-oracle's tunings inside them):
 
 - ``workers <= 1`` (or a single task): in this process, one task after the other;
 - backend ``process``: a :class:`concurrent.futures.ProcessPoolExecutor` of ``workers``
-  processes started by ``forkserver`` (each imports the task's module itself; the numba
-  caches on disk are shared);
+  processes started by ``forkserver``; the modules named in ``preload`` are imported once
+  by the fork server (when this process starts it) and inherited by every worker, instead
+  of being imported by each (torch with stable-baselines3 takes 10-60 s here); the numba
+  caches on disk are shared;
 - backend ``ray``: the same function as Ray tasks on a local Ray instance of ``workers``
   CPUs (started here and shut down after, unless one is already running);
 - ``auto``: ``ray`` when Ray can be imported, else ``process``.
@@ -61,8 +63,9 @@ class Workers:
     the first :meth:`map` of more than one task and stopped when the ``with`` block ends, so
     that one evaluation's stages share them (each worker process imports the project once)."""
 
-    def __init__(self, workers: int, backend: str = "process"):
+    def __init__(self, workers: int, backend: str = "process", preload: Sequence[str] = ()):
         self.workers = workers
+        self.preload = list(preload)
         self.backend = resolve_backend(backend) if workers > 1 else "serial"
         self._pool = None
         self._ray = None
@@ -99,6 +102,8 @@ class Workers:
             from concurrent.futures import ProcessPoolExecutor
 
             ctx = multiprocessing.get_context("forkserver")
+            if self.preload:  # takes effect if the fork server is not running yet
+                ctx.set_forkserver_preload(self.preload)
             self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx)
         futures = {i: self._pool.submit(fn, tasks[i]) for i in order}
         return [futures[i].result() for i in range(len(tasks))]
