@@ -91,9 +91,12 @@ class Workers:
         if self.backend == "ray":
             ray = _ray()
             if self._ray is None and not ray.is_initialized():
-                ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
-                         logging_level="ERROR")  # fmt: skip
-                self._ray = ray  # started here: shut down here
+                if os.environ.get("RAY_ADDRESS"):  # an existing cluster: its CPUs, not ours
+                    ray.init(log_to_driver=False, logging_level="ERROR")
+                else:
+                    ray.init(num_cpus=self.workers, include_dashboard=False,
+                             log_to_driver=False, logging_level="ERROR")  # fmt: skip
+                self._ray = ray  # started or joined here: left here
             remote = ray.remote(num_cpus=1)(fn)
             refs = {i: remote.remote(tasks[i]) for i in order}
             return [ray.get(refs[i]) for i in range(len(tasks))]
