@@ -91,11 +91,11 @@ class Workers:
         if self.backend == "ray":
             ray = _ray()
             if self._ray is None and not ray.is_initialized():
-                if os.environ.get("RAY_ADDRESS"):  # an existing cluster: its CPUs, not ours
-                    ray.init(log_to_driver=False, logging_level="ERROR")
-                else:
+                try:
                     ray.init(num_cpus=self.workers, include_dashboard=False,
                              log_to_driver=False, logging_level="ERROR")  # fmt: skip
+                except ValueError:  # a running cluster (RAY_ADDRESS, or one on this machine),
+                    ray.init(log_to_driver=False, logging_level="ERROR")  # which has its CPUs
                 self._ray = ray  # started or joined here: left here
             remote = ray.remote(num_cpus=1)(fn)
             refs = {i: remote.remote(tasks[i]) for i in order}
