@@ -156,7 +156,8 @@ class CurveRollout:
             fyx_min, fyx_sum, beta_max, n = math.inf, 0.0, 0.0, 0
             series = []
             while True:
-                core.env_step(B, C, env._PATH, env._P, env._W, env._out, env._obs, a0, a1)
+                core.env_step_info(B, C, env._PATH, env._P, env._W, env._out, env._obs, a0, a1,
+                                   False)  # fmt: skip
                 f = B[core.B_FYX]
                 fyx_min = min(fyx_min, f)
                 fyx_sum += f

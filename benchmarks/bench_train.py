@@ -109,9 +109,10 @@ def sac_model(setting: str, seed: int = 0):
 SAC_SETTINGS = ("sac.yml, sbx", "sac.yml, sb3", "defaults")
 
 
-def bench_sac(steps: int, rounds: int) -> None:
+def bench_sac(steps: int, rounds: int) -> dict[str, tuple[float, float, float]]:
     """Interleaved rounds of ``learn(steps)`` per setting (one process, one thread): steps/s,
-    the ratio to ``sac.yml, sb3`` in the same round, and the share of time in updates."""
+    the ratio to ``sac.yml, sb3`` in the same round, and the share of time in updates.
+    Prints them and returns them per setting: (steps/s, ratio, share in updates)."""
     try:
         from experiments.backend_sbx import sbx_sac
 
@@ -138,12 +139,15 @@ def bench_sac(steps: int, rounds: int) -> None:
             shares[name].append(acc[name]["train"] / wall)
     ref = rates["sac.yml, sb3"]
     print(f"{'setting':<16}{'steps/s':>10}{'x sac.yml, sb3':>16}{'updates':>10}{'collection':>12}")
+    out = {}
     for name in settings:
         ratio = [a / b for a, b in zip(rates[name], ref, strict=True)]
         share = float(np.mean(shares[name]))
+        out[name] = (float(np.mean(rates[name])), float(np.mean(ratio)), share)
         print(f"{name:<16}{np.mean(rates[name]):>10.0f}{np.mean(ratio):>9.2f} "
               f"[{min(ratio):.2f}-{max(ratio):.2f}]{share:>10.0%}{1 - share:>12.0%}",
               flush=True)  # fmt: skip
+    return out
 
 
 def main():

@@ -137,7 +137,19 @@ def pack_params(params, n_newton: int = 1) -> np.ndarray:
     return P
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+_f8, _i8, _vec, _bool = nb.float64, nb.int64, nb.float64[::1], nb.boolean
+#: Explicit signatures of the wheel functions: their callers pass ``generic`` as a run-time
+#: flag or as the constant False, which numba would otherwise compile as two
+#: specialisations of each (a literal argument is a type of its own). LLVM inlines them
+#: (``forceinline``) and folds a constant flag there all the same.
+_F4 = nb.types.UniTuple(_f8, 4)
+_WHEEL_SIG = _F4(_vec, _i8, _bool, *(_f8,) * 9)
+_SUMS_SIG = nb.types.UniTuple(_f8, 8)(_vec, _bool, *(_f8,) * 9)
+_ROW_SIG = nb.types.Tuple((_f8, _f8, _f8, _bool))(_vec, _i8, _bool, *(_f8,) * 11)
+_NEWTON_SIG = nb.types.UniTuple(_f8, 11)(_vec, _bool, *(_f8,) * 12)
+
+
+@nb.njit(_WHEEL_SIG, cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu):
     """Wheel ``j`` of Model III at the lateral acceleration ``ay``.
 
@@ -174,7 +186,7 @@ def _axle_add(P, j, F, g, ff, fr, xf, xr, gf, gr, yf, yr):
             acc(yf, front * side * g), acc(yr, rear * side * g))  # fmt: skip
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@nb.njit(_SUMS_SIG, cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu):
     """Axle sums (:func:`_axle_add`) over the four wheels of :func:`_wheel`. A loop over
     the wheels with only reductions (no stores), which the compiler turns into 4-lane SIMD.
@@ -192,7 +204,7 @@ def _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu):
     return ff, fr, xf, xr, gf, gr, yf, yr
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@nb.njit(_ROW_SIG, cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _wheel_row(P, j, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu):
     """Wheel ``j``'s outputs at the resolved a_y: slip angle, force (first order in
     a_y - a_y*), load clamped at lift-off, and whether it lifted."""
@@ -228,7 +240,22 @@ def _solve_roll(P, ff, fr, gf, gr, cdf, cdr, ay_lin, smx):
     return (rhs1 * Ixs + mul(mh, smx)) * inv_det, ((m - s1) * smx + mul(mh, rhs1)) * inv_det
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+def _newton_more(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
+    """Newton steps 2..n_newton from the a_y of step 1 (not inlined: the default runs one
+    step; compiled once, for either tyre kind)."""
+    generic = not (P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC)
+    dp = 0.0
+    ay_lin = ay
+    ff = fr = xf = xr = gf = gr = yf = yr = 0.0
+    for _ in range(int(P[P_NNEWTON]) - 1):
+        ay_lin = ay
+        ff, fr, xf, xr, gf, gr, yf, yr = _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu)
+        ay, dp = _solve_roll(P, ff, fr, gf, gr, cdf, cdr, ay_lin, smx)
+    return ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr
+
+
+@nb.njit(_NEWTON_SIG, cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     """The weight-transfer loop of Model III (module doc): ``n_newton`` Newton steps on
     a_y from ``ay``. Returns (a_y, dp/dt, a_y* of the last step, the wheel sums there).
@@ -248,21 +275,6 @@ def _newton_generic(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     :func:`_wheel_outputs`): the wheel functions then compile once for both callers."""
     generic = not (P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC)
     return _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx)
-
-
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
-def _newton_more(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
-    """Newton steps 2..n_newton from the a_y of step 1 (not inlined: the default runs one
-    step; compiled once, for either tyre kind)."""
-    generic = not (P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC)
-    dp = 0.0
-    ay_lin = ay
-    ff = fr = xf = xr = gf = gr = yf = yr = 0.0
-    for _ in range(int(P[P_NNEWTON]) - 1):
-        ay_lin = ay
-        ff, fr, xf, xr, gf, gr, yf, yr = _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu)
-        ay, dp = _solve_roll(P, ff, fr, gf, gr, cdf, cdr, ay_lin, smx)
-    return ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
@@ -330,7 +342,6 @@ def _outputs(P, V, p, r, U, ay, fyx, sfy, smz, smx, dV, dp, dr_, lifted, out, o,
 #: The thin wrappers around rhs below (_rhs_at, rk4_step, step) are inlined by numba into
 #: their callers (``inline="always"``; small bodies, no nested inlining): a compiled
 #: function of their own would link, optimise and generate rhs's machine code once more.
-_f8, _i8, _vec = nb.float64, nb.int64, nb.float64[::1]
 #: rhs is compiled once, for this signature, when the module is imported: its callers pass
 #: constant stage indices and flags, which numba would otherwise compile a specialisation
 #: of this (large) function for each (five: most of the cold-start time).

@@ -53,7 +53,13 @@ LINEAR, MAGIC, CALSPAN = 0, 1, 2
 LBF = 4.4482216152605  # N per lbf (exact)
 
 
-@nb.njit(cache=True, fastmath=_FM, error_model="numpy", forceinline=True, **NO_NRT)
+#: Explicit signature: callers pass the constant strides 1 and 4, each of which numba would
+#: otherwise compile as a specialisation of its own (LLVM, inlining, folds them all the same).
+_MF_SIG = nb.types.UniTuple(nb.float64, 2)(nb.float64[::1], nb.int64, nb.int64, nb.float64,
+                                           nb.float64, nb.float64)  # fmt: skip
+
+
+@nb.njit(_MF_SIG, cache=True, fastmath=_FM, error_model="numpy", forceinline=True, **NO_NRT)
 def mf52(coef, base, stride, alpha, fz, mu):
     """Magic Formula 5.2, pure lateral slip: (F_y, dF_y/dF_z) of one tyre, project sign.
 

@@ -342,7 +342,7 @@ def test_step_info_block_is_the_rows_info_fields():
     env = gym.make("FourWS-Curve-v0").unwrapped
     env.reset(seed=0)
     values = core.env_step_info(env._B, env._C, env._PATH, env._P, env._W, env._out,
-                                env._obs, 0.3, -0.2)  # fmt: skip
+                                env._obs, 0.3, -0.2, False)  # fmt: skip
     assert len(values) == len(core.INFO_FIELDS)
     assert list(values) == env._B[core.B_INFO : core.B_INFO_END].tolist()
     assert core.INFO_FIELDS[0] == "beta" and core.INFO_FIELDS[-1] == "t"

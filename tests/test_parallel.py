@@ -44,8 +44,10 @@ def test_two_workers_give_the_files_of_one(tmp_path, monkeypatch):
     import gymnasium as gym
 
     nominal = baselines.BoxOraclePolicy(gym.make(E.NOMINAL_ENV))._key
-    for k, sc in ((nominal, E.nominal_scenario()), (baselines.default_oracle_key(),
-                                                     E.test_scenarios(1, E.TEST_SEED + 50)[0])):
+    for k, sc in (
+        (nominal, E.nominal_scenario()),
+        (baselines.default_oracle_key(), E.test_scenarios(1, E.TEST_SEED + 50)[0]),
+    ):
         assert (k, baselines._scenario_key(sc), 0) in baselines._ORACLE_CACHE
     one = _files(tmp_path, "one", workers=1, **kw)
     assert two == one

@@ -81,12 +81,13 @@ def _offset_response(speed, k1r):
     env.reset(seed=0)
     B = env._B
     B[K.S_Y] = 0.5
-    core.env_observe(B, env._C, env._PATH, env._P, env._W, env._out, env._obs)
+    core.env_step_info(B, env._C, env._PATH, env._P, env._W, env._out, env._obs, 0.0, 0.0, True)
     lo, hi = env.config.actuator.k1r_range
     a0 = 2 * (k1r - lo) / (hi - lo) - 1
     ey = []
     for _ in range(int(250 / (speed * 0.05))):
-        core.env_step(B, env._C, env._PATH, env._P, env._W, env._out, env._obs, a0, 0.0)
+        core.env_step_info(B, env._C, env._PATH, env._P, env._W, env._out, env._obs, a0, 0.0,
+                           False)  # fmt: skip
         ey.append(B[core.B_EY])
     return np.array(ey)
 

@@ -174,7 +174,7 @@ def test_runner_env_seeds_and_empty_info():
     np.testing.assert_array_equal(obs, ref_obs)
     assert info == {} and isinstance(env.unwrapped, FourWSVectorEnv)
     a = np.zeros((4, 2))
-    o1, r1, *_ , i1 = env.step(a)
+    o1, r1, *_, i1 = env.step(a)
     o2, r2, *_ = ref.step(a)
     np.testing.assert_array_equal(o1, o2)
     np.testing.assert_array_equal(r1, r2)
@@ -227,7 +227,8 @@ def test_run_record_has_the_sb3_fields(tmp_path):
                                  "mean_return": -2.0, "std_return": 1.0,
                                  "mean_length": 390.0}  # fmt: skip
     assert rec["rllib"]["module_checkpoint"] == (
-        "final_checkpoint/learner_group/learner/rl_module/default_policy")
+        "final_checkpoint/learner_group/learner/rl_module/default_policy"
+    )
     json.loads(json.dumps(rec, allow_nan=False))
 
 

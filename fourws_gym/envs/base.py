@@ -232,7 +232,8 @@ class CarBuffers:
         B[core.B_U], B[core.B_MU] = scenario["speed"], scenario["mu"]
         B[core.B_NPATH], B[core.B_NBRK], B[core.B_SEND] = n_path, n_break, s_end
         B[core.B_WBAND] = math.inf
-        core.env_observe(B, self.C, PATH, self.P, self.W, self.out, self.OBS[i])
+        core.env_step_info(B, self.C, PATH, self.P, self.W, self.out, self.OBS[i], 0.0, 0.0,
+                           True)  # fmt: skip
 
 
 def make_config(scenario_class: type[Scenario], config, kwargs: dict) -> EnvConfig:
@@ -315,7 +316,7 @@ class FourWSEnv(gym.Env):
         B = self._B
         a0, a1 = parse_action(action)
         values = core.env_step_info(B, self._C, self._PATH, self._P, self._W, self._out,
-                                    self._obs, a0, a1)  # fmt: skip
+                                    self._obs, a0, a1, False)  # fmt: skip
         info = step_info(values)
         reward, terminated, truncated = values[_REWARD], values[_TERM] > 0.5, values[_TRUNC] > 0.5
         if terminated or truncated:

@@ -209,7 +209,12 @@ def _observe(B, C, PATH, obs):
         i += 1
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+#: env_observe and env_step are inlined by numba into their compiled callers
+#: (``inline="always"``) rather than compiled on their own: the Python-facing entry of both,
+#: :func:`env_step_info`, then holds the one linked copy of the kernel's machine code that
+#: it needs (each compiled function links, optimises and generates the machine code of
+#: every function it calls: three entries cost three copies, most of a cold start).
+@nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
 def env_observe(B, C, PATH, P, W, out, obs):
     """Project the car on the path, run the driver, and write the observation (reset)."""
     x = B[B_STATE : B_STATE + K.N_STATE]
@@ -248,7 +253,7 @@ def _rear_steer(B, C, act0, act1):
     return dr
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+@nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
 def env_step(B, C, PATH, P, W, out, obs, act0, act1):
     """One control period of one car under the action (``act0``, ``act1``)."""
     dr = _rear_steer(B, C, act0, act1)
@@ -329,10 +334,15 @@ def _env_after(B, C, PATH, out, obs):
 
 
 @nb.njit(cache=True, error_model="numpy", **NO_NRT)
-def env_step_info(B, C, PATH, P, W, out, obs, act0, act1):
-    """:func:`env_step`, returning the row's info block (``INFO_FIELDS``) as a tuple: the
-    single env's path (one boxed tuple is cheaper than a slice and ``tolist``)."""
-    env_step(B, C, PATH, P, W, out, obs, act0, act1)
+def env_step_info(B, C, PATH, P, W, out, obs, act0, act1, reset):
+    """:func:`env_step`, or with ``reset`` :func:`env_observe` (the reset's observation; the
+    action is not read), returning the row's info block (``INFO_FIELDS``) as a tuple: the
+    envs' one compiled entry for a car (one boxed tuple is cheaper than a slice and
+    ``tolist``)."""
+    if reset:
+        env_observe(B, C, PATH, P, W, out, obs)
+    else:
+        env_step(B, C, PATH, P, W, out, obs, act0, act1)
     return (
         B[B_BETA], B[B_FYX], B[B_EY], B[B_DF], B[B_DR], B[B_AY], B[B_S], B[B_LIFT],
         B[B_BAND], B[B_MUROAD], B[B_RWB], B[B_RWF], B[B_RWE], B[B_RWD], B[B_REWARD],
