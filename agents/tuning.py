@@ -156,8 +156,8 @@ class CurveRollout:
             fyx_min, fyx_sum, beta_max, n = math.inf, 0.0, 0.0, 0
             series = []
             while True:
-                core.env_step_info(B, C, env._PATH, env._P, env._W, env._out, env._obs, a0, a1,
-                                   False)  # fmt: skip
+                env._step_info(B, C, env._PATH, env._P, env._W, env._out, env._obs, a0, a1,
+                               False)  # fmt: skip
                 f = B[core.B_FYX]
                 fyx_min = min(fyx_min, f)
                 fyx_sum += f
@@ -169,7 +169,7 @@ class CurveRollout:
                 if B[core.B_TERM] > 0.5 or B[core.B_TRUNC] > 0.5 or n >= max_steps:
                     break
         else:  # the same loop, compiled
-            n, fyx_min, fyx_sum, beta_max = core.env_run(
+            n, fyx_min, fyx_sum, beta_max = core.entry("env_run", C, env._P)(
                 B, C, env._PATH, env._P, env._W, env._out, env._obs, a0, a1, max_steps
             )
         self.n_evals += 1

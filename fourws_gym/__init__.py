@@ -15,7 +15,7 @@ from ._cache import cache_missing, guard_numba_cache
 guard_numba_cache()  # before any compiled module is imported
 if cache_missing() and not _os.environ.get("NUMBA_CACHE_DIR"):
     print("fourws-gym: compiling the physics kernels for this machine (first run only; "
-          "about 35 s on 2 cores)...", file=_sys.stderr, flush=True)  # fmt: skip
+          "about 20 s on 2 cores)...", file=_sys.stderr, flush=True)  # fmt: skip
 
 # ruff: noqa: E402
 from .envs import register_envs

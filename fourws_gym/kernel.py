@@ -44,6 +44,11 @@ S_V, S_P, S_R, S_PHI, S_X, S_Y, S_PSI = (_S[n] for n in STATE_FIELDS)
 N_STATE = len(STATE_FIELDS)
 
 MODELS = {"I": 1, "II": 2, "III": 3}
+#: The kernel's ``model`` argument for Model III with Magic Formula tyres on every wheel
+#: (:func:`magic_formula_only`: every registered env's vehicle): None, passed as a constant,
+#: compiles a specialisation that holds no other model's or tyre's code (numba prunes the
+#: branches on a None argument). Its results are Model III's, bit for bit.
+MODEL_III_MF = None
 
 # --- outputs (written by rhs at the evaluated state) ------------------------------------------
 OUTPUT_FIELDS = (
@@ -137,26 +142,21 @@ def pack_params(params, n_newton: int = 1) -> np.ndarray:
     return P
 
 
-_f8, _i8, _vec, _bool = nb.float64, nb.int64, nb.float64[::1], nb.boolean
-#: Explicit signatures of the wheel functions: their callers pass ``generic`` as a run-time
-#: flag or as the constant False, which numba would otherwise compile as two
-#: specialisations of each (a literal argument is a type of its own). LLVM inlines them
-#: (``forceinline``) and folds a constant flag there all the same.
-_F4 = nb.types.UniTuple(_f8, 4)
-_WHEEL_SIG = _F4(_vec, _i8, _bool, *(_f8,) * 9)
-_SUMS_SIG = nb.types.UniTuple(_f8, 8)(_vec, _bool, *(_f8,) * 9)
-_ROW_SIG = nb.types.Tuple((_f8, _f8, _f8, _bool))(_vec, _i8, _bool, *(_f8,) * 11)
-_NEWTON_SIG = nb.types.UniTuple(_f8, 11)(_vec, _bool, *(_f8,) * 12)
+_f8, _i8, _vec = nb.float64, nb.int64, nb.float64[::1]
+#: The wheel functions take ``generic``: None for Magic Formula tyres on every wheel, known
+#: when compiled (numba prunes the branches on a None argument: no other tyre's code is
+#: compiled, :data:`MODEL_III_MF`), or a run-time flag (any tyre, by its code).
 
 
-@nb.njit(_WHEEL_SIG, cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu):
     """Wheel ``j`` of Model III at the lateral acceleration ``ay``.
 
     Slip angle, eqs (26)-(29); normal load, eqs (39)-(42) with the transfer ``wf``, ``wr``
     per unit a_y; tyre force F and its a_y sensitivity g = dF/dF_z * dF_z/da_y (zero for a
-    lifted wheel). Returns (alpha, dF_z/da_y, F, g). ``generic`` selects the tyre by its code
-    (:func:`tire_eval`); otherwise the tyre is Magic Formula, read from the wheel table.
+    lifted wheel). Returns (alpha, dF_z/da_y, F, g). ``generic`` (True) selects the tyre by
+    its code (:func:`tire_eval`); otherwise (False, None) the tyre is Magic Formula, read
+    from the wheel table.
     """
     t = P_WHEEL + j
     front = P[t + 4 * W_FRONT]
@@ -165,7 +165,7 @@ def _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu):
     alpha = front * df + rear * dr - fatan((V + P[t + 4 * W_X] * r) / (U + P[t + 4 * W_TRACK] * r))
     dfz = side * (front * wf + rear * wr)
     fz = P[t + 4 * W_FZS] + dfz * ay
-    if generic:
+    if generic is not None and generic:
         F, dF = tire_eval(P, int(P[t + 4 * W_OFF]), alpha, max(fz, 0.0), mu)
     else:
         F, dF = mf52(P, t + 4 * W_TIRE, 4, alpha, fz, mu)
@@ -186,7 +186,7 @@ def _axle_add(P, j, F, g, ff, fr, xf, xr, gf, gr, yf, yr):
             acc(yf, front * side * g), acc(yr, rear * side * g))  # fmt: skip
 
 
-@nb.njit(_SUMS_SIG, cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu):
     """Axle sums (:func:`_axle_add`) over the four wheels of :func:`_wheel`. A loop over
     the wheels with only reductions (no stores), which the compiler turns into 4-lane SIMD.
@@ -204,7 +204,7 @@ def _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu):
     return ff, fr, xf, xr, gf, gr, yf, yr
 
 
-@nb.njit(_ROW_SIG, cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _wheel_row(P, j, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu):
     """Wheel ``j``'s outputs at the resolved a_y: slip angle, force (first order in
     a_y - a_y*), load clamped at lift-off, and whether it lifted."""
@@ -241,10 +241,9 @@ def _solve_roll(P, ff, fr, gf, gr, cdf, cdr, ay_lin, smx):
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
-def _newton_more(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
+def _newton_more(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     """Newton steps 2..n_newton from the a_y of step 1 (not inlined: the default runs one
-    step; compiled once, for either tyre kind)."""
-    generic = not (P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC)
+    step)."""
     dp = 0.0
     ay_lin = ay
     ff = fr = xf = xr = gf = gr = yf = yr = 0.0
@@ -255,7 +254,7 @@ def _newton_more(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     return ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr
 
 
-@nb.njit(_NEWTON_SIG, cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     """The weight-transfer loop of Model III (module doc): ``n_newton`` Newton steps on
     a_y from ``ay``. Returns (a_y, dp/dt, a_y* of the last step, the wheel sums there).
@@ -264,15 +263,14 @@ def _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     ff, fr, xf, xr, gf, gr, yf, yr = _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu)
     ay, dp = _solve_roll(P, ff, fr, gf, gr, cdf, cdr, ay_lin, smx)
     if P[P_NNEWTON] > 1.0:
-        return _newton_more(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx)
+        return _newton_more(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx)
     return ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def _newton_generic(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
-    """:func:`_newton` for tyres other than the Magic Formula (a call: keeps rhs small).
-    ``generic`` is read from ``P`` (a run-time flag, as in :func:`_newton_more` and
-    :func:`_wheel_outputs`): the wheel functions then compile once for both callers."""
+    """:func:`_newton` for tyres other than the Magic Formula (a call: keeps rhs small), with
+    ``generic`` the run-time flag read from ``P`` (the wheel functions' generic form)."""
     generic = not (P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC)
     return _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx)
 
@@ -314,10 +312,11 @@ def _resolved(P, ay, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr, cdf, sdf, cdr, sdr)
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _derivatives(model, P, V, p, r, psi, U, ay, dp, smz):
-    """The state's time derivative (STATE_FIELDS order) from a_y, dp/dt and Sum M_z:
+    """The state's time derivative (STATE_FIELDS order) from a_y, dp/dt and Sum M_z
+    (``model`` as :func:`rhs`'s):
     dV/dt = a_y - U r, eq (2) / (11) / (21) for r, and the ground-frame kinematics."""
     spsi, cpsi = fsincos(psi)
-    return (ay - U * r, dp, smz * P[P_INV_IZ], p if model != 1 else 0.0,
+    return (ay - U * r, dp, smz * P[P_INV_IZ], p if (model is None or model != 1) else 0.0,
             U * cpsi - mul(V, spsi), U * spsi + mul(V, cpsi), r)  # fmt: skip
 
 
@@ -339,40 +338,69 @@ def _outputs(P, V, p, r, U, ay, fyx, sfy, smz, smx, dV, dp, dr_, lifted, out, o,
     out[o + O_DR * st] = dr_
 
 
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _model3(P, generic, V, p, r, phi, U, df, dr, cdf, sdf, cdr, sdr, mu, out, full):
+    """Model III: four wheels, lateral load transfer per unit a_y (:func:`_transfer`); wheel
+    slip angles (26)-(29), loads (39)-(42) (W_L = 0: A_x = 0 at constant U, eq 30), forces;
+    eqs (19, 20) resolved for (a_y, dp/dt) by Newton steps; the forces there; with
+    ``full``, the per-wheel outputs. ``generic`` as the wheel functions'. Returns (a_y,
+    dp/dt, Sum F_y, Sum M_z, F_yx, Sum M_x, lifted). (The batched step,
+    :func:`_stage_block`, runs the same functions.)"""
+    smx, wf, wr, ay = _transfer(P, p, phi)
+    if generic is not None and generic:  # (a call: one inlined wheel loop, the MF's, in rhs)
+        ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr = _newton_generic(
+            P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx
+        )
+    else:
+        ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr = _newton(
+            P, None, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx
+        )
+    dlt, sfy, smz, fyx = _resolved(P, ay, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr, cdf, sdf,
+                                   cdr, sdr)  # fmt: skip
+    lifted = False
+    if full != 0.0:  # per-wheel outputs; loads at the resolved a_y, clamped at lift-off
+        lifted = _wheel_outputs(P, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu, out)
+    return ay, dp, sfy, smz, fyx, smx, lifted
+
+
 #: The thin wrappers around rhs below (_rhs_at, rk4_step, step) are inlined by numba into
 #: their callers (``inline="always"``; small bodies, no nested inlining): a compiled
 #: function of their own would link, optimise and generate rhs's machine code once more.
-#: rhs is compiled once, for this signature, when the module is imported: its callers pass
-#: constant stage indices and flags, which numba would otherwise compile a specialisation
-#: of this (large) function for each (five: most of the cold-start time).
-_RHS_SIG = nb.void(_i8, _vec, nb.float64[:, ::1], _i8, _f8, _i8, *(_f8,) * 8, _vec, _vec,
-                   nb.boolean)  # fmt: skip
+#: rhs compiles on first use, once for ``model`` None (:data:`MODEL_III_MF`) and once for
+#: an integer model, never per RK4 stage: the stage indices and the ``full`` flag are
+#: floats, which numba does not specialise on (an integer or boolean constant argument is a
+#: type of its own: each stage would compile this large function anew).
 
 
-@nb.njit(_RHS_SIG, cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out, full):
     """Time derivative at the state ``x + c * W[k_in]``, written to ``W[k_out]`` (the RK4
-    stages need no temporary state vector or array views); with ``full``, also the
-    outputs ``out`` there (an RK4 stage needs none of them).
+    stages need no temporary state vector or array views); with ``full`` non-zero, also the
+    outputs ``out`` there (an RK4 stage needs none of them). ``k_in``, ``k_out``, ``full``:
+    floats (above).
 
-    ``model`` is 1, 2 or 3 (:data:`MODELS`); ``df``, ``dr`` front / rear wheel steer (rad)
-    with their cosines and sines ``cdf, sdf, cdr, sdr`` (computed once per steer value by
-    the caller); ``U`` forward speed (m/s, constant); ``mu`` road friction.
+    ``model`` is 1, 2 or 3 (:data:`MODELS`), or None: Model III with Magic Formula tyres,
+    compiled without the other models' and tyres' code (:data:`MODEL_III_MF`); ``df``,
+    ``dr`` front / rear wheel steer (rad) with their cosines and sines ``cdf, sdf, cdr,
+    sdr`` (computed once per steer value by the caller); ``U`` forward speed (m/s,
+    constant); ``mu`` road friction.
     """
+    ki, ko = int(k_in), int(k_out)
     V, p, r, phi, psi = x[S_V], x[S_P], x[S_R], x[S_PHI], x[S_PSI]
     if c != 0.0:  # (never read W otherwise: it may hold anything)
-        V += c * W[k_in, S_V]
-        p += c * W[k_in, S_P]
-        r += c * W[k_in, S_R]
-        phi += c * W[k_in, S_PHI]
-        psi += c * W[k_in, S_PSI]
-    m, ms, hra, Ixs = P[P_M], P[P_MS], P[P_HRA], P[P_IXS]
-    a, b = P[P_A], P[P_B]
-    mh = ms * hra
+        V += c * W[ki, S_V]
+        p += c * W[ki, S_P]
+        r += c * W[ki, S_R]
+        phi += c * W[ki, S_PHI]
+        psi += c * W[ki, S_PSI]
     lifted = False
     af = ar = Ff = Fr = 0.0  # per-axle values of Models I, II (outputs)
-    if model == 1:
+    if model is None:  # Model III, Magic Formula (known when compiled: this branch alone)
+        ay, dp, sfy, smz, fyx, smx, lifted = _model3(P, None, V, p, r, phi, U, df, dr, cdf,
+                                                     sdf, cdr, sdr, mu, out, full)  # fmt: skip
+    elif model == 1:
         # Model I, eqs (1)-(6): linear bicycle, axle stiffnesses, small angles.
+        a, b = P[P_A], P[P_B]
         af = df - (V + a * r) / U
         ar = dr - (V - b * r) / U
         Ff = P[P_CF] * af
@@ -380,52 +408,41 @@ def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out, 
         sfy = Ff + Fr
         smz = a * Ff - b * Fr
         fyx = -(Ff * df + Fr * dr)
-        ay = sfy / m
+        ay = sfy / P[P_M]
         dp = 0.0
         smx = 0.0
     elif model == 2:
-        # Model II, eqs (13)-(17): per axle, nonlinear tyre at static load.
+        # Model II, eqs (13)-(17): per axle, nonlinear tyre at static load. (The tyres'
+        # offsets come from the wheel table, front-left and rear-left: run-time values, so
+        # that tire_eval compiles once.)
+        m, Ixs, a, b = P[P_M], P[P_IXS], P[P_A], P[P_B]
+        mh = P[P_MS] * P[P_HRA]
         smx = _roll_moment(P, phi, p)
         af = df - fatan((V + a * r) / U)
         ar = dr - fatan((V - b * r) / U)
-        Ff = 2.0 * tire_eval(P, P_TIRE_F, af, P[P_FZSF], mu)[0]
-        Fr = 2.0 * tire_eval(P, P_TIRE_R, ar, P[P_FZSR], mu)[0]
+        Ff = 2.0 * tire_eval(P, int(P[P_WHEEL + 4 * W_OFF]), af, P[P_FZSF], mu)[0]
+        Fr = 2.0 * tire_eval(P, int(P[P_WHEEL + 4 * W_OFF + 2]), ar, P[P_FZSR], mu)[0]
         sfy = Ff * cdf + Fr * cdr
         smz = a * Ff * cdf - b * Fr * cdr
         fyx = -(Ff * sdf + Fr * sdr)
         det = m * Ixs - mh * mh
         ay = (sfy * Ixs + mh * smx) / det
         dp = (m * smx + mh * sfy) / det
-    else:
-        # Model III: four wheels, lateral load transfer per unit a_y (_transfer); wheel slip
-        # angles (26)-(29), loads (39)-(42) (W_L = 0: A_x = 0 at constant U, eq 30), forces;
-        # eqs (19, 20) resolved for (a_y, dp/dt) by Newton steps; the forces there.
-        # (The batched step, _stage_block, runs the same functions.)
-        smx, wf, wr, ay = _transfer(P, p, phi)
+    else:  # Model III, any tyres (by their codes, at run time)
         generic = not (P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC)
-        if generic:  # (not inlined: one inlined wheel loop, the Magic Formula's, in rhs)
-            ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr = _newton_generic(
-                P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx
-            )
-        else:
-            ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr = _newton(
-                P, False, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx
-            )
-        dlt, sfy, smz, fyx = _resolved(P, ay, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr, cdf, sdf,
-                                       cdr, sdr)  # fmt: skip
-        if full:  # per-wheel outputs; loads at the resolved a_y, clamped at lift-off
-            lifted = _wheel_outputs(P, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu, out)
+        ay, dp, sfy, smz, fyx, smx, lifted = _model3(P, generic, V, p, r, phi, U, df, dr, cdf,
+                                                     sdf, cdr, sdr, mu, out, full)  # fmt: skip
     dV, dp, dr_, dphi, dX, dY, dpsi = _derivatives(model, P, V, p, r, psi, U, ay, dp, smz)
-    W[k_out, S_V] = dV
-    W[k_out, S_P] = dp
-    W[k_out, S_R] = dr_
-    W[k_out, S_PHI] = dphi
-    W[k_out, S_X] = dX
-    W[k_out, S_Y] = dY
-    W[k_out, S_PSI] = dpsi
-    if not full:
+    W[ko, S_V] = dV
+    W[ko, S_P] = dp
+    W[ko, S_R] = dr_
+    W[ko, S_PHI] = dphi
+    W[ko, S_X] = dX
+    W[ko, S_Y] = dY
+    W[ko, S_PSI] = dpsi
+    if full == 0.0:
         return
-    if model != 3:  # one slip angle and force per axle (at the static loads)
+    if model == 1 or model == 2:  # one slip angle and force per axle (at the static loads)
         for j in range(4):
             out[O_ALPHA + j] = af if j < 2 else ar
             out[O_FY + j] = 0.5 * (Ff if j < 2 else Fr)
@@ -438,7 +455,7 @@ def _rhs_at(model, x, df, dr, U, mu, P, W, out):
     """:func:`rhs` at ``x`` itself (derivative in ``W[0]``), steer trigonometry done here."""
     sf, cf = fsincos(df)
     sr, cr = fsincos(dr)
-    rhs(model, x, W, 0, 0.0, 0, df, dr, cf, sf, cr, sr, U, mu, P, out, True)
+    rhs(model, x, W, 0.0, 0.0, 0.0, df, dr, cf, sf, cr, sr, U, mu, P, out, 1.0)
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
@@ -459,16 +476,16 @@ def rk4_step(model, x, df0, dfm, df1, dr0, drm, dr1, U, mu, P, h, W, out):
     """
     s0, c0 = fsincos(df0)
     s1, c1 = fsincos(dr0)
-    rhs(model, x, W, 0, 0.0, 0, df0, dr0, c0, s0, c1, s1, U, mu, P, out, False)
+    rhs(model, x, W, 0.0, 0.0, 0.0, df0, dr0, c0, s0, c1, s1, U, mu, P, out, 0.0)
     if dfm != df0 or drm != dr0:
         s0, c0 = fsincos(dfm)
         s1, c1 = fsincos(drm)
-    rhs(model, x, W, 0, 0.5 * h, 1, dfm, drm, c0, s0, c1, s1, U, mu, P, out, False)
-    rhs(model, x, W, 1, 0.5 * h, 2, dfm, drm, c0, s0, c1, s1, U, mu, P, out, False)
+    rhs(model, x, W, 0.0, 0.5 * h, 1.0, dfm, drm, c0, s0, c1, s1, U, mu, P, out, 0.0)
+    rhs(model, x, W, 1.0, 0.5 * h, 2.0, dfm, drm, c0, s0, c1, s1, U, mu, P, out, 0.0)
     if df1 != dfm or dr1 != drm:
         s0, c0 = fsincos(df1)
         s1, c1 = fsincos(dr1)
-    rhs(model, x, W, 2, h, 3, df1, dr1, c0, s0, c1, s1, U, mu, P, out, False)
+    rhs(model, x, W, 2.0, h, 3.0, df1, dr1, c0, s0, c1, s1, U, mu, P, out, 0.0)
     for i in range(N_STATE):
         x[i] = _rk4_update(x[i], h, W[0, i], W[1, i], W[2, i], W[3, i])
 
@@ -524,11 +541,17 @@ _ZOUT = BLOCK_ROW[OUTPUT_FIELDS[0]]
 _B = BLOCK
 
 
+def magic_formula_only(model: int, P: np.ndarray) -> bool:
+    """Whether this vehicle runs on the kernel's :data:`MODEL_III_MF` specialisation: Model
+    III with Magic Formula tyres on both axles (the default of every registered env)."""
+    return model == 3 and P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC
+
+
 def batch_supported(model: int, P: np.ndarray) -> bool:
-    """Whether :func:`step_block` runs this vehicle: Model III with Magic Formula tyres on
-    both axles and one Newton step (the default of every registered env); other
-    configurations take :func:`step` car by car."""
-    return model == 3 and P[P_TIRE_F] == MAGIC and P[P_TIRE_R] == MAGIC and P[P_NNEWTON] == 1
+    """Whether :func:`step_block` runs this vehicle: :func:`magic_formula_only` with one
+    Newton step (the default of every registered env); other configurations take
+    :func:`step` car by car."""
+    return magic_formula_only(model, P) and P[P_NNEWTON] == 1
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
@@ -547,7 +570,7 @@ def _block_wheels(Z, P):
             Z[_ZS + k * _B + i] = 0.0
     for j in range(4):
         for i in range(_B):
-            F, g = _wheel(P, j, False, Z[_ZAT + S_V * _B + i], Z[_ZAT + S_R * _B + i],
+            F, g = _wheel(P, j, None, Z[_ZAT + S_V * _B + i], Z[_ZAT + S_R * _B + i],
                           Z[_ZU + i], Z[_ZDF + i], Z[_ZDR + i], Z[_ZAYL + i], Z[_ZWF + i],
                           Z[_ZWR + i], Z[_ZMU + i])[2:]  # fmt: skip
             s = _axle_add(P, j, F, g, Z[_ZS + i], Z[_ZS + _B + i], Z[_ZS + 2 * _B + i],
@@ -585,7 +608,7 @@ def _stage_block(Z, c, P):
     _block_wheels(Z, P)
     for i in range(_B):
         ay, dp, dlt, sfy, smz, fyx = _block_resolve(Z, P, i)
-        d = _derivatives(3, P, Z[_ZAT + S_V * _B + i], Z[_ZAT + S_P * _B + i],
+        d = _derivatives(None, P, Z[_ZAT + S_V * _B + i], Z[_ZAT + S_P * _B + i],
                          Z[_ZAT + S_R * _B + i], Z[_ZAT + S_PSI * _B + i], Z[_ZU + i], ay, dp,
                          smz)  # fmt: skip
         for s in range(N_STATE):
@@ -604,7 +627,7 @@ def _outputs_block(Z, P):
         ay, dp, dlt, sfy, smz, fyx = _block_resolve(Z, P, i)
         V, p, r = Z[_ZX + S_V * _B + i], Z[_ZX + S_P * _B + i], Z[_ZX + S_R * _B + i]
         U = Z[_ZU + i]
-        d = _derivatives(3, P, V, p, r, Z[_ZX + S_PSI * _B + i], U, ay, dp, smz)
+        d = _derivatives(None, P, V, p, r, Z[_ZX + S_PSI * _B + i], U, ay, dp, smz)
         for s in range(N_STATE):
             Z[_ZK4 + s * _B + i] = d[s]
         Z[_ZDLT + i] = dlt
@@ -614,7 +637,7 @@ def _outputs_block(Z, P):
     for j in range(4):  # per-wheel outputs at the resolved a_y, as _wheel_outputs
         for i in range(_B):
             alpha, Fy, Fz, lift = _wheel_row(
-                P, j, False, Z[_ZX + S_V * _B + i], Z[_ZX + S_R * _B + i], Z[_ZU + i],
+                P, j, None, Z[_ZX + S_V * _B + i], Z[_ZX + S_R * _B + i], Z[_ZU + i],
                 Z[_ZDF + i], Z[_ZDR + i], Z[_ZAYL + i], Z[_ZOUT + O_AY * _B + i], Z[_ZDLT + i],
                 Z[_ZWF + i], Z[_ZWR + i], Z[_ZMU + i],
             )  # fmt: skip

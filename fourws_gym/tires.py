@@ -108,13 +108,9 @@ def mf52(coef, base, stride, alpha, fz, mu):
     return (F if on else 0.0), (dF if on else 0.0)
 
 
-#: Compiled once, for this signature (callers pass constant block offsets, each of which
-#: would otherwise compile a specialisation).
-_TIRE_SIG = nb.types.UniTuple(nb.float64, 2)(nb.float64[::1], nb.int64, nb.float64, nb.float64,
-                                             nb.float64)  # fmt: skip
-
-
-@nb.njit(_TIRE_SIG, cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+#: Compiled on first use (a vehicle with a tyre other than the Magic Formula, Model II, the
+#: tyre classes): the kernel's callers pass the offset as a run-time value.
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def tire_eval(coef, off, alpha, fz, mu):
     """Lateral force of one tyre and its load sensitivity, in the project's sign.
 

@@ -9,6 +9,7 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import fourws_gym  # noqa: F401  (registers the envs)
+from fourws_gym import kernel as K
 from fourws_gym.envs import core
 
 IDS = ["FourWS-Curve-v0", "FourWS-CurveRandom-v0"]
@@ -346,3 +347,34 @@ def test_step_info_block_is_the_rows_info_fields():
     assert len(values) == len(core.INFO_FIELDS)
     assert list(values) == env._B[core.B_INFO : core.B_INFO_END].tolist()
     assert core.INFO_FIELDS[0] == "beta" and core.INFO_FIELDS[-1] == "t"
+
+
+def test_entry_picks_the_magic_formula_kernel_and_both_give_the_same_bits():
+    """A Model III vehicle with Magic Formula tyres runs on the entries compiled for it alone
+    (the kernel's MODEL_III_MF: no other model's or tyre's code); any other vehicle on the
+    generic ones. On an MF vehicle both entries give the same bits, step after step."""
+    env = gym.make("FourWS-Curve-v0").unwrapped
+    assert env._step_info is core.env_step_info_mf
+    assert core.entry("env_run", env._C, env._P) is core.env_run_mf
+    for kw in ({"model": "II"}, {"tire": "calspan"}, {"tire": "linear"}):
+        other = gym.make("FourWS-Curve-v0", **kw).unwrapped
+        assert other._step_info is core.env_step_info, kw
+        assert core.entry("env_run", other._C, other._P) is core.env_run, kw
+    with pytest.raises(ValueError, match="entry must be one of"):
+        core.entry("env_step", env._C, env._P)
+    rows, obs = {}, {}
+    for name in ("env_step_info", "env_step_info_mf"):
+        env.reset(seed=3)
+        fn = getattr(core, name)
+        fn(env._B, env._C, env._PATH, env._P, env._W, env._out, env._obs, 0.0, 0.0, True)
+        rng = np.random.default_rng(0)
+        hist, ohist = [], []
+        for _ in range(300):
+            a0, a1 = rng.uniform(-1, 1, 2)
+            fn(env._B, env._C, env._PATH, env._P, env._W, env._out, env._obs, a0, a1, False)
+            hist.append(env._B.copy())
+            ohist.append(env._obs.copy())
+        rows[name], obs[name] = np.array(hist), np.array(ohist)
+    np.testing.assert_array_equal(rows["env_step_info"], rows["env_step_info_mf"])
+    np.testing.assert_array_equal(obs["env_step_info"], obs["env_step_info_mf"])
+    assert np.abs(rows["env_step_info"][:, core.B_STATE + K.S_R]).max() > 0.05  # it turned

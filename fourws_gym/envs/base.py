@@ -205,6 +205,7 @@ class CarBuffers:
         self.scenario = scenario
         self.P = K.pack_params(scenario.vehicle, n_newton=cfg.vehicle.n_newton)
         self.C = cfg.pack(scenario.vehicle)
+        self.step_info = core.entry("env_step_info", self.C, self.P)  # compiled for the vehicle
         self.BB = np.zeros((n, core.N_B))
         self.capacity = scenario.max_course().capacity()
         self.PATHS = np.zeros((n, N_ROWS, self.capacity))
@@ -232,8 +233,7 @@ class CarBuffers:
         B[core.B_U], B[core.B_MU] = scenario["speed"], scenario["mu"]
         B[core.B_NPATH], B[core.B_NBRK], B[core.B_SEND] = n_path, n_break, s_end
         B[core.B_WBAND] = math.inf
-        core.env_step_info(B, self.C, PATH, self.P, self.W, self.out, self.OBS[i], 0.0, 0.0,
-                           True)  # fmt: skip
+        self.step_info(B, self.C, PATH, self.P, self.W, self.out, self.OBS[i], 0.0, 0.0, True)
 
 
 def make_config(scenario_class: type[Scenario], config, kwargs: dict) -> EnvConfig:
@@ -272,6 +272,7 @@ class FourWSEnv(gym.Env):
         self.metadata = dict(self.metadata, render_fps=int(round(1.0 / cfg.vehicle.control_period)))
         self._buf = buf = CarBuffers(self._scn, 1)
         self._P, self._C, self._W, self._out = buf.P, buf.C, buf.W, buf.out
+        self._step_info = buf.step_info
         self._B, self._PATH, self._obs = buf.BB[0], buf.PATHS[0], buf.OBS[0]
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_space = observation_space()
@@ -315,8 +316,8 @@ class FourWSEnv(gym.Env):
             )
         B = self._B
         a0, a1 = parse_action(action)
-        values = core.env_step_info(B, self._C, self._PATH, self._P, self._W, self._out,
-                                    self._obs, a0, a1, False)  # fmt: skip
+        values = self._step_info(B, self._C, self._PATH, self._P, self._W, self._out,
+                                 self._obs, a0, a1, False)  # fmt: skip
         info = step_info(values)
         reward, terminated, truncated = values[_REWARD], values[_TERM] > 0.5, values[_TRUNC] > 0.5
         if terminated or truncated:

@@ -214,8 +214,9 @@ def _observe(B, C, PATH, obs):
 #: :func:`env_step_info`, then holds the one linked copy of the kernel's machine code that
 #: it needs (each compiled function links, optimises and generates the machine code of
 #: every function it calls: three entries cost three copies, most of a cold start).
+#: ``model`` is the kernel's: ``int(C[C_MODEL])``, or the constant None (K.MODEL_III_MF).
 @nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
-def env_observe(B, C, PATH, P, W, out, obs):
+def env_observe(model, B, C, PATH, P, W, out, obs):
     """Project the car on the path, run the driver, and write the observation (reset)."""
     x = B[B_STATE : B_STATE + K.N_STATE]
     s, ey, psi_p, seg = project(PATH, int(B[B_NPATH]), C[C_DS], B[B_SEG], x[K.S_X], x[K.S_Y])
@@ -224,7 +225,7 @@ def env_observe(B, C, PATH, P, W, out, obs):
     _at_car(B, C, PATH)
     _driver(B, C, PATH, out)
     B[B_DF] = _clip(C[C_K1F] * B[B_THETA] + C[C_K2F] * B[B_DTHETA], -C[C_DFMAX], C[C_DFMAX])
-    K._rhs_at(int(C[C_MODEL]), x, B[B_DF], B[B_DR], B[B_U], B[B_MUROAD], P, W, out)
+    K._rhs_at(model, x, B[B_DF], B[B_DR], B[B_U], B[B_MUROAD], P, W, out)
     B[B_BETA], B[B_FYX], B[B_AY] = out[K.O_BETA], out[K.O_FYX], out[K.O_AY]
     _observe(B, C, PATH, obs)
 
@@ -254,13 +255,13 @@ def _rear_steer(B, C, act0, act1):
 
 
 @nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
-def env_step(B, C, PATH, P, W, out, obs, act0, act1):
+def env_step(model, B, C, PATH, P, W, out, obs, act0, act1):
     """One control period of one car under the action (``act0``, ``act1``)."""
     dr = _rear_steer(B, C, act0, act1)
     # Vehicle: n_sub RK4 steps with the steer held, on the road's friction where the car is:
     # road_mu_factor times the scenario's mu (which is observed) times the segment's factor.
     x = B[B_STATE : B_STATE + K.N_STATE]
-    K.step(int(C[C_MODEL]), x, B[B_DF], dr, B[B_U], B[B_MUROAD], P, C[C_DT], int(C[C_NSUB]),
+    K.step(model, x, B[B_DF], dr, B[B_U], B[B_MUROAD], P, C[C_DT], int(C[C_NSUB]),
            W, out)  # fmt: skip
     _env_after(B, C, PATH, out, obs)
 
@@ -333,16 +334,12 @@ def _env_after(B, C, PATH, out, obs):
     _observe(B, C, PATH, obs)
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
-def env_step_info(B, C, PATH, P, W, out, obs, act0, act1, reset):
-    """:func:`env_step`, or with ``reset`` :func:`env_observe` (the reset's observation; the
-    action is not read), returning the row's info block (``INFO_FIELDS``) as a tuple: the
-    envs' one compiled entry for a car (one boxed tuple is cheaper than a slice and
-    ``tolist``)."""
+@nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
+def _env_car(model, B, C, PATH, P, W, out, obs, act0, act1, reset):
     if reset:
-        env_observe(B, C, PATH, P, W, out, obs)
+        env_observe(model, B, C, PATH, P, W, out, obs)
     else:
-        env_step(B, C, PATH, P, W, out, obs, act0, act1)
+        env_step(model, B, C, PATH, P, W, out, obs, act0, act1)
     return (
         B[B_BETA], B[B_FYX], B[B_EY], B[B_DF], B[B_DR], B[B_AY], B[B_S], B[B_LIFT],
         B[B_BAND], B[B_MUROAD], B[B_RWB], B[B_RWF], B[B_RWE], B[B_RWD], B[B_REWARD],
@@ -350,12 +347,29 @@ def env_step_info(B, C, PATH, P, W, out, obs, act0, act1, reset):
     )  # fmt: skip
 
 
+@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+def env_step_info(B, C, PATH, P, W, out, obs, act0, act1, reset):
+    """:func:`env_step`, or with ``reset`` :func:`env_observe` (the reset's observation; the
+    action is not read), returning the row's info block (``INFO_FIELDS``) as a tuple: the
+    envs' one compiled entry for a car (one boxed tuple is cheaper than a slice and
+    ``tolist``). Any model and tyre; :func:`env_step_info_mf` is the same, compiled for
+    Model III with Magic Formula tyres alone (:func:`entry` picks)."""
+    return _env_car(int(C[C_MODEL]), B, C, PATH, P, W, out, obs, act0, act1, reset)
+
+
+@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+def env_step_info_mf(B, C, PATH, P, W, out, obs, act0, act1, reset):
+    """:func:`env_step_info` on the kernel's ``MODEL_III_MF`` specialisation: what a
+    registered env compiles for its first step."""
+    return _env_car(None, B, C, PATH, P, W, out, obs, act0, act1, reset)
+
+
 @nb.njit(cache=True, **NO_NRT)
 def env_step_batch(BB, C, PATHS, P, W, out, OBS, ACT):
     """:func:`env_step` for every row of ``BB`` (N, N_B), paths (N, rows, capacity),
     actions ``ACT`` (N, 2)."""
     for i in range(BB.shape[0]):
-        env_step(BB[i], C, PATHS[i], P, W, out, OBS[i], ACT[i, 0], ACT[i, 1])
+        env_step(int(C[C_MODEL]), BB[i], C, PATHS[i], P, W, out, OBS[i], ACT[i, 0], ACT[i, 1])
 
 
 #: Rows of a kernel block (kernel.BLOCK_FIELDS) that the batched step fills and reads.
@@ -408,14 +422,12 @@ def env_step_blocks_threads(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT, n_threads):
             _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, b * _BS)
 
 
-@nb.njit(cache=True, **NO_NRT)
-def env_run(B, C, PATH, P, W, out, obs, act0, act1, max_steps):
-    """:func:`env_step` under a constant action until the episode ends or ``max_steps``
-    (the tuning runs of the classical laws). Returns (steps, min F_yx, sum F_yx, max |beta|)."""
+@nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
+def _env_run(model, B, C, PATH, P, W, out, obs, act0, act1, max_steps):
     fmin, fsum, bmax = math.inf, 0.0, 0.0
     n = 0
     while n < max_steps:
-        env_step(B, C, PATH, P, W, out, obs, act0, act1)
+        env_step(model, B, C, PATH, P, W, out, obs, act0, act1)
         n += 1
         f = B[B_FYX]
         fmin = min(fmin, f)
@@ -424,3 +436,32 @@ def env_run(B, C, PATH, P, W, out, obs, act0, act1, max_steps):
         if B[B_TERM] > 0.5 or B[B_TRUNC] > 0.5:
             break
     return n, fmin, fsum, bmax
+
+
+@nb.njit(cache=True, **NO_NRT)
+def env_run(B, C, PATH, P, W, out, obs, act0, act1, max_steps):
+    """:func:`env_step` under a constant action until the episode ends or ``max_steps``
+    (the tuning runs of the classical laws). Returns (steps, min F_yx, sum F_yx, max |beta|).
+    Any model and tyre; :func:`env_run_mf` on the kernel's ``MODEL_III_MF`` (:func:`entry`)."""
+    return _env_run(int(C[C_MODEL]), B, C, PATH, P, W, out, obs, act0, act1, max_steps)
+
+
+@nb.njit(cache=True, **NO_NRT)
+def env_run_mf(B, C, PATH, P, W, out, obs, act0, act1, max_steps):
+    """:func:`env_run` on the kernel's ``MODEL_III_MF`` specialisation."""
+    return _env_run(None, B, C, PATH, P, W, out, obs, act0, act1, max_steps)
+
+
+#: The entries with an ``_mf`` form (:func:`entry`).
+ENTRIES = ("env_step_info", "env_run")
+
+
+def entry(name: str, C: np.ndarray, P: np.ndarray):
+    """The compiled entry ``name`` (one of :data:`ENTRIES`) for the vehicle of ``C``, ``P``:
+    its ``_mf`` form where :func:`fourws_gym.kernel.magic_formula_only` holds (compiled
+    without the other models' and tyres' code), else the generic one. On such a vehicle the
+    two give the same bits (``tests/test_env.py``)."""
+    if name not in ENTRIES:
+        raise ValueError(f"entry must be one of {ENTRIES}, got {name!r}")
+    mf = K.magic_formula_only(int(C[C_MODEL]), P)
+    return globals()[name + "_mf" if mf else name]
