@@ -110,7 +110,8 @@ def single_env(rows: list, quick: bool) -> None:
     t_cart, t_four, median = bench_env.time_pair(cart, cart_actions, four, four_actions, rounds)
     _row(rows, "`env.step` of `gym.make(\"FourWS-Curve-v0\")` / CartPole-v1",
          f"{t_four:.2f} µs vs {t_cart:.2f} µs (best of {rounds} alternating rounds)",
-         f"{t_four / t_cart:.2f}x (median of the rounds' ratios {median:.2f}x)")  # fmt: skip
+         f"{median:.2f}x (median of the rounds' ratios; of the bests "
+         f"{t_four / t_cart:.2f}x)")  # fmt: skip
 
 
 def vector_env(rows: list, quick: bool) -> None:
@@ -121,9 +122,8 @@ def vector_env(rows: list, quick: bool) -> None:
         b = bench_env.time_vec(n, rounds)
         simd, two, cars = b["SIMD, 1 thread"], b["SIMD, 2 threads"], b["car by car"]
         cart = b["CartPoleVectorEnv"]
-        _row(rows, f"vector env, N = {n}, per car-step: SIMD 1 thread | 2 threads | car by car "
-             "| CartPoleVectorEnv",
-             f"{simd:.2f} | {two:.2f} | {cars:.2f} | {cart:.3f} µs",
+        _row(rows, f"vector env, N = {n}, µs per car-step: SIMD on 1 thread; on 2; car by car; "
+             "CartPoleVectorEnv", f"{simd:.2f}; {two:.2f}; {cars:.2f}; {cart:.3f}",
              f"SIMD {simd / cart:.1f}x CartPoleVectorEnv; car by car {cars / simd:.2f}x SIMD; "
              f"2 threads {simd / two:.2f}x faster")  # fmt: skip
 
@@ -151,8 +151,8 @@ def kernel(rows: list, quick: bool) -> None:
                                                        W, OUT), 1))  # fmt: skip
         t_s = min(t_s, bk.best_of(lambda: bk._blocks(ZZ, P, 1), 1))
     t_b, t_s = t_b / n * 1e6, t_s / n * 1e6
-    _row(rows, "kernel alone, N = 1024, per car-step: SIMD blocks | car by car",
-         f"{t_s:.2f} | {t_b:.2f} µs", f"car by car {t_b / t_s:.2f}x SIMD")  # fmt: skip
+    _row(rows, "kernel alone, N = 1024, µs per car-step: SIMD blocks; car by car",
+         f"{t_s:.2f}; {t_b:.2f}", f"car by car {t_b / t_s:.2f}x SIMD")  # fmt: skip
 
 
 def training(rows: list, quick: bool) -> None:
@@ -170,7 +170,7 @@ def training(rows: list, quick: bool) -> None:
     model = PPO("MlpPolicy", venv, n_steps=256, batch_size=256, n_epochs=10, seed=0,
                 device="cpu")  # fmt: skip
     model.learn(n * 256)
-    cart = steps / bt.time_learn(model, steps)
+    cart = bt.time_learn(model, steps)  # steps/s
     _row(rows, "PPO learn, 16 envs (n_steps 256, batch 256, 10 epochs): native FourWS / "
          "CartPole-v1 (DummyVecEnv)", f"{four:.0f} vs {cart:.0f} steps/s",
          f"{four / cart:.2f}x CartPole's rate")  # fmt: skip
