@@ -7,15 +7,10 @@ by :func:`simulate`; the Gymnasium environments are registered on import
 ``FourWS-LaneChange-v0`` and their randomised variants (``...Random-v0``).
 """
 
-import os as _os
-import sys as _sys
+from ._cache import guard_numba_cache
 
-from ._cache import cache_missing, guard_numba_cache
-
-guard_numba_cache()  # before any compiled module is imported
-if cache_missing() and not _os.environ.get("NUMBA_CACHE_DIR"):
-    print("fourws-gym: compiling the physics kernels for this machine (first run only; "
-          "about 20 s on 2 cores)...", file=_sys.stderr, flush=True)  # fmt: skip
+guard_numba_cache()  # before any compiled module is imported (each entry says when it
+# compiles: _cache.first_compile_notice)
 
 # ruff: noqa: E402
 from .envs import register_envs

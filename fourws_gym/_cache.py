@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import sys
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parent
@@ -49,11 +51,22 @@ def _cache_files(name: str):
         yield from (src.parent / "__pycache__").glob(pattern)
 
 
-def cache_missing() -> list[str]:
-    """The compiled entry modules (the kernel, the env's step) with no cached machine code
-    beside them: they compile on first use. (numba's ``NUMBA_CACHE_DIR`` moves the cache
-    elsewhere, where this does not look.)"""
-    return [name for name in ("kernel.py", "envs/core.py") if not any(_cache_files(name))]
+_NOTIFIED: set = set()
+
+
+def first_compile_notice(dispatcher, what: str, seconds: int) -> bool:
+    """One line on stderr where the compiled entry ``dispatcher`` (numba, ``cache=True``)
+    has no cached machine code yet, wherever numba keeps it (``NUMBA_CACHE_DIR``
+    included): it compiles on its first call, once per machine. Says it once per process;
+    returns whether it did."""
+    index = getattr(getattr(getattr(dispatcher, "_cache", None), "_cache_file", None),
+                    "_index_path", None)  # fmt: skip
+    if index is None or dispatcher.signatures or dispatcher in _NOTIFIED or os.path.exists(index):
+        return False
+    _NOTIFIED.add(dispatcher)
+    print(f"fourws-gym: compiling {what} for this machine (first run only; about {seconds} s "
+          "on 2 cores)...", file=sys.stderr, flush=True)  # fmt: skip
+    return True
 
 
 def guard_numba_cache() -> list[str]:

@@ -15,6 +15,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .. import kernel as K
+from .._cache import first_compile_notice
 from . import core
 from .config import EnvConfig
 from .course import Course
@@ -206,6 +207,7 @@ class CarBuffers:
         self.P = K.pack_params(scenario.vehicle, n_newton=cfg.vehicle.n_newton)
         self.C = cfg.pack(scenario.vehicle)
         self.step_info = core.entry("env_step_info", self.C, self.P)  # compiled for the vehicle
+        first_compile_notice(self.step_info, "the env's step", 20)
         self.BB = np.zeros((n, core.N_B))
         self.capacity = scenario.max_course().capacity()
         self.PATHS = np.zeros((n, N_ROWS, self.capacity))

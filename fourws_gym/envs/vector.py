@@ -16,6 +16,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .. import kernel as K
+from .._cache import first_compile_notice
 from ..checks import boolean, integer
 from . import core
 from .base import CarBuffers, FourWSEnv, make_config, observation_space, step_info
@@ -92,6 +93,11 @@ class FourWSVectorEnv(VectorEnv):
         self._P, self._C, self._W, self._out = buf.P, buf.C, buf.W, buf.out
         self._simd = self._blocks_for(simd, num_threads)
         self.num_threads = num_threads
+        if self._simd:
+            entry = core.env_step_blocks if num_threads == 1 else core.env_step_blocks_threads
+            first_compile_notice(entry, "the vector env's SIMD step", 10)
+        else:
+            first_compile_notice(core.env_step_batch, "the vector env's step", 20)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
         self._was_reset = False

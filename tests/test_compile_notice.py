@@ -1,0 +1,39 @@
+"""The first-run notice: each compiled entry says, once, when it has no cached machine code."""
+
+import os
+
+import gymnasium as gym
+import numba as nb
+import numpy as np
+
+import fourws_gym  # noqa: F401  (registers the envs)
+from fourws_gym import _cache
+from fourws_gym.envs import core
+
+
+@nb.njit(cache=True)
+def _never_called(x):  # (never compiled: no cached machine code anywhere)
+    return x + 1
+
+
+def test_an_uncompiled_entry_says_so_once(capsys):
+    assert _cache.first_compile_notice(_never_called, "the test's function", 7)
+    err = capsys.readouterr().err
+    assert err == ("fourws-gym: compiling the test's function for this machine (first run "
+                   "only; about 7 s on 2 cores)...\n")  # fmt: skip
+    assert not _cache.first_compile_notice(_never_called, "the test's function", 7)
+    assert capsys.readouterr().err == ""
+    assert not _never_called.signatures  # it only looked
+
+
+def test_a_compiled_or_cached_entry_is_silent(capsys):
+    env = gym.make("FourWS-Curve-v0").unwrapped
+    env.reset(seed=0)
+    env.step(np.zeros(2, np.float32))
+    capsys.readouterr()
+    assert env._step_info is core.env_step_info_mf
+    assert not _cache.first_compile_notice(env._step_info, "the env's step", 20)
+    gym.make("FourWS-Curve-v0")  # the env's own check, on its entry
+    assert capsys.readouterr().err == ""
+    # where the notice looks: the index file numba wrote (or loaded) for the entry
+    assert os.path.exists(env._step_info._cache._cache_file._index_path)
