@@ -356,10 +356,12 @@ def test_entry_picks_the_magic_formula_kernel_and_both_give_the_same_bits():
     env = gym.make("FourWS-Curve-v0").unwrapped
     assert env._step_info is core.env_step_info_mf
     assert core.entry("env_run", env._C, env._P) is core.env_run_mf
+    assert core.entry("env_step_batch", env._C, env._P) is core.env_step_batch_mf
     for kw in ({"model": "II"}, {"tire": "calspan"}, {"tire": "linear"}):
         other = gym.make("FourWS-Curve-v0", **kw).unwrapped
         assert other._step_info is core.env_step_info, kw
         assert core.entry("env_run", other._C, other._P) is core.env_run, kw
+        assert core.entry("env_step_batch", other._C, other._P) is core.env_step_batch, kw
     with pytest.raises(ValueError, match="entry must be one of"):
         core.entry("env_step", env._C, env._P)
     rows, obs = {}, {}

@@ -364,12 +364,24 @@ def env_step_info_mf(B, C, PATH, P, W, out, obs, act0, act1, reset):
     return _env_car(None, B, C, PATH, P, W, out, obs, act0, act1, reset)
 
 
+@nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
+def _env_batch(model, BB, C, PATHS, P, W, out, OBS, ACT):
+    for i in range(BB.shape[0]):
+        env_step(model, BB[i], C, PATHS[i], P, W, out, OBS[i], ACT[i, 0], ACT[i, 1])
+
+
 @nb.njit(cache=True, **NO_NRT)
 def env_step_batch(BB, C, PATHS, P, W, out, OBS, ACT):
     """:func:`env_step` for every row of ``BB`` (N, N_B), paths (N, rows, capacity),
-    actions ``ACT`` (N, 2)."""
-    for i in range(BB.shape[0]):
-        env_step(int(C[C_MODEL]), BB[i], C, PATHS[i], P, W, out, OBS[i], ACT[i, 0], ACT[i, 1])
+    actions ``ACT`` (N, 2), car by car. Any model and tyre; :func:`env_step_batch_mf` on the
+    kernel's ``MODEL_III_MF`` (:func:`entry`)."""
+    _env_batch(int(C[C_MODEL]), BB, C, PATHS, P, W, out, OBS, ACT)
+
+
+@nb.njit(cache=True, **NO_NRT)
+def env_step_batch_mf(BB, C, PATHS, P, W, out, OBS, ACT):
+    """:func:`env_step_batch` on the kernel's ``MODEL_III_MF`` specialisation."""
+    _env_batch(None, BB, C, PATHS, P, W, out, OBS, ACT)
 
 
 #: Rows of a kernel block (kernel.BLOCK_FIELDS) that the batched step fills and reads.
@@ -453,7 +465,7 @@ def env_run_mf(B, C, PATH, P, W, out, obs, act0, act1, max_steps):
 
 
 #: The entries with an ``_mf`` form (:func:`entry`).
-ENTRIES = ("env_step_info", "env_run")
+ENTRIES = ("env_step_info", "env_step_batch", "env_run")
 
 
 def entry(name: str, C: np.ndarray, P: np.ndarray):
