@@ -60,7 +60,11 @@ class RearSteerPolicy:
         obs = np.asarray(observation, dtype=np.float64)
         if obs.shape[-1] != core.N_OBS:
             raise ValueError(f"observation must have {core.N_OBS} entries, got shape {obs.shape}")
-        k1r, k2r = self.gains(obs)
+        return self.actions(obs, *self.gains(obs)), state
+
+    def actions(self, obs, k1r, k2r) -> np.ndarray:
+        """The actions of the rear gains (k1r, k2r) (each one per observation of ``obs``, or
+        one for all), clipped to the action space: :meth:`predict` after :meth:`gains`."""
         k1r = np.broadcast_to(np.asarray(k1r, dtype=np.float64), obs.shape[:-1])
         k2r = np.broadcast_to(np.asarray(k2r, dtype=np.float64), obs.shape[:-1])
         if self._act.action_mode == "gains":
@@ -70,7 +74,7 @@ class RearSteerPolicy:
             dtheta = self._obs(obs, "dtheta_s")
             dr = k1r * theta + k2r * dtheta
             act = np.stack([dr / self._dr_max, np.zeros_like(dr)], axis=-1)
-        return np.clip(act, -1.0, 1.0).astype(np.float32), state
+        return np.clip(act, -1.0, 1.0).astype(np.float32)
 
 
 class TwoWSPolicy(RearSteerPolicy):
@@ -91,9 +95,22 @@ class ZeroSideslipPolicy(RearSteerPolicy):
 
     name = "zero-sideslip"
 
+    def __init__(self, env):
+        super().__init__(env)
+        self._ratios: dict[float, float] = {}
+
+    def _ratio(self, u) -> float:
+        """k(U) at the observed speed ``u``, computed once per speed (a car's speed is
+        constant over its episode; the axle stiffnesses behind it evaluate the tyres)."""
+        u = float(u)
+        k = self._ratios.get(u)
+        if k is None:
+            k = self._ratios[u] = zero_sideslip_ratio(self.params, u)
+        return k
+
     def gains(self, obs):
         U = self._obs(obs, "U")
-        k = np.vectorize(lambda u: zero_sideslip_ratio(self.params, float(u)))(U)
+        k = np.vectorize(self._ratio, otypes=[np.float64])(U)
         d = self.config.driver
         k1f = 1.0 / self.params.steering_ratio if d.k1f is None else d.k1f
         return k * k1f, k * d.k2f
@@ -238,8 +255,12 @@ class BoxOraclePolicy(RearSteerPolicy):
             _ORACLE_CACHE[(self._key, _scenario_key(sc), self.seed)] = g
         return out
 
+    def episode_gains(self) -> tuple[float, float]:
+        """The constant gains of this env's episode (its scenario's, :meth:`gains_for`)."""
+        return self.gains_for(self._env.scenario)
+
     def gains(self, obs):
-        k1r, k2r = self.gains_for(self._env.scenario)
+        k1r, k2r = self.episode_gains()
         shape = obs.shape[:-1]
         return np.full(shape, k1r), np.full(shape, k2r)
 

@@ -133,6 +133,14 @@ class CurveRollout:
         self.cfg = self.env.config
         self.n_evals = 0
 
+    def compile(self) -> None:
+        """Compile the compiled rollout of :meth:`run` for this machine, or load it from
+        numba's cache, without running it (as the env's ``compile``)."""
+        env = self.env
+        a0, a1 = self._action(0.0, 0.0)
+        core.compile_entry(core.entry("env_run", env._C, env._P), env._B, env._C, env._PATH,
+                           env._P, env._W, env._out, env._obs, a0, a1, 1)  # fmt: skip
+
     def _action(self, k1r, k2r):
         return self.cfg.actuator.gains_to_action(k1r, k2r)
 

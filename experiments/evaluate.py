@@ -139,20 +139,15 @@ def _save(fig, path):
 
 
 def nominal_scenario() -> dict[str, Any]:
-    env = gym.make(NOMINAL_ENV)
-    env.reset(seed=0)
-    return env.unwrapped.scenario
+    """The nominal curve's scenario: ``FourWS-Curve-v0.reset(seed=0)``'s."""
+    return gym.make(NOMINAL_ENV).unwrapped.scenario_of(0)
 
 
 def test_scenarios(n: int = N_TEST, seed: int = TEST_SEED) -> list[dict[str, Any]]:
-    """The held-out scenarios: scenario i from ``FourWS-CurveRandom-v0.reset(seed=seed + i)``."""
-    env = gym.make(RANDOM_ENV)
-    out = []
-    for i in range(n):
-        env.reset(seed=seed + i)
-        out.append(env.unwrapped.scenario)
-    env.close()
-    return out
+    """The held-out scenarios: scenario i from ``FourWS-CurveRandom-v0.reset(seed=seed + i)``
+    (drawn without running the car: :meth:`~fourws_gym.envs.base.FourWSEnv.scenario_of`)."""
+    env = gym.make(RANDOM_ENV).unwrapped
+    return [env.scenario_of(seed + i) for i in range(n)]
 
 
 # --- controllers -----------------------------------------------------------------------------
@@ -272,10 +267,15 @@ def run_episodes(
     reasons = [""] * n
     hist: dict[str, list[np.ndarray]] = {k: [] for k in (*TRACE_KEYS, "reward")}
     actions = np.zeros((n, 2), dtype=np.float32)
+    gains = None  # per-env policies of constant gains (the oracle): one call for all cars
+    if len(policies) > 1 and all(hasattr(p, "episode_gains") for p in policies):
+        gains = np.array([p.episode_gains() for p in policies], dtype=np.float64)
     while active.any():
         idx = np.flatnonzero(active)
         if len(policies) == 1:
             act, _ = policies[0].predict(obs[idx], deterministic=True)
+        elif gains is not None:  # (the actions of each car's own predict, bit for bit)
+            act = policies[0].actions(obs[idx].astype(np.float64), gains[idx, 0], gains[idx, 1])
         else:
             act = np.stack([policies[i].predict(obs[i], deterministic=True)[0] for i in idx])
         actions[idx] = np.asarray(act).reshape(len(idx), -1)
@@ -409,6 +409,67 @@ def _oracle_gains(chunks: list[Chunk], pool: parallel.Workers) -> list[Chunk]:
             for c in chunks]  # fmt: skip
 
 
+# --- compiling once, over the workers -------------------------------------------------------
+#: Rough seconds each compiled entry takes from an empty cache (the plan's order, largest
+#: first): the cars' reset / the single env's step, the vector env's SIMD or car-by-car step,
+#: the gain scan's rollout.
+_COMPILE_SECONDS = {"reset": 20.0, "simd": 10.0, "cars": 3.0, "rollout": 3.0}
+
+
+def compile_task(task: tuple) -> None:
+    """Compile one entry, or load it from numba's cache, without running it: ``task`` is
+    (part, env id, env arguments, cars), part ``"reset"`` (the cars' reset: the single env's
+    entry), ``"simd"`` / ``"cars"`` (the vector env's step) or ``"rollout"`` (the gain scan's
+    compiled rollout, :class:`agents.tuning.CurveRollout`)."""
+    part, env_id, kw, n = task
+    if part == "rollout":
+        from agents.tuning import CurveRollout
+
+        CurveRollout(randomize=True).compile()
+    elif part == "reset":
+        gym.make(env_id, **kw).unwrapped.compile()
+    else:
+        vec = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kw)
+        vec.unwrapped.compile(reset=False)
+        vec.close()
+
+
+def compile_plan(chunks: list[Chunk], scan: bool = True) -> list[tuple]:
+    """The :func:`compile_task` tasks that ``chunks`` need first, largest first: every
+    compiled entry that their envs run (each chunk's cars reset through the single env's
+    entry and step through the vector env's) and, with ``scan``, the gain scan's rollout,
+    each once, where numba's cache does not hold it yet. The entries compile independently
+    of each other: on two workers, the first run's compile takes about half as long. Empty
+    where everything is cached."""
+    from agents.tuning import CurveRollout
+    from fourws_gym import _cache
+    from fourws_gym.envs import core
+
+    tasks: dict = {}  # entry -> task
+    seen: set = set()
+    with _cache.quiet():  # (the envs are built to ask which entries they run)
+        for c in chunks:
+            kw = {**c.agent.env_kwargs, **(plant_kwargs(c.plant) if c.plant else {})}
+            n = len(c.scenarios)
+            key = repr((c.env_id, sorted(kw.items(), key=lambda kv: kv[0]), n))
+            if key in seen:
+                continue
+            seen.add(key)
+            vec = gym.make_vec(c.env_id, num_envs=n, vectorization_mode="vector_entry_point",
+                               **kw).unwrapped  # fmt: skip
+            step = "simd" if vec._simd else "cars"
+            for entry, part in ((vec._buf.step_info, "reset"), (vec._entry, step)):
+                if entry not in tasks and not _cache.is_compiled(entry):
+                    tasks[entry] = (part, c.env_id, kw, n)
+            vec.close()
+        if scan:
+            env = CurveRollout(randomize=True).env
+            run = core.entry("env_run", env._C, env._P)
+            if not _cache.is_compiled(run):
+                tasks[run] = ("rollout", None, {}, 1)
+    return sorted(tasks.values(), key=lambda t: -_COMPILE_SECONDS[t[0]])
+
+
 def evaluate(
     agents: list[Agent],
     n_test: int = N_TEST,
@@ -431,6 +492,10 @@ def evaluate(
     rl = any(a.name not in CLASSICAL for a in agents)
     preload = ["experiments.evaluate", *(RL_MODULES if rl else ())]
     with parallel.Workers(workers, backend, preload) as pool:
+        if pool.workers > 1:  # what compiles (first run only) compiles once, over the workers
+            plan = compile_plan(chunks)
+            if len(plan) > 1:  # (one task: as fast where it runs)
+                pool.map(compile_task, plan, costs=[_COMPILE_SECONDS[t[0]] for t in plan])
         chunks = _oracle_gains(chunks, pool)
         results = pool.map(run_chunk, chunks, costs=[len(c.scenarios) for c in chunks])
     episodes: list[Episode] = []

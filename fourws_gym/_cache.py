@@ -11,6 +11,7 @@ physics kernel).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -52,16 +53,35 @@ def _cache_files(name: str):
 
 
 _NOTIFIED: set = set()
+_QUIET = [0]
+
+
+def is_compiled(dispatcher) -> bool:
+    """Whether the compiled entry ``dispatcher`` (numba, ``cache=True``) runs without
+    compiling: it has machine code in this process or in numba's cache, wherever numba keeps
+    it (``NUMBA_CACHE_DIR`` included). (A function that numba cannot cache counts as
+    compiled: nothing can be done for it ahead of its first call.)"""
+    index = getattr(getattr(getattr(dispatcher, "_cache", None), "_cache_file", None),
+                    "_index_path", None)  # fmt: skip
+    return index is None or bool(dispatcher.signatures) or os.path.exists(index)
+
+
+@contextlib.contextmanager
+def quiet():
+    """No first-compile notices inside: for code that builds envs only to ask which entries
+    they would compile (:func:`is_compiled`), not to run them."""
+    _QUIET[0] += 1
+    try:
+        yield
+    finally:
+        _QUIET[0] -= 1
 
 
 def first_compile_notice(dispatcher, what: str, seconds: int) -> bool:
-    """One line on stderr where the compiled entry ``dispatcher`` (numba, ``cache=True``)
-    has no cached machine code yet, wherever numba keeps it (``NUMBA_CACHE_DIR``
-    included): it compiles on its first call, once per machine. Says it once per process;
-    returns whether it did."""
-    index = getattr(getattr(getattr(dispatcher, "_cache", None), "_cache_file", None),
-                    "_index_path", None)  # fmt: skip
-    if index is None or dispatcher.signatures or dispatcher in _NOTIFIED or os.path.exists(index):
+    """One line on stderr where the compiled entry ``dispatcher`` has no machine code yet
+    (:func:`is_compiled`): it compiles on its first call, once per machine. Says it once per
+    process (and never inside :func:`quiet`); returns whether it did."""
+    if _QUIET[0] or dispatcher in _NOTIFIED or is_compiled(dispatcher):
         return False
     _NOTIFIED.add(dispatcher)
     print(f"fourws-gym: compiling {what} for this machine (first run only; about {seconds} s "

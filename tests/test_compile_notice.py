@@ -37,3 +37,23 @@ def test_a_compiled_or_cached_entry_is_silent(capsys):
     assert capsys.readouterr().err == ""
     # where the notice looks: the index file numba wrote (or loaded) for the entry
     assert os.path.exists(env._step_info._cache._cache_file._index_path)
+
+
+@nb.njit(cache=True)
+def _never_called_either(x):  # (as _never_called)
+    return x - 1
+
+
+def test_is_compiled_and_quiet(capsys):
+    assert not _cache.is_compiled(_never_called_either)
+    with _cache.quiet():  # (an env built only to ask which entries it runs)
+        assert not _cache.first_compile_notice(_never_called_either, "the test's function", 7)
+        with _cache.quiet():
+            pass
+        assert not _cache.first_compile_notice(_never_called_either, "the test's function", 7)
+    assert capsys.readouterr().err == ""
+    assert _cache.first_compile_notice(_never_called_either, "the test's function", 7)
+    assert "compiling the test's function" in capsys.readouterr().err
+    env = gym.make("FourWS-Curve-v0").unwrapped
+    env.reset(seed=0)
+    assert _cache.is_compiled(env._step_info)

@@ -71,6 +71,62 @@ def test_chunks_keep_the_serial_order_and_split_only_classical_runs():
     assert [sc for c in chunks[1:4] for sc in c.scenarios] == scs
 
 
+def test_the_compile_plan_compiles_each_entry_once(monkeypatch):
+    from fourws_gym import _cache
+    from fourws_gym.envs import core
+
+    agents = E.expand_controllers(["2ws", "box"])
+    scs = E.test_scenarios(20, E.TEST_SEED)
+    chunks = E.episode_chunks(agents, E.nominal_scenario(), scs, plants=("calspan", "heavy"),
+                              block=20)  # fmt: skip
+    monkeypatch.setattr(_cache, "is_compiled", lambda dispatcher: False)  # an empty cache
+    # every entry once, largest first: the cars' reset (Magic Formula, any tyre), the test
+    # set's SIMD step (20 cars), the car-by-car steps (the nominal car alone; the calspan
+    # plant's 20 cars), the gain scan's rollout. The heavy plant's entries are planned already.
+    calspan = {"tire": "calspan"}
+    assert E.compile_plan(chunks) == [
+        ("reset", "FourWS-Curve-v0", {}, 1), ("reset", "FourWS-CurveRandom-v0", calspan, 20),
+        ("simd", "FourWS-CurveRandom-v0", {}, 20), ("cars", "FourWS-Curve-v0", {}, 1),
+        ("cars", "FourWS-CurveRandom-v0", calspan, 20), ("rollout", None, {}, 1),
+    ]  # fmt: skip
+    assert E.compile_plan(chunks, scan=False)[-1][0] == "cars"
+    monkeypatch.setattr(_cache, "is_compiled", lambda dispatcher: True)  # all cached
+    assert E.compile_plan(chunks) == []
+    monkeypatch.undo()
+    for task in E.compile_plan(E.episode_chunks(agents, E.nominal_scenario(), scs, block=20)):
+        E.compile_task(task)
+    assert E.compile_plan(E.episode_chunks(agents, E.nominal_scenario(), scs, block=20)) == []
+    assert _cache.is_compiled(core.env_step_blocks) and _cache.is_compiled(core.env_step_info_mf)
+
+
+def test_compile_gives_the_signature_a_run_uses():
+    import gymnasium as gym
+    import numpy as np
+
+    from agents.tuning import CurveRollout
+    from fourws_gym.envs import core
+
+    env = gym.make("FourWS-Curve-v0").unwrapped
+    vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=20,
+                       vectorization_mode="vector_entry_point").unwrapped  # fmt: skip
+    cars = gym.make_vec("FourWS-CurveRandom-v0", num_envs=2,
+                        vectorization_mode="vector_entry_point").unwrapped  # fmt: skip
+    roll = CurveRollout(randomize=True)
+    for x in (env, vec, cars, roll):
+        x.compile()
+    entries = (core.env_step_info_mf, core.env_step_blocks, core.env_step_batch_mf,
+               core.env_run_mf)  # fmt: skip
+    before = [list(d.signatures) for d in entries]
+    assert all(before)
+    env.reset(seed=0)
+    env.step(np.zeros(2, np.float32))
+    for v in (vec, cars):
+        v.reset(seed=0)
+        v.step(np.zeros((v.num_envs, 2)))
+    roll.run(k1r=0.0, k2r=0.0)
+    assert [list(d.signatures) for d in entries] == before  # nothing compiled anew
+
+
 @pytest.mark.parametrize("name", ["box", "box-scheduled", "2ws", "zero-sideslip"])
 def test_classical_episodes_do_not_depend_on_their_batch(name):
     """A classical controller's episodes in blocks equal the episodes run all in one batch

@@ -349,3 +349,17 @@ def test_gains_to_action_inverts_the_compiled_step():
     env.step(np.array(a, dtype=np.float64))
     assert env._B[core.B_K1R] == pytest.approx(0.0123, rel=1e-12)
     assert env._B[core.B_K2R] == pytest.approx(-0.0456, rel=1e-12)
+
+
+@pytest.mark.parametrize("env_id", [k for k in gym.registry if k.startswith("FourWS-")])
+def test_scenario_of_is_the_scenario_reset_drives(env_id):
+    env = gym.make(env_id).unwrapped
+    for seed, options in ((0, None), (7, None), (2_000_049, None), (3, {"speed": 21.0})):
+        before = env.np_random.bit_generator.state
+        sc = env.scenario_of(seed, options)
+        assert env.np_random.bit_generator.state == before  # the env's generator untouched
+        env.reset(seed=seed, options=options)
+        assert sc == env.scenario
+        assert list(sc) == list(env.scenario)
+    with pytest.raises(TypeError, match="seed must be an integer, got 1.5"):
+        env.scenario_of(1.5)

@@ -13,6 +13,7 @@ import math
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
 
 from .. import kernel as K
 from .._cache import first_compile_notice
@@ -41,6 +42,11 @@ EPISODE_FIELDS = {"episode_rms_beta": "rms_beta", "episode_drag_work": "drag_wor
 _LIFT_AT, _REASON_AT, _REWARD, _TERM, _TRUNC = (
     _V["lift_off"], _V["reason"], _V["reward"], _V["terminated"], _V["truncated"]
 )  # fmt: skip
+
+
+def _public(scenario: dict) -> dict:
+    """A scenario as the envs report it: floats, and the direction an int."""
+    return {k: (int(v) if k == "direction" else float(v)) for k, v in scenario.items()}
 
 
 def step_info(values) -> dict:
@@ -217,6 +223,12 @@ class CarBuffers:
         self.built: list[tuple | None] = [None] * n  # course key each car's array holds
         self.courses: list[Course | None] = [None] * n
 
+    def compile(self) -> None:
+        """Compile the cars' entry (reset and step: :attr:`step_info`) for this machine, or
+        load it from numba's cache, without driving a car: what the first reset does."""
+        core.compile_entry(self.step_info, self.BB[0], self.C, self.PATHS[0], self.P, self.W,
+                           self.out, self.OBS[0], 0.0, 0.0, True)  # fmt: skip
+
     def reset_car(self, i: int, scenario: dict) -> None:
         """Put car ``i`` at the start of ``scenario``, observe, run the driver."""
         B, PATH = self.BB[i], self.PATHS[i]
@@ -288,6 +300,13 @@ class FourWSEnv(gym.Env):
         state = self.__dict__.copy()
         state["_renderer"] = None
         return state
+
+    def compile(self) -> None:
+        """Compile the env's step for this machine now, or load it from numba's cache (what
+        the first reset would do; a no-op once done), without driving the car: to pay the
+        first run's compile ahead, e.g. in another process (``fourws compare`` shares its
+        envs' compiles out over its workers)."""
+        self._buf.compile()
 
     # --- Gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -380,7 +399,16 @@ class FourWSEnv(gym.Env):
     def scenario(self) -> dict:
         """The episode's scenario: speed U (m/s), mu, direction (+1 left) and the scenario's
         own keys."""
-        return {k: (int(v) if k == "direction" else float(v)) for k, v in self._scenario.items()}
+        return _public(self._scenario)
+
+    def scenario_of(self, seed: int, options: dict | None = None) -> dict:
+        """The :attr:`scenario` that ``reset(seed=seed, options=options)`` drives, without
+        resetting (nothing runs on the car, nothing compiles; the env's random generator is
+        left as it is)."""
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+            raise TypeError(f"seed must be an integer, got {seed!r}")
+        scenario = self._scn.draw(seeding.np_random(int(seed))[0])
+        return _public(self._scn.from_options(scenario, options) if options else scenario)
 
     @property
     def course(self) -> Course:

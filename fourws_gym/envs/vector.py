@@ -93,11 +93,12 @@ class FourWSVectorEnv(VectorEnv):
         self._P, self._C, self._W, self._out = buf.P, buf.C, buf.W, buf.out
         self._simd = self._blocks_for(simd, num_threads)
         self.num_threads = num_threads
-        if self._simd:
-            entry = core.env_step_blocks if num_threads == 1 else core.env_step_blocks_threads
+        if self._simd:  # (the compiled entry of the step: cars reset through buf's)
+            self._entry = entry = (core.env_step_blocks if num_threads == 1
+                                   else core.env_step_blocks_threads)  # fmt: skip
             first_compile_notice(entry, "the vector env's SIMD step", 10)
         else:
-            self._batch = core.entry("env_step_batch", self._C, self._P)
+            self._entry = self._batch = core.entry("env_step_batch", self._C, self._P)
             first_compile_notice(self._batch, "the vector env's step", 20)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
@@ -190,6 +191,20 @@ class FourWSVectorEnv(VectorEnv):
         self._needs_reset[:] = False
         self._was_reset = True
         return self._OBS.copy(), {}
+
+    def compile(self, reset: bool = True) -> None:
+        """Compile the env's step (its SIMD or car-by-car entry) and, with ``reset``, the
+        cars' reset (the single env's entry) for this machine now, or load them from numba's
+        cache, without driving a car: :meth:`FourWSEnv.compile`'s."""
+        if reset:
+            self._buf.compile()
+        a = np.zeros((self.num_envs, 2))
+        if not self._simd:
+            args = (self._W, self._out, self._OBS, a)
+        else:
+            args = (self._ZZ, self._OUTS, self._OBS, a)
+            args += () if self.num_threads == 1 else (self.num_threads,)
+        core.compile_entry(self._entry, self._BB, self._C, self._PATHS, self._P, *args)
 
     def step(self, actions):
         if not self._was_reset:
