@@ -13,10 +13,9 @@ time the divisions alone take per car-step, whatever the rest of the kernel cost
 
 from __future__ import annotations
 
-import time
-
 import numba as nb
 import numpy as np
+from bench_kernel import _blocks, best_of
 
 from fourws_gym import VehicleParams
 from fourws_gym import kernel as K
@@ -39,22 +38,6 @@ def _divisions(a, b, out, reps):
     for _ in range(reps):
         for i in range(a.size):
             out[i] = a[i] / (b[i] + out[i])
-
-
-@nb.njit(cache=True)
-def _blocks(ZZ, P, reps):
-    for _ in range(reps):
-        for b in range(ZZ.shape[0]):
-            K.step_block(ZZ[b], P, 0.005, 10)
-
-
-def best_of(fn, repeats=7):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main():
