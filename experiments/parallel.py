@@ -33,11 +33,14 @@ BACKENDS = ("auto", "process", "ray")
 
 
 def _ray():
+    """The ray module, or None where Ray is not installed. A folder named ``ray`` on the path
+    (Ray's own temporary folder /tmp/ray, for a script run from /tmp) imports as an empty
+    namespace package: that is not Ray."""
     try:
         import ray
     except ImportError:
         return None
-    return ray
+    return ray if hasattr(ray, "init") and hasattr(ray, "remote") else None
 
 
 def resolve_backend(backend: str) -> str:

@@ -175,6 +175,11 @@ def test_ordered_map_returns_the_tasks_order_on_both_backends(monkeypatch):
 def test_ray_backend_without_ray_is_a_clear_error(monkeypatch, tmp_path):
     from experiments.cli import main
 
+    # a folder named ray on the path (Ray's /tmp/ray, run from /tmp): a namespace package
+    (tmp_path / "ray").mkdir()
+    monkeypatch.delitem(sys.modules, "ray", raising=False)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert parallel.resolve_backend("auto") == "process"
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
     assert parallel.resolve_backend("auto") == "process"
     err = io.StringIO()
