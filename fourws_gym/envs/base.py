@@ -311,9 +311,7 @@ class FourWSEnv(gym.Env):
     # --- Gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        scenario = self._scn.draw(self.np_random)
-        if options:
-            scenario = self._scn.from_options(scenario, options)
+        scenario = self._draw(self.np_random, options)
         self._buf.reset_car(0, scenario)
         self._scenario = scenario
         self._trace = [self._trace_point()]
@@ -407,8 +405,12 @@ class FourWSEnv(gym.Env):
         left as it is)."""
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
             raise TypeError(f"seed must be an integer, got {seed!r}")
-        scenario = self._scn.draw(seeding.np_random(int(seed))[0])
-        return _public(self._scn.from_options(scenario, options) if options else scenario)
+        return _public(self._draw(seeding.np_random(int(seed))[0], options))
+
+    def _draw(self, rng, options):
+        """The episode's scenario: drawn from ``rng``, with the values of ``options``."""
+        scenario = self._scn.draw(rng)
+        return self._scn.from_options(scenario, options) if options else scenario
 
     @property
     def course(self) -> Course:

@@ -464,13 +464,13 @@ def env_run_mf(B, C, PATH, P, W, out, obs, act0, act1, max_steps):
     return _env_run(None, B, C, PATH, P, W, out, obs, act0, act1, max_steps)
 
 
-#: The entries with an ``_mf`` form (:func:`entry`).
 def compile_entry(dispatcher, *args) -> None:
     """Compile the entry ``dispatcher`` for the types of ``args`` (or load it from numba's
     cache), as a call with them would, without running it: the envs' ``compile()``."""
     dispatcher.compile(tuple(nb.typeof(a) for a in args))
 
 
+#: The entries with an ``_mf`` form (:func:`entry`).
 ENTRIES = ("env_step_info", "env_step_batch", "env_run")
 
 

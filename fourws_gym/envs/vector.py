@@ -98,8 +98,8 @@ class FourWSVectorEnv(VectorEnv):
                                    else core.env_step_blocks_threads)  # fmt: skip
             first_compile_notice(entry, "the vector env's SIMD step", 10)
         else:
-            self._entry = self._batch = core.entry("env_step_batch", self._C, self._P)
-            first_compile_notice(self._batch, "the vector env's step", 20)
+            self._entry = core.entry("env_step_batch", self._C, self._P)
+            first_compile_notice(self._entry, "the vector env's step", 20)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
         self._was_reset = False
@@ -221,7 +221,7 @@ class FourWSVectorEnv(VectorEnv):
         same_step = self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
         resetting = self._needs_reset.copy()
         if not self._simd:
-            self._batch(BB, self._C, self._PATHS, self._P, self._W, self._out, self._OBS, a)
+            self._entry(BB, self._C, self._PATHS, self._P, self._W, self._out, self._OBS, a)
         elif self.num_threads == 1:
             core.env_step_blocks(BB, self._C, self._PATHS, self._P, self._ZZ, self._OUTS,
                                  self._OBS, a)  # fmt: skip
