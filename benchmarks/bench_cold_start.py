@@ -6,6 +6,10 @@ filled (warm), timing ``import fourws_gym`` and the first ``gym.make``, ``reset`
 ``step`` of ``FourWS-Curve-v0`` (wall and CPU seconds: on a shared machine the CPU time is
 the steadier figure), then the first step of the vector env and of the lane change, then
 that of the vector env's SIMD blocks (32 cars) and of their 2-thread form.
+
+Two cold starts: with the entries the install compiled ahead of time (:mod:`fourws_gym.aot`;
+what a user gets), and with numba alone (``FOURWS_AOT=0``: every entry compiles on its first
+call, as where the ahead-of-time build is absent or stale).
 """
 
 from __future__ import annotations
@@ -41,25 +45,32 @@ print(json.dumps({"import": t1 - t0, "first_step": t2 - t0, "first_step_cpu": c2
 """
 
 
-def measure(cache_dir: str) -> dict:
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+def measure(cache_dir: str, aot: bool = True) -> dict:
+    """One fresh process's times (s) with numba's cache in ``cache_dir``; ``aot=False``:
+    numba alone (``FOURWS_AOT=0``)."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir, FOURWS_AOT="1" if aot else "0")
     out = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True,
                          text=True, check=True)  # fmt: skip
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
-    with tempfile.TemporaryDirectory() as d:
-        cold = measure(d)
-        warm = measure(d)
-    print(f"{'':24}{'cold':>10}{'warm':>10}   (s, from process start)")
+    from fourws_gym import aot
+
+    print(aot.status())
+    with tempfile.TemporaryDirectory() as d, tempfile.TemporaryDirectory() as e:
+        cold, warm = measure(d), measure(d)
+        jit, jit_warm = measure(e, aot=False), measure(e, aot=False)
+    print(f"{'':26}{'cold':>8}{'warm':>8}{'numba':>8}{'warm':>8}   (s, from process start; "
+          "numba: numba alone, FOURWS_AOT=0)")  # fmt: skip
     for key, label in (("import", "import fourws_gym"), ("first_step", "first env.step"),
                        ("first_step_cpu", "  (its CPU time)"),
                        ("vector_and_lane", "+ vector env, lane change"),
                        ("simd", "+ SIMD vector env (N=32)"), ("simd_cpu", "  (its CPU time)"),
                        ("threads", "+ its 2-thread form"),
                        ("threads_cpu", "  (its CPU time)")):  # fmt: skip
-        print(f"{label:<24}{cold[key]:>10.1f}{warm[key]:>10.2f}")
+        row = (cold[key], warm[key], jit[key], jit_warm[key])
+        print(f"{label:<26}" + "".join(f"{v:>8.2f}" for v in row))
 
 
 if __name__ == "__main__":

@@ -9,9 +9,12 @@ In this order, on one thread unless stated (numba, torch and XLA):
    (``NUMBA_CACHE_DIR`` a new folder), the second with the cache the first filled; seconds
    (wall and CPU) to the first ``env.step`` of ``FourWS-Curve-v0``
    (:mod:`bench_cold_start`), then the first step of the SIMD vector env and of its
-   two-thread form. Ratios: cold / warm, and cold / the 20 s budget.
+   two-thread form. With the entries the install compiled ahead of time
+   (:mod:`fourws_gym.aot`), and with numba alone (``FOURWS_AOT=0``). Ratios: cold / warm,
+   and cold / the 20 s budget.
 2. **The first ``fourws compare``** with an empty cache, then again with the cache it
-   filled (wall seconds; ``--workers`` the CPU count). Ratios: cold / warm, cold / 60 s.
+   filled (wall seconds; ``--workers`` the CPU count), with the ahead-of-time entries and
+   with numba alone. Ratios: cold / warm, cold / 60 s.
 3. **env.step** of ``gym.make("FourWS-Curve-v0")`` beside ``CartPole-v1``, alternating rounds
    (:func:`bench_env.time_pair`). Ratio: FourWS / CartPole.
 4. **The vector env** at N = 64, 256, 1024, 4096 cars, per car-step, in its forms (SIMD
@@ -63,36 +66,47 @@ def _row(rows: list, what: str, measured: str, ratio: str) -> None:
 def cold_start(rows: list) -> None:
     import bench_cold_start
 
-    with tempfile.TemporaryDirectory() as d:
-        cold = bench_cold_start.measure(d)
-        warm = bench_cold_start.measure(d)
-    _row(rows, "cold start: empty numba cache to the first `env.step` (wall; CPU)",
-         f"{cold['first_step']:.1f} s; {cold['first_step_cpu']:.1f} s "
-         f"(warm: {warm['first_step']:.2f} s)",
-         f"{cold['first_step'] / warm['first_step']:.0f}x warm; "
-         f"{cold['first_step'] / COLD_BUDGET_S:.2f}x the {COLD_BUDGET_S:.0f} s budget")  # fmt: skip
-    _row(rows, "+ first step of the SIMD vector env; of its 2-thread form (CPU)",
-         f"{cold['simd_cpu']:.1f} s; {cold['threads_cpu']:.1f} s",
-         f"{cold['simd_cpu'] / cold['first_step_cpu']:.2f}x; "
-         f"{cold['threads_cpu'] / cold['first_step_cpu']:.2f}x the first step's")  # fmt: skip
+    from fourws_gym import aot
+
+    print(" ", aot.status(), flush=True)
+    with tempfile.TemporaryDirectory() as d, tempfile.TemporaryDirectory() as e:
+        cold, warm = bench_cold_start.measure(d), bench_cold_start.measure(d)
+        jit, jit_warm = bench_cold_start.measure(e, aot=False), bench_cold_start.measure(e, False)
+    for label, c, w in (("", cold, warm), (", numba alone (FOURWS_AOT=0)", jit, jit_warm)):
+        _row(rows, f"cold start: empty numba cache to the first `env.step`{label} (wall; CPU)",
+             f"{c['first_step']:.1f} s; {c['first_step_cpu']:.1f} s "
+             f"(warm: {w['first_step']:.2f} s)",
+             f"{c['first_step'] / w['first_step']:.1f}x warm; "
+             f"{c['first_step'] / COLD_BUDGET_S:.2f}x the {COLD_BUDGET_S:.0f} s "
+             "budget")  # fmt: skip
+    _row(rows, "numba alone: + first step of the SIMD vector env; of its 2-thread form (CPU)",
+         f"{jit['simd_cpu']:.1f} s; {jit['threads_cpu']:.1f} s",
+         f"{jit['simd_cpu'] / jit['first_step_cpu']:.2f}x; "
+         f"{jit['threads_cpu'] / jit['first_step_cpu']:.2f}x the first step's")  # fmt: skip
+    _row(rows, "with the ahead-of-time entries: + the 2-thread SIMD form's first step (CPU; "
+         "numba compiles it)", f"{cold['threads_cpu']:.1f} s",
+         f"{cold['threads_cpu'] / jit['threads_cpu']:.2f}x numba alone's")  # fmt: skip
 
 
 def first_compare(rows: list, quick: bool) -> None:
-    times = []
-    with tempfile.TemporaryDirectory() as d:
-        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(d) / "cache"), MPLBACKEND="Agg")
-        cmd = [sys.executable, "-m", "experiments.cli", "compare", "--out", str(Path(d) / "r")]
-        if quick:
-            cmd += ["--n-test", "2", "--no-figures"]
-        for _ in range(2):  # cold, then warm
-            t0 = time.perf_counter()
-            subprocess.run(cmd, env=env, cwd=HERE.parent, check=True, capture_output=True)
-            times.append(time.perf_counter() - t0)
-    cold, warm = times
     what = "first `fourws compare`" + (" (--n-test 2 --no-figures)" if quick else "")
-    _row(rows, what + ", empty cache (wall)", f"{cold:.0f} s (warm: {warm:.0f} s)",
-         f"{cold / warm:.2f}x warm; {cold / COMPARE_BUDGET_S:.2f}x the "
-         f"{COMPARE_BUDGET_S:.0f} s budget")  # fmt: skip
+    for label, aot in (("", "1"), (", numba alone (FOURWS_AOT=0)", "0")):
+        times = []
+        with tempfile.TemporaryDirectory() as d:
+            env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(d) / "cache"), MPLBACKEND="Agg",
+                       FOURWS_AOT=aot)  # fmt: skip
+            cmd = [sys.executable, "-m", "experiments.cli", "compare", "--out",
+                   str(Path(d) / "r")]  # fmt: skip
+            if quick:
+                cmd += ["--n-test", "2", "--no-figures"]
+            for _ in range(2):  # cold, then warm
+                t0 = time.perf_counter()
+                subprocess.run(cmd, env=env, cwd=HERE.parent, check=True, capture_output=True)
+                times.append(time.perf_counter() - t0)
+        cold, warm = times
+        _row(rows, f"{what}, empty cache{label} (wall)", f"{cold:.0f} s (warm: {warm:.0f} s)",
+             f"{cold / warm:.2f}x warm; {cold / COMPARE_BUDGET_S:.2f}x the "
+             f"{COMPARE_BUDGET_S:.0f} s budget")  # fmt: skip
 
 
 def single_env(rows: list, quick: bool) -> None:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import aot
 from . import kernel as K
 from .checks import num
 from .params import VehicleParams
@@ -207,7 +208,11 @@ def simulate(
     dr0 = _sample("delta_r", delta_r, np.zeros(1))[0]
     XS = np.empty((n + 1, K.N_STATE))
     O = np.empty((n + 1, K.N_OUT))
-    K.integrate(K.MODELS[model], x, df0, dr0, DF, DR, U, mu, K.pack_params(params), h, XS, O)
+    # (ahead-of-time compiled where the install built it: fourws_gym.aot; it reads C-order
+    # float64 arrays, as a signal's own array, a broadcast one say, need not be)
+    DF, DR = np.ascontiguousarray(DF), np.ascontiguousarray(DR)
+    integrate = aot.entry(K.integrate)
+    integrate(K.MODELS[model], x, df0, dr0, DF, DR, U, mu, K.pack_params(params), h, XS, O)
     bad = ~np.all(np.isfinite(XS), axis=1)
     if bad.any():
         raise ValueError(

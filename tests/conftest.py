@@ -23,3 +23,12 @@ def car(request):
 def car_linear(request):
     """Each shipped vehicle with linear tyres (the MF stiffness at the static loads)."""
     return VehicleParams.from_name(request.param, tire="linear")
+
+
+@pytest.fixture
+def numba_only(monkeypatch):
+    """The entries as numba's dispatchers, whatever the install built ahead of time
+    (fourws_gym.aot): for tests of numba's compiling and caching."""
+    from fourws_gym import aot
+
+    monkeypatch.setattr(aot, "_STATE", {"module": None, "why": "off in this test"})

@@ -26,7 +26,7 @@ def test_an_uncompiled_entry_says_so_once(capsys):
     assert not _never_called.signatures  # it only looked
 
 
-def test_a_compiled_or_cached_entry_is_silent(capsys):
+def test_a_compiled_or_cached_entry_is_silent(capsys, numba_only):
     env = gym.make("FourWS-Curve-v0").unwrapped
     env.reset(seed=0)
     env.step(np.zeros(2, np.float32))
@@ -44,7 +44,7 @@ def _never_called_either(x):  # (as _never_called)
     return x - 1
 
 
-def test_is_compiled_and_quiet(capsys):
+def test_is_compiled_and_quiet(capsys, numba_only):
     assert not _cache.is_compiled(_never_called_either)
     with _cache.quiet():  # (an env built only to ask which entries it runs)
         assert not _cache.first_compile_notice(_never_called_either, "the test's function", 7)

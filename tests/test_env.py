@@ -9,6 +9,7 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import fourws_gym  # noqa: F401  (registers the envs)
+from fourws_gym import aot
 from fourws_gym import kernel as K
 from fourws_gym.envs import core
 
@@ -354,14 +355,17 @@ def test_entry_picks_the_magic_formula_kernel_and_both_give_the_same_bits():
     (the kernel's MODEL_III_MF: no other model's or tyre's code); any other vehicle on the
     generic ones. On an MF vehicle both entries give the same bits, step after step."""
     env = gym.make("FourWS-Curve-v0").unwrapped
-    assert env._step_info is core.env_step_info_mf
-    assert core.entry("env_run", env._C, env._P) is core.env_run_mf
-    assert core.entry("env_step_batch", env._C, env._P) is core.env_step_batch_mf
+    # (through fourws_gym.aot: the ahead-of-time compiled form where the install built it)
+    assert env._step_info is aot.entry(core.env_step_info_mf)
+    assert core.entry("env_run", env._C, env._P) is aot.entry(core.env_run_mf)
+    assert core.entry("env_step_batch", env._C, env._P) is aot.entry(core.env_step_batch_mf)
     for kw in ({"model": "II"}, {"tire": "calspan"}, {"tire": "linear"}):
         other = gym.make("FourWS-Curve-v0", **kw).unwrapped
-        assert other._step_info is core.env_step_info, kw
-        assert core.entry("env_run", other._C, other._P) is core.env_run, kw
-        assert core.entry("env_step_batch", other._C, other._P) is core.env_step_batch, kw
+        assert other._step_info is aot.entry(core.env_step_info), kw
+        assert core.entry("env_run", other._C, other._P) is aot.entry(core.env_run), kw
+        assert core.entry("env_step_batch", other._C, other._P) is aot.entry(
+            core.env_step_batch
+        ), kw
     with pytest.raises(ValueError, match="entry must be one of"):
         core.entry("env_step", env._C, env._P)
     rows, obs = {}, {}

@@ -223,6 +223,15 @@ class CarBuffers:
         self.built: list[tuple | None] = [None] * n  # course key each car's array holds
         self.courses: list[Course | None] = [None] * n
 
+    def __getstate__(self):  # an ahead-of-time compiled entry does not pickle: fetch anew
+        state = self.__dict__.copy()
+        del state["step_info"]
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self.step_info = core.entry("env_step_info", self.C, self.P)
+
     def compile(self) -> None:
         """Compile the cars' entry (reset and step: :attr:`step_info`) for this machine, or
         load it from numba's cache, without driving a car: what the first reset does."""
@@ -299,7 +308,12 @@ class FourWSEnv(gym.Env):
     def __getstate__(self):  # the renderer's matplotlib canvas does not pickle: drop it
         state = self.__dict__.copy()
         state["_renderer"] = None
+        del state["_step_info"]  # (the buffers' entry, fetched anew: it may not pickle)
         return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._step_info = self._buf.step_info
 
     def compile(self) -> None:
         """Compile the env's step for this machine now, or load it from numba's cache (what

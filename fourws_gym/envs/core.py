@@ -14,7 +14,9 @@ import math
 
 import numba as nb
 import numpy as np
+from numba.core.dispatcher import Dispatcher
 
+from .. import aot
 from .. import kernel as K
 from ..fastmath import NO_NRT
 from ..fields import index
@@ -466,8 +468,10 @@ def env_run_mf(B, C, PATH, P, W, out, obs, act0, act1, max_steps):
 
 def compile_entry(dispatcher, *args) -> None:
     """Compile the entry ``dispatcher`` for the types of ``args`` (or load it from numba's
-    cache), as a call with them would, without running it: the envs' ``compile()``."""
-    dispatcher.compile(tuple(nb.typeof(a) for a in args))
+    cache), as a call with them would, without running it: the envs' ``compile()``. An
+    ahead-of-time compiled entry (:mod:`fourws_gym.aot`) has nothing left to compile."""
+    if isinstance(dispatcher, Dispatcher):
+        dispatcher.compile(tuple(nb.typeof(a) for a in args))
 
 
 #: The entries with an ``_mf`` form (:func:`entry`).
@@ -478,8 +482,9 @@ def entry(name: str, C: np.ndarray, P: np.ndarray):
     """The compiled entry ``name`` (one of :data:`ENTRIES`) for the vehicle of ``C``, ``P``:
     its ``_mf`` form where :func:`fourws_gym.kernel.magic_formula_only` holds (compiled
     without the other models' and tyres' code), else the generic one. On such a vehicle the
-    two give the same bits (``tests/test_env.py``)."""
+    two give the same bits (``tests/test_env.py``). Its ahead-of-time compiled form where
+    the install built one for this process (:func:`fourws_gym.aot.entry`: the same bits)."""
     if name not in ENTRIES:
         raise ValueError(f"entry must be one of {ENTRIES}, got {name!r}")
     mf = K.magic_formula_only(int(C[C_MODEL]), P)
-    return globals()[name + "_mf" if mf else name]
+    return aot.entry(globals()[name + "_mf" if mf else name])

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import aot
 from ..checks import num
 from .path import N_ROWS, PBAND, PKB, PMU, PSB, PY, TAIL, build_path, kappa_at, segment_at
 
@@ -127,15 +128,21 @@ class Course:
         return max(int(math.ceil((self.length + TAIL) / DS)) + 2, self.n_break)
 
     def fill(self, PATH: np.ndarray) -> int:
-        """Write this course into ``PATH`` (N_ROWS, >= capacity()); returns the number of
-        samples."""
+        """Write this course into ``PATH`` (N_ROWS, >= capacity()), C-ordered float64 (what
+        the compiled code reads); returns the number of samples."""
+        if not (isinstance(PATH, np.ndarray) and PATH.dtype == np.float64
+                and PATH.flags.c_contiguous and PATH.ndim == 2 and PATH.shape[0] == N_ROWS
+                and PATH.shape[1] >= self.capacity()):  # fmt: skip
+            got = getattr(PATH, "shape", type(PATH).__name__)
+            raise ValueError(f"PATH must be a C-ordered float64 array of shape ({N_ROWS}, >= "
+                             f"{self.capacity()}), got {got!r}")  # fmt: skip
         SB, KB = self.breakpoints()
         band, mu = self.segment_values()
         nb = len(SB)
         PATH[PSB, :nb], PATH[PKB, :nb] = SB, KB
         PATH[PBAND, : nb - 1], PATH[PMU, : nb - 1] = band, mu
         PATH[PBAND, nb - 1], PATH[PMU, nb - 1] = band[-1], mu[-1]
-        return build_path(PATH, SB, KB, DS)
+        return aot.entry(build_path)(PATH, SB, KB, DS)
 
     def sample(self) -> np.ndarray:
         """The course array, shape (N_ROWS, capacity); samples in the first columns."""

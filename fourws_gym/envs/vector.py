@@ -15,6 +15,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from .. import aot
 from .. import kernel as K
 from .._cache import first_compile_notice
 from ..checks import boolean, integer
@@ -93,12 +94,10 @@ class FourWSVectorEnv(VectorEnv):
         self._P, self._C, self._W, self._out = buf.P, buf.C, buf.W, buf.out
         self._simd = self._blocks_for(simd, num_threads)
         self.num_threads = num_threads
-        if self._simd:  # (the compiled entry of the step: cars reset through buf's)
-            self._entry = entry = (core.env_step_blocks if num_threads == 1
-                                   else core.env_step_blocks_threads)  # fmt: skip
-            first_compile_notice(entry, "the vector env's SIMD step", 10)
+        self._entry = self._step_entry()  # (the cars reset through buf's entry)
+        if self._simd:
+            first_compile_notice(self._entry, "the vector env's SIMD step", 10)
         else:
-            self._entry = core.entry("env_step_batch", self._C, self._P)
             first_compile_notice(self._entry, "the vector env's step", 20)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
@@ -108,6 +107,24 @@ class FourWSVectorEnv(VectorEnv):
         self.single_observation_space = observation_space()
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
+
+    def _step_entry(self):
+        """The compiled entry of the step: the SIMD blocks' (on one thread or several), or
+        the car-by-car one; ahead-of-time compiled where :mod:`fourws_gym.aot` has it."""
+        if not self._simd:
+            return core.entry("env_step_batch", self._C, self._P)
+        if self.num_threads == 1:
+            return aot.entry(core.env_step_blocks)
+        return core.env_step_blocks_threads
+
+    def __getstate__(self):  # an ahead-of-time compiled entry does not pickle: fetch anew
+        state = self.__dict__.copy()
+        del state["_entry"]
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._entry = self._step_entry()
 
     def _blocks_for(self, simd, num_threads) -> bool:
         """Whether the cars run in the SIMD kernel's blocks (allocated here), or one by one."""
@@ -223,8 +240,7 @@ class FourWSVectorEnv(VectorEnv):
         if not self._simd:
             self._entry(BB, self._C, self._PATHS, self._P, self._W, self._out, self._OBS, a)
         elif self.num_threads == 1:
-            core.env_step_blocks(BB, self._C, self._PATHS, self._P, self._ZZ, self._OUTS,
-                                 self._OBS, a)  # fmt: skip
+            self._entry(BB, self._C, self._PATHS, self._P, self._ZZ, self._OUTS, self._OBS, a)
         else:  # (numba's thread count is per calling thread: set for this call)
             before = numba.get_num_threads()
             numba.set_num_threads(min(self.num_threads, numba.config.NUMBA_NUM_THREADS))

@@ -1,0 +1,234 @@
+"""The ahead-of-time compiled entries (fourws_gym.aot): the same bits as numba's compiled
+dispatchers, entry by entry, over whole episodes; the argument types the package passes are
+the exports' signatures; a build from other sources, another compiler or CPU is refused."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+
+import gymnasium as gym
+import numba as nb
+import numpy as np
+import pytest
+
+import fourws_gym as F
+from fourws_gym import _cache, aot
+from fourws_gym import kernel as K
+from fourws_gym.envs import core
+from fourws_gym.envs.path import N_ROWS
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """The module the install built; where it is not usable in this process (a source
+    edited since the install, say), one built now from these sources (a minute or two)."""
+    module = aot._load()
+    if module is not None:
+        return module
+    out = tmp_path_factory.mktemp("aot")
+    subprocess.run([sys.executable, aot.__file__, str(out)], check=True)
+    (path,) = out.glob(f"{aot.MODULE}*.so")
+    spec = importlib.util.spec_from_file_location(f"fourws_gym.{aot.MODULE}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert json.loads((out / aot.STAMP.name).read_text()) == aot.record()
+    return module
+
+
+def _lane_change_course():
+    scn = gym.make("FourWS-LaneChange-v0").unwrapped._scn
+    return scn.course(scn.nominal)
+
+
+def _use(monkeypatch, module):
+    """Make aot.entry hand out ``module``'s functions (None: numba's dispatchers)."""
+    monkeypatch.setattr(aot, "_STATE", {"module": module, "why": "off in this test"})
+
+
+def _both(monkeypatch, built, run):
+    """``run()`` on the ahead-of-time entries, then on the dispatchers."""
+    _use(monkeypatch, built)
+    a = run()
+    _use(monkeypatch, None)
+    b = run()
+    return a, b
+
+
+def _drive_car(env_id, kw, steps=400, seed=5):
+    env = gym.make(env_id, **kw).unwrapped
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    rows, out = [obs], []
+    for _ in range(steps):
+        a = np.array([0.3, 0.0]) + rng.uniform(-0.3, 0.3, 2)
+        obs, r, term, trunc, info = env.step(a.astype(np.float32))
+        rows.append(obs)
+        out.append([r, info["beta"], info["F_yx"], info["lateral_error"], env._B[K.S_R]])
+        if term or trunc:
+            obs, _ = env.reset()
+            rows.append(obs)
+    return np.array(rows), np.array(out)
+
+
+@pytest.mark.parametrize("env_id, kw", [
+    ("FourWS-CurveRandom-v0", {}),
+    ("FourWS-CurveRandom-v0", {"tire": "calspan"}),
+    ("FourWS-Curve-v0", {"model": "II"}),
+    ("FourWS-LaneChangeRandom-v0", {"tire": "linear"}),
+])  # fmt: skip
+def test_the_single_env_gives_the_same_bits(monkeypatch, built, env_id, kw):
+    (obs_a, out_a), (obs_b, out_b) = _both(monkeypatch, built, lambda: _drive_car(env_id, kw))
+    np.testing.assert_array_equal(obs_a, obs_b)
+    np.testing.assert_array_equal(out_a, out_b)
+    assert np.abs(out_a[:, 4]).max() > 0.02  # (the cars turned)
+
+
+@pytest.mark.parametrize("n, simd", [(3, False), (40, True)])
+def test_the_vector_env_gives_the_same_bits(monkeypatch, built, n, simd):
+    def run():
+        vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n, simd=simd,
+                           vectorization_mode="vector_entry_point")  # fmt: skip
+        assert vec.unwrapped._simd == simd
+        obs, _ = vec.reset(seed=2)
+        rng = np.random.default_rng(2)
+        hist = [obs]
+        for _ in range(250):
+            obs, r, term, trunc, _ = vec.step(rng.uniform(-1, 1, (n, 2)))
+            hist.append(np.column_stack([obs, r, term, trunc]))
+        return np.concatenate(hist[1:]), vec.unwrapped._BB.copy()
+
+    (h_a, b_a), (h_b, b_b) = _both(monkeypatch, built, run)
+    np.testing.assert_array_equal(h_a, h_b)
+    np.testing.assert_array_equal(b_a, b_b)
+
+
+def test_the_rollout_the_course_and_simulate_give_the_same_bits(monkeypatch, built):
+    from agents.tuning import CurveRollout
+
+    def run():
+        roll = CurveRollout(randomize=True)
+        metrics = [roll.run(k1r=k, k2r=0.01) for k in (-0.02, 0.1)]
+        course = _lane_change_course()
+        path = np.zeros((N_ROWS, course.capacity()))
+        n = course.fill(path)
+        res = F.simulate(F.VehicleParams.reference(), model="III", speed=25.0, t_end=2.0,
+                         delta_f=lambda t: 0.03 * np.clip(t, 0, 1), dt=0.005)  # fmt: skip
+        return metrics, n, path, res
+
+    (m_a, n_a, p_a, r_a), (m_b, n_b, p_b, r_b) = _both(monkeypatch, built, run)
+    assert m_a == m_b and m_a[0].cost != m_a[1].cost
+    assert n_a == n_b > 100
+    np.testing.assert_array_equal(p_a, p_b)
+    for name in ("beta", "r", "a_y", "F_yx", "Fz", "X", "Y"):
+        np.testing.assert_array_equal(getattr(r_a, name), getattr(r_b, name))
+
+
+def test_the_callers_pass_the_exports_argument_types(monkeypatch):
+    """What the package passes each export is exactly its signature's types (the
+    ahead-of-time functions do not check them, as numba's dispatchers do)."""
+    from agents.tuning import CurveRollout
+
+    sigs = aot._signatures()
+    seen = {}
+    real_entry = aot.entry
+
+    def recording(dispatcher):
+        fn = real_entry(dispatcher)
+        py = dispatcher.py_func
+        if (py.__module__, py.__name__) not in aot.EXPORTS:
+            return fn
+
+        def call(*args):
+            seen.setdefault(py.__name__, set()).add(tuple(nb.typeof(a) for a in args))
+            return fn(*args)
+
+        return call
+
+    monkeypatch.setattr(aot, "entry", recording)
+    for kw in ({}, {"tire": "calspan"}):
+        env = gym.make("FourWS-CurveRandom-v0", **kw)
+        env.reset(seed=0)
+        env.step(np.zeros(2, np.float32))
+        for n, simd in ((2, False), (33, None)):  # (None: SIMD blocks for MF tyres)
+            vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n, simd=simd,
+                               vectorization_mode="vector_entry_point", **kw)  # fmt: skip
+            vec.reset(seed=0)
+            vec.step(np.zeros((n, 2), np.float32))
+        CurveRollout(randomize=True, **kw).run(k1r=0.05)
+    F.simulate(F.VehicleParams.reference(), speed=20, delta_f=0.01, t_end=0.1)
+    names = {name: kind for (_, name), kind in aot.EXPORTS.items()}
+    assert set(seen) == set(names)
+    for name, types in seen.items():
+        assert types == {sigs[names[name]].args}, name
+
+
+def test_an_entry_not_exported_is_the_dispatcher_itself():
+    assert aot.entry(core.env_step_blocks_threads) is core.env_step_blocks_threads
+    assert aot.entry(K.step_batch) is K.step_batch
+
+
+def test_ahead_of_time_entries_count_as_compiled(monkeypatch, built, capsys):
+    _use(monkeypatch, built)
+    fn = aot.entry(core.env_step_info_mf)
+    assert fn is built.env_step_info_mf and aot.status().startswith("ahead-of-time compiled")
+    assert _cache.is_compiled(fn)
+    assert not _cache.first_compile_notice(fn, "the env's step", 20)
+    env = gym.make("FourWS-Curve-v0").unwrapped
+    assert env._step_info is fn
+    env.compile()  # (nothing to compile: returns)
+    assert capsys.readouterr().err == ""
+
+
+def test_a_build_for_anything_else_is_refused(monkeypatch, tmp_path):
+    stamp = tmp_path / aot.STAMP.name
+    monkeypatch.setattr(aot, "STAMP", stamp)
+
+    def status():
+        monkeypatch.setattr(aot, "_STATE", {})
+        return aot.status()
+
+    assert "not built" in status() and aot.entry(core.env_run_mf) is core.env_run_mf
+    now = aot.record()
+    for key, value in (("sources", {**now["sources"], "kernel.py": "0" * 64}),
+                       ("numba", "0.1"), ("cpu", "i486"), ("exports", "edited")):  # fmt: skip
+        stamp.write_text(json.dumps({**now, key: value}))
+        assert f"built from other {key} than this process's" in status(), key
+        assert aot.entry(core.env_step_info_mf) is core.env_step_info_mf
+    stamp.write_text("{not json")
+    assert "not built" in status()
+    monkeypatch.setenv("FOURWS_AOT", "0")
+    stamp.write_text(json.dumps(now))
+    assert status() == ("ahead-of-time compiled entries not in use: turned off (FOURWS_AOT=0); "
+                        "numba compiles them")  # fmt: skip
+
+
+def test_a_course_fills_only_an_array_the_compiled_code_reads():
+    course = _lane_change_course()
+    ok = np.zeros((N_ROWS, course.capacity()))
+    assert course.fill(ok) > 0
+    for bad in (ok.astype(np.float32), np.asfortranarray(ok), ok[:, : course.capacity() - 1],
+                np.zeros((N_ROWS + 1, course.capacity())), ok.tolist()):  # fmt: skip
+        with pytest.raises(ValueError, match="PATH must be a C-ordered float64 array"):
+            course.fill(bad)
+
+
+@pytest.mark.parametrize("n", [0, 3, 33])  # 0: the single env
+def test_envs_holding_ahead_of_time_entries_pickle_and_copy(monkeypatch, built, n):
+    import copy
+    import pickle
+
+    _use(monkeypatch, built)
+    if n == 0:
+        env = gym.make("FourWS-Curve-v0").unwrapped
+        env.reset(seed=1)
+        act = np.full(2, 0.2, np.float32)
+    else:
+        env = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n,
+                           vectorization_mode="vector_entry_point").unwrapped  # fmt: skip
+        env.reset(seed=1)
+        act = np.full((n, 2), 0.2)
+    for clone in (pickle.loads(pickle.dumps(env)), copy.deepcopy(env)):
+        np.testing.assert_array_equal(clone.step(act)[0], copy.deepcopy(env).step(act)[0])
+        entry = clone._step_info if n == 0 else clone._entry
+        assert entry is (env._step_info if n == 0 else env._entry)
