@@ -22,6 +22,7 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 
+from ._cache import first_compile_notice
 from .checks import boolean, num
 from .checks import finite_array as _check_finite
 from .fastmath import FM as _FM
@@ -59,7 +60,7 @@ _MF_SIG = nb.types.UniTuple(nb.float64, 2)(nb.float64[::1], nb.int64, nb.int64, 
                                            nb.float64, nb.float64)  # fmt: skip
 
 
-@nb.njit(_MF_SIG, cache=True, fastmath=_FM, error_model="numpy", forceinline=True, **NO_NRT)
+@nb.njit(cache=True, fastmath=_FM, error_model="numpy", forceinline=True, **NO_NRT)
 def mf52(coef, base, stride, alpha, fz, mu):
     """Magic Formula 5.2, pure lateral slip: (F_y, dF_y/dF_z) of one tyre, project sign.
 
@@ -106,6 +107,13 @@ def mf52(coef, base, stride, alpha, fz, mu):
     dF = dD * sp + D * cp * C * dw / (1.0 + w * w) + svf + f * pvy2 * c1 * lmu
     on = fz > 0.0
     return (F if on else 0.0), (dF if on else 0.0)
+
+
+# Compiled here, at import, for _MF_SIG alone (what ``njit(_MF_SIG)`` does), saying so where
+# numba's cache does not hold it: the one compile at import (about 2 s).
+first_compile_notice(mf52, "the Magic Formula tyre", 2)
+mf52.compile(_MF_SIG)
+mf52.disable_compile()
 
 
 #: Compiled on first use (a vehicle with a tyre other than the Magic Formula, Model II, the

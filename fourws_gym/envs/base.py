@@ -203,7 +203,28 @@ def env_doc(description, starting_state, episode_end, arguments, version_history
     )
 
 
-class CarBuffers:
+class HoldsEntries:
+    """Pickling (and copying) of an object that holds compiled entries in the attributes
+    :attr:`entry_attrs`: they are left out and fetched anew (:meth:`fetch_entries`), since an
+    ahead-of-time compiled function (:mod:`fourws_gym.aot`) does not pickle."""
+
+    entry_attrs: tuple[str, ...] = ()
+
+    def fetch_entries(self) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        for name in self.entry_attrs:
+            del state[name]
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self.fetch_entries()
+
+
+class CarBuffers(HoldsEntries):
     """The packed arrays of one env (single or batched): configuration ``C``, vehicle ``P``,
     rows ``B`` (N, N_B), course arrays (N, N_ROWS, capacity), work arrays."""
 
@@ -212,7 +233,7 @@ class CarBuffers:
         self.scenario = scenario
         self.P = K.pack_params(scenario.vehicle, n_newton=cfg.vehicle.n_newton)
         self.C = cfg.pack(scenario.vehicle)
-        self.step_info = core.entry("env_step_info", self.C, self.P)  # compiled for the vehicle
+        self.fetch_entries()
         first_compile_notice(self.step_info, "the env's step", 20)
         self.BB = np.zeros((n, core.N_B))
         self.capacity = scenario.max_course().capacity()
@@ -223,14 +244,10 @@ class CarBuffers:
         self.built: list[tuple | None] = [None] * n  # course key each car's array holds
         self.courses: list[Course | None] = [None] * n
 
-    def __getstate__(self):  # an ahead-of-time compiled entry does not pickle: fetch anew
-        state = self.__dict__.copy()
-        del state["step_info"]
-        return state
+    entry_attrs = ("step_info",)
 
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-        self.step_info = core.entry("env_step_info", self.C, self.P)
+    def fetch_entries(self) -> None:
+        self.step_info = core.entry("env_step_info", self.C, self.P)  # compiled for the vehicle
 
     def compile(self) -> None:
         """Compile the cars' entry (reset and step: :attr:`step_info`) for this machine, or
@@ -271,7 +288,7 @@ def observation_space():
     return spaces.Box(-core.OBS_CLIP, core.OBS_CLIP, (core.N_OBS,), dtype=np.float32)
 
 
-class FourWSEnv(gym.Env):
+class FourWSEnv(HoldsEntries, gym.Env):
     """A four-wheel-steering car on a course (the base of every scenario's env; see the
     scenario's class, :class:`fourws_gym.envs.curve.FourWSCurveEnv` for instance)."""
 
@@ -295,7 +312,7 @@ class FourWSEnv(gym.Env):
         self.metadata = dict(self.metadata, render_fps=int(round(1.0 / cfg.vehicle.control_period)))
         self._buf = buf = CarBuffers(self._scn, 1)
         self._P, self._C, self._W, self._out = buf.P, buf.C, buf.W, buf.out
-        self._step_info = buf.step_info
+        self.fetch_entries()
         self._B, self._PATH, self._obs = buf.BB[0], buf.PATHS[0], buf.OBS[0]
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_space = observation_space()
@@ -305,15 +322,15 @@ class FourWSEnv(gym.Env):
         self._scenario: dict | None = None
         self._needs_reset = True
 
-    def __getstate__(self):  # the renderer's matplotlib canvas does not pickle: drop it
-        state = self.__dict__.copy()
-        state["_renderer"] = None
-        del state["_step_info"]  # (the buffers' entry, fetched anew: it may not pickle)
-        return state
+    entry_attrs = ("_step_info",)  # (the buffers' entry: HoldsEntries)
 
-    def __setstate__(self, state):
-        self.__dict__.update(state)
+    def fetch_entries(self) -> None:
         self._step_info = self._buf.step_info
+
+    def __getstate__(self):  # the renderer's matplotlib canvas does not pickle: drop it
+        state = super().__getstate__()
+        state["_renderer"] = None
+        return state
 
     def compile(self) -> None:
         """Compile the env's step for this machine now, or load it from numba's cache (what

@@ -20,10 +20,17 @@ from .. import kernel as K
 from .._cache import first_compile_notice
 from ..checks import boolean, integer
 from . import core
-from .base import CarBuffers, FourWSEnv, make_config, observation_space, step_info
+from .base import (
+    CarBuffers,
+    FourWSEnv,
+    HoldsEntries,
+    make_config,
+    observation_space,
+    step_info,
+)
 
 
-class FourWSVectorEnv(VectorEnv):
+class FourWSVectorEnv(HoldsEntries, VectorEnv):
     """N independent cars of one scenario (see its single env, e.g.
     :class:`~fourws_gym.envs.curve.FourWSCurveEnv`, for the task).
 
@@ -94,7 +101,7 @@ class FourWSVectorEnv(VectorEnv):
         self._P, self._C, self._W, self._out = buf.P, buf.C, buf.W, buf.out
         self._simd = self._blocks_for(simd, num_threads)
         self.num_threads = num_threads
-        self._entry = self._step_entry()  # (the cars reset through buf's entry)
+        self.fetch_entries()  # (the cars reset through buf's entry)
         if self._simd:
             first_compile_notice(self._entry, "the vector env's SIMD step", 10)
         else:
@@ -108,23 +115,17 @@ class FourWSVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
 
-    def _step_entry(self):
+    entry_attrs = ("_entry",)
+
+    def fetch_entries(self) -> None:
         """The compiled entry of the step: the SIMD blocks' (on one thread or several), or
         the car-by-car one; ahead-of-time compiled where :mod:`fourws_gym.aot` has it."""
         if not self._simd:
-            return core.entry("env_step_batch", self._C, self._P)
-        if self.num_threads == 1:
-            return aot.entry(core.env_step_blocks)
-        return core.env_step_blocks_threads
-
-    def __getstate__(self):  # an ahead-of-time compiled entry does not pickle: fetch anew
-        state = self.__dict__.copy()
-        del state["_entry"]
-        return state
-
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-        self._entry = self._step_entry()
+            self._entry = core.entry("env_step_batch", self._C, self._P)
+        elif self.num_threads == 1:
+            self._entry = aot.entry(core.env_step_blocks)
+        else:
+            self._entry = core.env_step_blocks_threads
 
     def _blocks_for(self, simd, num_threads) -> bool:
         """Whether the cars run in the SIMD kernel's blocks (allocated here), or one by one."""
