@@ -5,7 +5,8 @@ numba compiles a kernel on its first call (``cache=True`` keeps the machine code
 processes): on these machines 20-25 s before the first ``env.step`` of a fresh install.
 The install (``pip install -e .``: ``setup.py`` runs this file) compiles the entries of
 :data:`EXPORTS` ahead of time with numba's ``pycc`` into ``fourws_gym/_aot*.so``, for this
-machine's CPU, and writes beside it what it was built from (``_aot.json``: the compiled
+machine's CPU (on a CPU with AVX-512, the SIMD step a second time in 512-bit vectors:
+:data:`WIDE`), and writes beside it what it was built from (``_aot.json``: the compiled
 modules' source hashes, the numba, llvmlite, numpy and Python versions, the CPU name and
 features, numba's code-generation settings).
 
@@ -30,10 +31,18 @@ import sys
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parent
-#: The record of what the extension module was built from, beside it.
+#: The record of what the extension modules were built from, beside them.
 STAMP = _ROOT / "_aot.json"
-#: The extension module's name (``fourws_gym._aot``).
+#: The extension module of every export (``fourws_gym._aot``), built with the JIT's exact
+#: CPU features.
 MODULE = "_aot"
+#: The second module, on a CPU with AVX-512: the SIMD step alone (:data:`WIDE_EXPORTS`),
+#: built with 512-bit vectors preferred (LLVM's ``-prefer-256-bit``, its callees included),
+#: which the JIT cannot do per function (numba sets the CPU features per process: the
+#: single-car step is 1.5-2x slower so). Per car the same operations in the same order, in
+#: wider lanes: the same bits (tests/test_aot.py).
+WIDE, WIDE_FEATURES = "_aot_wide", ",-prefer-256-bit"
+WIDE_EXPORTS = (("fourws_gym.envs.core", "env_step_blocks"),)
 
 
 #: The exported entries, (module, function) -> the kind of its signature
@@ -110,10 +119,11 @@ def record() -> dict:
 _STATE: dict = {}
 
 
-def _load():
-    """The extension module where it is usable here, else None; and why (cached)."""
-    if "module" not in _STATE:
-        module, why = None, ""
+def _load() -> list:
+    """The extension modules usable here, the wide one first (empty where none is); and
+    why not (cached)."""
+    if "modules" not in _STATE:
+        modules, why = [], ""
         if os.environ.get("FOURWS_AOT", "1") == "0":
             why = "turned off (FOURWS_AOT=0)"
         else:
@@ -133,17 +143,21 @@ def _load():
                     try:
                         import importlib
 
-                        module = importlib.import_module(f"{__package__}.{MODULE}")
+                        names = [n for n in (WIDE, MODULE) if n in built.get("modules", ())]
+                        modules = [importlib.import_module(f"{__package__}.{n}") for n in names]
                     except ImportError as e:
-                        why = f"its module does not load ({e})"
-        _STATE["module"], _STATE["why"] = module, why
-    return _STATE["module"]
+                        modules, why = [], f"a module does not load ({e})"
+        _STATE["modules"], _STATE["why"] = modules, why
+    return _STATE["modules"]
 
 
 def status() -> str:
     """One line: whether the entries run ahead-of-time compiled code here, or why not."""
-    if _load() is not None:
-        return f"ahead-of-time compiled entries in use ({len(EXPORTS)} entries)"
+    modules = _load()
+    if modules:
+        wide = any(m.__name__.endswith(WIDE) for m in modules)
+        return (f"ahead-of-time compiled entries in use ({len(EXPORTS)} entries"
+                + ("; the SIMD step in 512-bit vectors)" if wide else ")"))  # fmt: skip
     return f"ahead-of-time compiled entries not in use: {_STATE['why']}; numba compiles them"
 
 
@@ -154,14 +168,26 @@ def entry(dispatcher):
     py = getattr(dispatcher, "py_func", None)
     if py is None or (py.__module__, py.__name__) not in EXPORTS:
         return dispatcher
-    module = _load()
-    return dispatcher if module is None else getattr(module, py.__name__)
+    for module in _load():
+        fn = getattr(module, py.__name__, None)
+        if fn is not None:
+            return fn
+    return dispatcher
 
 
-def build(out_dir: str | os.PathLike) -> Path:
-    """Compile :data:`EXPORTS` ahead of time into ``out_dir`` (the extension module and its
-    record, :data:`STAMP`'s name), for this machine's CPU with the JIT's exact features.
-    Takes a few minutes on 2 cores; numba's pycc needs a C compiler."""
+def _wide_cpu() -> bool:
+    """Whether this CPU has 512-bit vectors (AVX-512) for :data:`WIDE` to prefer."""
+    import llvmlite.binding as ll
+
+    return "+avx512f" in ll.get_host_cpu_features().flatten().split(",")
+
+
+def build(out_dir: str | os.PathLike, name: str = MODULE) -> Path:
+    """Compile the exports of module ``name`` (:data:`MODULE`: all of :data:`EXPORTS`;
+    :data:`WIDE`: :data:`WIDE_EXPORTS`) ahead of time into ``out_dir``, for this machine's
+    CPU with the features numba's JIT uses in this process (for :data:`WIDE`, a process
+    started with ``NUMBA_CPU_FEATURES`` set to them plus :data:`WIDE_FEATURES`: :func:`_main`
+    does it). Takes a minute or two on 2 cores; numba's pycc needs a C compiler."""
     import importlib
     import tempfile
     import warnings
@@ -177,44 +203,57 @@ def build(out_dir: str | os.PathLike) -> Path:
     # Build with the JIT's, so that both generate the same code (the same bits).
     AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()
     sigs = _signatures()
-    cc = CC(MODULE)
+    cc = CC(name)
     cc.target_cpu = "host"
-    for (module, name), kind in EXPORTS.items():
-        cc.export(name, sigs[kind])(getattr(importlib.import_module(module), name).py_func)
+    for module, fn in WIDE_EXPORTS if name == WIDE else EXPORTS:
+        py = getattr(importlib.import_module(module), fn).py_func
+        cc.export(fn, sigs[EXPORTS[module, fn]])(py)
     with tempfile.TemporaryDirectory() as tmp:
         cc.output_dir = tmp
         cc.compile()
-        (built,) = Path(tmp).glob(f"{MODULE}*")
+        (built,) = Path(tmp).glob(f"{name}.*")
         target = out / built.name
-        (out / STAMP.name).unlink(missing_ok=True)  # (no record of the old module, then)
         built.replace(target)
-    (out / STAMP.name).write_text(json.dumps(record(), indent=1))
     return target
 
 
 def _main(argv: list[str]) -> int:
-    """``python fourws_gym/aot.py OUT_DIR``: :func:`build` without importing the package's
-    envs (the build environment has numba and numpy alone); nothing where ``OUT_DIR``
-    holds a build from these sources with this compiler, for this CPU."""
+    """``python fourws_gym/aot.py OUT_DIR``: :data:`MODULE`, then on a CPU with AVX-512
+    :data:`WIDE` (in a process of its own: ``--wide``), then their record, without importing
+    the package's envs (the build environment has numba and numpy alone); nothing where
+    ``OUT_DIR`` holds a build from these sources with this compiler, for this CPU."""
+    wide = argv[:1] == ["--wide"]
+    argv = argv[1:] if wide else argv
     if len(argv) != 1:
-        print("usage: python fourws_gym/aot.py OUT_DIR", file=sys.stderr)
+        print("usage: python fourws_gym/aot.py [--wide] OUT_DIR", file=sys.stderr)
         return 2
+    import subprocess
     import time
 
     out = Path(argv[0])
+    if wide:
+        build(out, WIDE)
+        return 0
+    names = [MODULE, WIDE] if _wide_cpu() else [MODULE]
+    want = {**record(), "modules": names}
     try:
-        up_to_date = json.loads((out / STAMP.name).read_text()) == record() and any(
-            out.glob(f"{MODULE}.*.so")
+        up_to_date = json.loads((out / STAMP.name).read_text()) == want and all(
+            any(out.glob(f"{name}.*.so")) for name in names
         )
     except (OSError, ValueError):
         up_to_date = False
     if up_to_date:  # (a reinstall, or another environment with this numba, on this CPU)
-        print(f"fourws-gym: {MODULE} is up to date (built from these sources, this numba, "
-              "for this CPU)")  # fmt: skip
+        print(f"fourws-gym: {', '.join(names)} up to date (built from these sources, this "
+              "numba, for this CPU)")  # fmt: skip
         return 0
     t0 = time.perf_counter()
-    path = build(out)
-    print(f"fourws-gym: built {path.name} ({len(EXPORTS)} entries) in "
+    (out / STAMP.name).unlink(missing_ok=True)  # (no record of the old modules, meanwhile)
+    build(out, MODULE)
+    if WIDE in names:
+        env = dict(os.environ, NUMBA_CPU_FEATURES=want["features"] + WIDE_FEATURES)
+        subprocess.run([sys.executable, __file__, "--wide", str(out)], env=env, check=True)
+    (out / STAMP.name).write_text(json.dumps(want, indent=1))
+    print(f"fourws-gym: built {', '.join(names)} ({len(EXPORTS)} entries) in "
           f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
     return 0
 
@@ -228,6 +267,7 @@ if __name__ == "__main__":
         mod = types.ModuleType(name)
         mod.__path__ = [str(folder)]
         sys.modules[name] = mod
-    from fourws_gym import aot
+    from fourws_gym import _cache, aot
 
+    _cache._QUIET[0] += 1  # (no first-compile notices: the build says what it builds)
     sys.exit(aot._main(sys.argv[1:]))

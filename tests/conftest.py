@@ -31,4 +31,4 @@ def numba_only(monkeypatch):
     (fourws_gym.aot): for tests of numba's compiling and caching."""
     from fourws_gym import aot
 
-    monkeypatch.setattr(aot, "_STATE", {"module": None, "why": "off in this test"})
+    monkeypatch.setattr(aot, "_STATE", {"modules": [], "why": "off in this test"})

@@ -21,19 +21,24 @@ from fourws_gym.envs.path import N_ROWS
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    """The module the install built; where it is not usable in this process (a source
-    edited since the install, say), one built now from these sources (a minute or two)."""
-    module = aot._load()
-    if module is not None:
-        return module
+    """The modules the install built (the wide one first, where the CPU has AVX-512); where
+    they are not usable in this process (a source edited since the install, say), ones built
+    now from these sources (a minute or two)."""
+    modules = aot._load()
+    if modules:
+        return modules
     out = tmp_path_factory.mktemp("aot")
     subprocess.run([sys.executable, aot.__file__, str(out)], check=True)
-    (path,) = out.glob(f"{aot.MODULE}*.so")
-    spec = importlib.util.spec_from_file_location(f"fourws_gym.{aot.MODULE}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    assert json.loads((out / aot.STAMP.name).read_text()) == aot.record()
-    return module
+    stamp = json.loads((out / aot.STAMP.name).read_text())
+    assert {k: v for k, v in stamp.items() if k != "modules"} == aot.record()
+    modules = []
+    for name in (aot.WIDE, aot.MODULE):
+        if name in stamp["modules"]:
+            (path,) = out.glob(f"{name}.*.so")
+            spec = importlib.util.spec_from_file_location(f"fourws_gym.{name}", path)
+            modules.append(importlib.util.module_from_spec(spec))
+            spec.loader.exec_module(modules[-1])
+    return modules
 
 
 def _lane_change_course():
@@ -41,16 +46,16 @@ def _lane_change_course():
     return scn.course(scn.nominal)
 
 
-def _use(monkeypatch, module):
-    """Make aot.entry hand out ``module``'s functions (None: numba's dispatchers)."""
-    monkeypatch.setattr(aot, "_STATE", {"module": module, "why": "off in this test"})
+def _use(monkeypatch, modules):
+    """Make aot.entry hand out ``modules``' functions (empty: numba's dispatchers)."""
+    monkeypatch.setattr(aot, "_STATE", {"modules": modules, "why": "off in this test"})
 
 
 def _both(monkeypatch, built, run):
     """``run()`` on the ahead-of-time entries, then on the dispatchers."""
     _use(monkeypatch, built)
     a = run()
-    _use(monkeypatch, None)
+    _use(monkeypatch, [])
     b = run()
     return a, b
 
@@ -171,7 +176,8 @@ def test_an_entry_not_exported_is_the_dispatcher_itself():
 def test_ahead_of_time_entries_count_as_compiled(monkeypatch, built, capsys):
     _use(monkeypatch, built)
     fn = aot.entry(core.env_step_info_mf)
-    assert fn is built.env_step_info_mf and aot.status().startswith("ahead-of-time compiled")
+    assert fn is built[-1].env_step_info_mf and aot.status().startswith("ahead-of-time compiled")
+    assert aot.entry(core.env_step_blocks) is built[0].env_step_blocks  # (the wide one's)
     assert _cache.is_compiled(fn)
     assert not _cache.first_compile_notice(fn, "the env's step", 20)
     env = gym.make("FourWS-Curve-v0").unwrapped
