@@ -83,8 +83,8 @@ def cold_start(rows: list) -> None:
          f"{jit['simd_cpu']:.1f} s; {jit['threads_cpu']:.1f} s",
          f"{jit['simd_cpu'] / jit['first_step_cpu']:.2f}x; "
          f"{jit['threads_cpu'] / jit['first_step_cpu']:.2f}x the first step's")  # fmt: skip
-    _row(rows, "with the ahead-of-time entries: + the 2-thread SIMD form's first step (CPU; "
-         "numba compiles it)", f"{cold['threads_cpu']:.1f} s",
+    _row(rows, "with the ahead-of-time entries: + the 2-thread SIMD form's first step (CPU)",
+         f"{cold['threads_cpu']:.1f} s",
          f"{cold['threads_cpu'] / jit['threads_cpu']:.2f}x numba alone's")  # fmt: skip
 
 

@@ -202,6 +202,16 @@ def build(out_dir: str | os.PathLike, name: str = MODULE) -> Path:
     # pycc targets the CPU model's default features; the JIT uses the host's exact list.
     # Build with the JIT's, so that both generate the same code (the same bits).
     AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()
+    import numba.pycc.compiler as pycc_compiler
+
+    class ReleaseGIL(pycc_compiler.Flags):  # (pycc's own flags, with numba's nogil=True)
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.release_gil = True
+
+    # The exports release the GIL (as nogil=True): the vector env's threads run the SIMD
+    # step's blocks side by side (num_threads > 1).
+    pycc_compiler.Flags = ReleaseGIL
     sigs = _signatures()
     cc = CC(name)
     cc.target_cpu = "host"

@@ -219,8 +219,8 @@ def test_a_course_fills_only_an_array_the_compiled_code_reads():
             course.fill(bad)
 
 
-@pytest.mark.parametrize("n", [0, 3, 33])  # 0: the single env
-def test_envs_holding_ahead_of_time_entries_pickle_and_copy(monkeypatch, built, n):
+@pytest.mark.parametrize("n, threads", [(0, 1), (3, 1), (33, 1), (70, 2)])  # n 0: single
+def test_envs_holding_ahead_of_time_entries_pickle_and_copy(monkeypatch, built, n, threads):
     import copy
     import pickle
 
@@ -230,7 +230,7 @@ def test_envs_holding_ahead_of_time_entries_pickle_and_copy(monkeypatch, built, 
         env.reset(seed=1)
         act = np.full(2, 0.2, np.float32)
     else:
-        env = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n,
+        env = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n, num_threads=threads,
                            vectorization_mode="vector_entry_point").unwrapped  # fmt: skip
         env.reset(seed=1)
         act = np.full((n, 2), 0.2)
@@ -238,3 +238,30 @@ def test_envs_holding_ahead_of_time_entries_pickle_and_copy(monkeypatch, built, 
         np.testing.assert_array_equal(clone.step(act)[0], copy.deepcopy(env).step(act)[0])
         entry = clone._step_info if n == 0 else clone._entry
         assert entry is (env._step_info if n == 0 else env._entry)
+        if threads > 1:  # (its own pool, over its own arrays)
+            assert clone._pool is not env._pool and clone._parts[0][0][0].base is clone._BB
+
+
+def test_threads_on_the_ahead_of_time_step_give_one_threads_bits(monkeypatch, built):
+    """num_threads > 1 with the ahead-of-time SIMD step: contiguous runs of blocks on
+    Python threads (the step releases the GIL), the bits of one thread."""
+    _use(monkeypatch, built)
+    runs = {}
+    for threads in (1, 3):
+        vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=100, num_threads=threads,
+                           vectorization_mode="vector_entry_point").unwrapped  # fmt: skip
+        if threads > 1:  # 4 blocks: runs of 2, 1 and 1 (the last one 4 cars)
+            assert [(lo, hi) for _, lo, hi in vec._parts] == [(0, 64), (64, 96), (96, 100)]
+            assert vec._pool is not None and vec._entry is aot.entry(core.env_step_blocks)
+        obs, _ = vec.reset(seed=9)
+        rng = np.random.default_rng(9)
+        hist = [obs]
+        for _ in range(200):
+            obs, r, term, trunc, _ = vec.step(rng.uniform(-1, 1, (100, 2)))
+            hist.append(np.column_stack([obs, r, term, trunc]))
+        runs[threads] = np.concatenate(hist[1:])
+        if threads > 1:
+            vec.close()
+            with pytest.raises(RuntimeError, match="shutdown"):
+                vec.step(np.zeros((100, 2)))
+    np.testing.assert_array_equal(runs[1], runs[3])

@@ -7,6 +7,8 @@ registered id. Observations, rewards and flags equal those of N single envs (tes
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import gymnasium as gym
 import numba
 import numpy as np
@@ -49,9 +51,12 @@ class FourWSVectorEnv(HoldsEntries, VectorEnv):
     time (``simd=False``, which every other configuration takes). ``simd=None`` (default)
     takes the SIMD path where it applies and the env has at least BLOCK / 2 cars (or
     ``num_threads`` > 1): a block's lanes cost about as much as two cars stepped one by one.
-    ``num_threads`` > 1 shares the blocks out over that many threads of numba's pool (at
-    most ``numba.config.NUMBA_NUM_THREADS``, the CPU count by default; the same results
-    again).
+    ``num_threads`` > 1 shares the blocks out over that many threads, the same results
+    again: with the install's ahead-of-time compiled step (:mod:`fourws_gym.aot`), which
+    releases the GIL, each thread steps a contiguous run of blocks (this thread and
+    ``num_threads - 1`` of a thread pool); without it, numba's threaded entry (at most
+    ``numba.config.NUMBA_NUM_THREADS`` threads, the CPU count by default), which compiles
+    on first use.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -115,17 +120,37 @@ class FourWSVectorEnv(HoldsEntries, VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
 
-    entry_attrs = ("_entry",)
+    entry_attrs = ("_entry", "_pool", "_parts")
 
     def fetch_entries(self) -> None:
         """The compiled entry of the step: the SIMD blocks' (on one thread or several), or
-        the car-by-car one; ahead-of-time compiled where :mod:`fourws_gym.aot` has it."""
+        the car-by-car one; ahead-of-time compiled where :mod:`fourws_gym.aot` has it. On
+        several threads: the ahead-of-time step, which releases the GIL, on each thread's
+        share of the blocks (``_parts``: contiguous runs of blocks, their cars' rows), or
+        without it numba's threaded entry."""
+        self._pool = self._parts = None
         if not self._simd:
             self._entry = core.entry("env_step_batch", self._C, self._P)
-        elif self.num_threads == 1:
-            self._entry = aot.entry(core.env_step_blocks)
-        else:
+            return
+        self._entry = aot.entry(core.env_step_blocks)
+        if self.num_threads == 1:
+            return
+        if self._entry is core.env_step_blocks:  # (no ahead-of-time build: numba's threads)
             self._entry = core.env_step_blocks_threads
+            return
+        n_blocks = self._ZZ.shape[0]
+        self._parts = []
+        for run in np.array_split(np.arange(n_blocks), min(self.num_threads, n_blocks)):
+            b0, b1 = int(run[0]), int(run[-1]) + 1
+            lo, hi = b0 * K.BLOCK, min(b1 * K.BLOCK, self.num_envs)
+            self._parts.append(((self._BB[lo:hi], self._C, self._PATHS[lo:hi], self._P,
+                                 self._ZZ[b0:b1], self._OUTS[b0:b1], self._OBS[lo:hi]),
+                                lo, hi))  # fmt: skip
+        self._pool = ThreadPoolExecutor(len(self._parts) - 1) if len(self._parts) > 1 else None
+
+    def close_extras(self, **kwargs):
+        if self._pool is not None:
+            self._pool.shutdown()
 
     def _blocks_for(self, simd, num_threads) -> bool:
         """Whether the cars run in the SIMD kernel's blocks (allocated here), or one by one."""
@@ -242,6 +267,12 @@ class FourWSVectorEnv(HoldsEntries, VectorEnv):
             self._entry(BB, self._C, self._PATHS, self._P, self._W, self._out, self._OBS, a)
         elif self.num_threads == 1:
             self._entry(BB, self._C, self._PATHS, self._P, self._ZZ, self._OUTS, self._OBS, a)
+        elif self._parts is not None:  # each thread its blocks (the entry releases the GIL)
+            (args, lo, hi), *rest = self._parts
+            runs = [self._pool.submit(self._entry, *r, a[r_lo:r_hi]) for r, r_lo, r_hi in rest]
+            self._entry(*args, a[lo:hi])
+            for run in runs:
+                run.result()
         else:  # (numba's thread count is per calling thread: set for this call)
             before = numba.get_num_threads()
             numba.set_num_threads(min(self.num_threads, numba.config.NUMBA_NUM_THREADS))
