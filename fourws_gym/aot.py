@@ -2,7 +2,7 @@
 built into an extension module by the install, so that a first run does not compile.
 
 numba compiles a kernel on its first call (``cache=True`` keeps the machine code for later
-processes): on these machines 20-25 s before the first ``env.step`` of a fresh install.
+processes): on these machines 19-26 s before the first ``env.step`` of a fresh install.
 The install (``pip install -e .``: ``setup.py`` runs this file) compiles the entries of
 :data:`EXPORTS` ahead of time with numba's ``pycc`` into ``fourws_gym/_aot*.so``, for this
 machine's CPU (on a CPU with AVX-512, the SIMD step a second time in 512-bit vectors:
@@ -18,8 +18,14 @@ Anywhere else (an edited source, another numba, another CPU, a build that failed
 ``FOURWS_AOT=0``) it returns the dispatcher, which compiles on its first call as before;
 :func:`status` says which and why.
 
-Not exported: the threaded SIMD step (``parallel=True`` needs numba's threading layer,
-which ``pycc`` does not build in), which compiles on its first call.
+The exports release the GIL (numba's ``nogil``): the vector env's ``num_threads`` > 1
+runs the SIMD step on Python threads, each over its own blocks. Not exported: numba's
+threaded SIMD step (``parallel=True`` needs numba's threading layer, which ``pycc`` does
+not build in), which serves, compiled on its first call, where the build is not in use.
+
+The ahead-of-time functions do not check their arguments' types, as the dispatchers do:
+they are called with the envs' own buffers (``tests/test_aot.py`` checks their types
+against :func:`_signatures`).
 """
 
 from __future__ import annotations
