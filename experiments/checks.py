@@ -3,14 +3,57 @@
 Bad command-line input ends in one line on stderr and exit status 2, as argparse's own
 errors do: argparse types for counts (:func:`int_at_least`), :func:`usage_error` for what
 only the sub-command can check (keys of ``--hyperparams``, files, folders).
+:func:`guarded` runs a sub-command: a :class:`CommandFailed` (a fault that is not a usage
+error, such as a worker process that died) ends in one line and status 1; Ctrl-C
+(SIGINT) and SIGTERM end it in one line and status 128 + the signal's number (130, 143),
+after the sub-command's own clean-up.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
+
+
+class CommandFailed(Exception):
+    """A sub-command's fault that is not the user's input: one line, exit status 1."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the process is (as Ctrl-C raises KeyboardInterrupt), so that
+    the same clean-up runs."""
+
+    signum = signal.SIGTERM
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def guarded(fn: Callable[[Any], Any], args: Any) -> int:
+    """``fn(args)``'s exit status, with the faults of a sub-command turned into one line on
+    stderr (see the module docstring). SIGTERM raises :class:`Terminated` while ``fn``
+    runs (in the main thread)."""
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, _on_sigterm) if main else None
+    try:
+        return int(fn(args) or 0)
+    except KeyboardInterrupt as e:
+        signum = getattr(e, "signum", signal.SIGINT)
+        name = signal.Signals(signum).name
+        print(f"fourws: interrupted ({name})" + (f"; {e}" if str(e) else ""), file=sys.stderr)
+        return 128 + int(signum)
+    except CommandFailed as e:
+        print(f"fourws: error: {e}", file=sys.stderr)
+        return 1
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if old is None else old)
 
 
 def usage_error(message: str) -> NoReturn:

@@ -55,8 +55,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from experiments.checks import guarded
+
     args = build_parser().parse_args(argv)
-    return int(args._run(args) or 0)
+    return guarded(args._run, args)
 
 
 if __name__ == "__main__":

@@ -979,7 +979,9 @@ def main(argv=None) -> int:
         prog="python -m experiments.evaluate", description=__doc__.split("\n")[0]
     )
     add_arguments(p)
-    return run(p.parse_args(argv))
+    from experiments.checks import guarded
+
+    return guarded(run, p.parse_args(argv))
 
 
 if __name__ == "__main__":

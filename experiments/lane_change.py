@@ -122,7 +122,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)  # fmt: skip
     add_arguments(p)
-    return run(p.parse_args(argv))
+    from experiments.checks import guarded
+
+    return guarded(run, p.parse_args(argv))
 
 
 if __name__ == "__main__":

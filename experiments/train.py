@@ -63,7 +63,9 @@ from typing import Any
 import numpy as np
 import yaml
 
+from experiments import atomic
 from experiments.checks import (
+    guarded,
     int_at_least,
     output_dir,
     positive_int,
@@ -82,7 +84,16 @@ TRAIN_SEED_STRIDE = 1000
 REWARD_KEYS = ("w_beta", "w_drag", "w_error", "w_rate", "beta_scale_deg", "drag_scale", "term_clip")
 ALGOS = ("ppo", "sac")
 BACKENDS = ("sb3", "sbx", "rllib")
-_SHIP_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+#: The name of a shipped agent: ``<algo>_seed<seed>`` of the run it comes from, the form
+#: that ``agents.load_policy`` and ``fourws evaluate --controllers`` resolve.
+_SHIP_NAME = re.compile(r"(ppo|sac)_seed(\d+)")
+#: What a run writes into ``--out`` (glob patterns): a folder holding any of them is a
+#: finished run (with ``run.json``) or a partial one, which ``train`` refuses to mix with a
+#: new run unless ``--overwrite`` clears them first.
+RUN_OUTPUTS = ("run.json", "final_model.zip", "final_model_sbx.zip", "best_model.zip",
+               "best_model.json", "vecnormalize.pkl", "evaluations.npz",
+               ".evaluations.partial.npz", "checkpoints", "checkpoint_*", "tb",
+               atomic.TEMP_GLOB)  # fmt: skip
 ENV_IDS = ("FourWS-CurveRandom-v0", "FourWS-Curve-v0")
 #: Hyperparameter keys read by this script itself (the rest go to the algorithm).
 RUN_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "vec_env")
@@ -440,37 +451,97 @@ def _jsonable(v: Any) -> Any:
     return repr(v) if not callable(v) else getattr(v, "__qualname__", repr(v))
 
 
+def obs_statistics(venv) -> dict[str, Any] | None:
+    """VecNormalize's observation statistics of ``venv`` as ``agents.rl.SB3Policy`` applies
+    them (``{"mean", "var", "clip_obs", "epsilon"}``); None when it does not normalise
+    observations."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    if not isinstance(venv, VecNormalize) or not venv.norm_obs:
+        return None
+    return {"mean": venv.obs_rms.mean.tolist(), "var": venv.obs_rms.var.tolist(),
+            "clip_obs": venv.clip_obs, "epsilon": venv.epsilon}  # fmt: skip
+
+
+def save_with_record(model, path: Path, meta: dict[str, Any]) -> None:
+    """Save ``model`` to ``path`` (a ``.zip``) with its record ``path.with_suffix(".json")``
+    (``meta``, the steps trained and the observation statistics of this moment), both
+    atomically, the record first: ``agents.load_policy`` reads the record beside a
+    ``.zip`` and normalises the observations with these statistics."""
+    rec = {**meta, "n_timesteps": int(model.num_timesteps),
+           "obs_normalization": obs_statistics(model.get_vec_normalize_env())}  # fmt: skip
+    atomic.write_json(path.with_suffix(".json"), rec)
+    atomic.save_model(model, path)
+
+
 def _fixed_seed_eval_callback():
     from stable_baselines3.common.callbacks import EvalCallback
 
     class FixedSeedEvalCallback(EvalCallback):
-        """EvalCallback on the same validation scenarios at every evaluation."""
+        """EvalCallback on the same validation scenarios at every evaluation. With an
+        output folder ``out`` it writes ``evaluations.npz`` and, on a new best, the model
+        ``best_model.zip`` with its record ``best_model.json`` (:func:`save_with_record`:
+        the observation statistics it was evaluated with), each atomically."""
 
-        def __init__(self, *args, eval_seed: int = VALIDATION_SEED, **kwargs):
-            super().__init__(*args, **kwargs)
+        def __init__(self, *args, eval_seed: int = VALIDATION_SEED, out: Path | None = None,
+                     meta: dict[str, Any] | None = None, **kwargs):  # fmt: skip
+            super().__init__(*args, best_model_save_path=None,
+                             log_path=None if out is None else str(out), **kwargs)  # fmt: skip
             self.eval_seed = eval_seed
+            self.out = None if out is None else Path(out)
+            self.meta = dict(meta or {})
+            if self.out is not None:  # np.savez writes here; then renamed (atomic.move_into)
+                self.log_path = str(self.out / ".evaluations.partial.npz")
 
         def _on_step(self) -> bool:
-            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+            due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+            if due:
                 self.eval_env.seed(self.eval_seed)
-            return super()._on_step()
+            best = self.best_mean_reward
+            go_on = super()._on_step()
+            if due and self.out is not None:
+                atomic.move_into(self.log_path, self.out / "evaluations.npz")
+                if self.best_mean_reward > best:
+                    save_with_record(self.model, self.out / "best_model.zip", self.meta)
+            return go_on
 
     return FixedSeedEvalCallback
 
 
+def checkpoint_callback(save_freq: int, folder: Path, algo: str, meta: dict[str, Any]):
+    """SB3's CheckpointCallback, every ``save_freq`` vector steps, writing atomically:
+    ``<algo>_vecnormalize_<N>_steps.pkl`` (when the run normalises), the record
+    ``<algo>_<N>_steps.json`` and the model ``<algo>_<N>_steps.zip``
+    (:func:`save_with_record`), the model last."""
+    from stable_baselines3.common.callbacks import CheckpointCallback
+
+    class AtomicCheckpoints(CheckpointCallback):
+        def _on_step(self) -> bool:
+            if self.n_calls % self.save_freq == 0:
+                vn = self.model.get_vec_normalize_env()
+                if vn is not None:
+                    atomic.write_pickle(self._checkpoint_path("vecnormalize_", "pkl"), vn)
+                save_with_record(self.model, Path(self._checkpoint_path(extension="zip")), meta)
+            return True
+
+    return AtomicCheckpoints(save_freq, str(folder), name_prefix=algo, save_vecnormalize=True)
+
+
 def validation_callback(eval_env, n_episodes: int, eval_freq: int, n_envs: int,
-                        out: Path | None = None, after_eval=None):  # fmt: skip
+                        out: Path | None = None, after_eval=None,
+                        meta: dict[str, Any] | None = None):  # fmt: skip
     """The EvalCallback of a run: every ``eval_freq`` env steps (``n_envs`` per vector step),
     ``n_episodes`` deterministic episodes on the fixed validation scenarios (seeds
-    ``VALIDATION_SEED + i``); ``out``: where it saves ``best_model.zip`` and
-    ``evaluations.npz``; ``after_eval``: an SB3 callback run after each evaluation (it reads
+    ``VALIDATION_SEED + i``); ``out``: where it saves ``best_model.zip`` (with
+    ``best_model.json``: ``meta`` and the observation statistics) and ``evaluations.npz``;
+    ``after_eval``: an SB3 callback run after each evaluation (it reads
     ``self.parent.last_mean_reward``; returning False stops the training)."""
     return _fixed_seed_eval_callback()(
         eval_env,
         n_eval_episodes=n_episodes,
         eval_freq=max(1, eval_freq // n_envs),
-        best_model_save_path=None if out is None else str(out),
-        log_path=None if out is None else str(out),
+        out=out,
+        meta=meta,
         deterministic=True,
         verbose=0,
         callback_after_eval=after_eval,
@@ -606,22 +677,59 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--ship",
         default=None,
         metavar="NAME",
-        help="copy the final model to agents/pretrained/NAME.zip (+ NAME.json)",
+        help="copy the final model to agents/pretrained/NAME.zip (+ NAME.json); NAME is "
+        "<algo>_seed<seed> of the run",
     )
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run in --out (its outputs are removed first) and a "
+                   "shipped agent of the --ship name")  # fmt: skip
     train_rllib.add_arguments(p)
+
+
+def run_folder(path: str | Path, overwrite: bool = False) -> Path:
+    """The run folder ``--out``, created now: usage error when it holds a run's outputs
+    (:data:`RUN_OUTPUTS`: a finished run, or the partial one of a killed run) unless
+    ``overwrite``, which removes them first (nothing else in the folder is touched)."""
+    import shutil
+
+    out = output_dir(path)
+    found = sorted({p.name for pat in RUN_OUTPUTS for p in out.glob(pat)})
+    if found and not overwrite:
+        what = ("a finished run" if "run.json" in found
+                else "a partial run (no run.json: it was killed or failed)")  # fmt: skip
+        usage_error(f"--out {out}: holds {what}: {', '.join(found)}; pass --overwrite to "
+                    "replace it, or choose another --out")  # fmt: skip
+    for name in found:
+        p = out / name
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink(missing_ok=True)
+    return out
+
+
+def _run_meta(args: argparse.Namespace, run: dict[str, Any], out: Path) -> dict[str, Any]:
+    """The record kept beside each model a run saves before its end (checkpoints,
+    ``best_model.zip``): what ``agents.load_policy`` needs to drive it."""
+    ekw = eval_env_kwargs(run["env_kwargs"])
+    return {"algo": args.algo, "backend": getattr(args, "backend", "sb3"),
+            "env_id": _base_env_id(args.env), "seed": args.seed, "run": str(out),
+            "normalize": run["normalize_kwargs"], "eval_env_kwargs": ekw,
+            "action_mode": ekw.get("action_mode", "gains")}  # fmt: skip
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
     backend = getattr(args, "backend", "sb3")
     raw = resolve_hyperparams(args, args.timesteps)
     algo_kwargs, run = prepare(args, raw)
-    out = output_dir(args.out or f"runs/{args.algo}_s{args.seed}")
+    out = run_folder(args.out or f"runs/{args.algo}_s{args.seed}",
+                     getattr(args, "overwrite", False))  # fmt: skip
     ekw = eval_env_kwargs(run["env_kwargs"])
     try:
         model, env, eval_env = build(
@@ -631,39 +739,37 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     except ValueError as e:
         usage_error(str(e))
     n_envs = run["n_envs"]
-    eval_cb = validation_callback(eval_env, args.eval_episodes, args.eval_freq, n_envs, out)
-    ckpt_cb = CheckpointCallback(
-        save_freq=max(1, args.checkpoint_freq // n_envs),
-        save_path=str(out / "checkpoints"),
-        name_prefix=args.algo,
-        save_vecnormalize=True,
-    )
+    meta = _run_meta(args, run, out)
+    eval_cb = validation_callback(eval_env, args.eval_episodes, args.eval_freq, n_envs, out,
+                                  meta=meta)  # fmt: skip
+    ckpt_cb = checkpoint_callback(max(1, args.checkpoint_freq // n_envs), out / "checkpoints",
+                                  args.algo, meta)  # fmt: skip
     t0 = time.perf_counter()
-    model.learn(
-        run["n_timesteps"],
-        callback=CallbackList([eval_cb, ckpt_cb]),
-        progress_bar=not args.no_progress,
-        tb_log_name=args.algo,
-    )
+    try:
+        model.learn(
+            run["n_timesteps"],
+            callback=CallbackList([eval_cb, ckpt_cb]),
+            progress_bar=not args.no_progress,
+            tb_log_name=args.algo,
+        )
+    except KeyboardInterrupt as e:
+        env.close()
+        eval_env.close()
+        raise type(e)(f"{out} holds the partial run (no run.json); fourws train --overwrite "
+                      "starts it again") from None  # fmt: skip
     wall = time.perf_counter() - t0
     trained = int(model.num_timesteps)  # whole rollouts: >= the requested n_timesteps
+    # the statistics before the model: a final_model.zip is never read with stale ones
+    obs_rms = obs_statistics(env)
+    if isinstance(env, VecNormalize):
+        atomic.write_pickle(out / "vecnormalize.pkl", env)
     if backend == "sbx":  # final_model.zip: the same weights as an SB3 model
         from experiments.backend_sbx import to_sb3
 
-        model.save(out / "final_model_sbx.zip")
-        to_sb3(model, env).save(out / "final_model.zip")
+        atomic.save_model(model, out / "final_model_sbx.zip")
+        atomic.save_model(to_sb3(model, env), out / "final_model.zip")
     else:
-        model.save(out / "final_model.zip")
-    obs_rms = None
-    if isinstance(env, VecNormalize):
-        env.save(str(out / "vecnormalize.pkl"))
-        if env.norm_obs:
-            obs_rms = {
-                "mean": env.obs_rms.mean.tolist(),
-                "var": env.obs_rms.var.tolist(),
-                "clip_obs": env.clip_obs,
-                "epsilon": env.epsilon,
-            }
+        atomic.save_model(model, out / "final_model.zip")
 
     # final evaluation on the validation set (same scenarios as the EvalCallback)
     from stable_baselines3.common.evaluation import evaluate_policy
@@ -716,10 +822,10 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         ),
         "obs_normalization": obs_rms,
     }
-    (out / "run.json").write_text(json.dumps(record, indent=2))
+    atomic.write_json(out / "run.json", record)
     if args.ship:
-        record["shipped"] = ship(out, args.ship, record)
-        (out / "run.json").write_text(json.dumps(record, indent=2))
+        record["shipped"] = ship(out, args.ship, record, getattr(args, "overwrite", False))
+        atomic.write_json(out / "run.json", record)
     return record
 
 
@@ -742,37 +848,82 @@ def inference_copy(src: Path, dst: Path, algo: str) -> None:
     opt = getattr(model, "ent_coef_optimizer", None)
     if isinstance(opt, torch.optim.Optimizer):
         opt.state.clear()
-    model.save(dst)
+    atomic.save_model(model, dst)
+
+
+def _load_npz(path: Path, flag: str) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path) as z:
+            data = {k: z[k] for k in ("timesteps", "results", "ep_lengths")}
+    except FileNotFoundError:
+        usage_error(f"{flag}: the run has no {path}")
+    except (OSError, ValueError, KeyError, EOFError) as e:
+        usage_error(f"{flag}: {path} is not a run's evaluations file ({type(e).__name__}: {e})")
+    return data
+
+
+def _checkpoint_statistics(run_dir: Path, rec: dict[str, Any], steps: int):
+    """(observation statistics, VecNormalize pickle or None) of a run's checkpoint at
+    ``steps``: those saved with the checkpoint (its record ``<algo>_<N>_steps.json``, else
+    SB3's ``<algo>_vecnormalize_<N>_steps.pkl``); usage error when the run normalises its
+    observations and the checkpoint has no statistics of its own."""
+    import pickle
+
+    folder, algo, flag = run_dir / "checkpoints", rec["algo"], f"--checkpoint {steps}"
+    pkl = folder / f"{algo}_vecnormalize_{steps}_steps.pkl"
+    side = folder / f"{algo}_{steps}_steps.json"
+    stats = None
+    if side.is_file():
+        try:
+            stats = json.loads(side.read_text())["obs_normalization"]
+        except (ValueError, KeyError, TypeError, UnicodeDecodeError) as e:
+            usage_error(f"{flag}: {side} is not a checkpoint record ({type(e).__name__}: {e})")
+    elif pkl.is_file():
+        try:
+            with open(pkl, "rb") as f:
+                stats = obs_statistics(pickle.load(f))  # noqa: S301 - the run's own output
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError) as e:
+            usage_error(f"{flag}: {pkl} is not a VecNormalize file ({type(e).__name__}: {e})")
+    elif rec.get("obs_normalization"):
+        usage_error(f"{flag}: the run normalises its observations but its checkpoint has no "
+                    f"statistics of its own ({side.name} or {pkl.name}); the final ones "
+                    "would misread it")  # fmt: skip
+    return stats, (pkl if pkl.is_file() else None)
 
 
 def checkpoint_record(run_dir: Path, rec: dict[str, Any], steps: int) -> dict[str, Any]:
     """The provenance of a run's checkpoint after ``steps`` env steps: the checkpoint is
-    staged as ``final_model.zip`` of ``run_dir/checkpoint_<steps>/`` and the EvalCallback's
-    evaluation at ``steps`` (the same validation scenarios) becomes ``final_eval``."""
-    import shutil
-
+    staged as ``final_model.zip`` of ``run_dir/checkpoint_<steps>/`` with the observation
+    statistics saved with it (``obs_normalization`` and ``vecnormalize.pkl``), and the
+    EvalCallback's evaluation at ``steps`` (the same validation scenarios) becomes
+    ``final_eval``."""
     zip_path = run_dir / "checkpoints" / f"{rec['algo']}_{steps}_steps.zip"
     if not zip_path.exists():
         have = sorted(p.name for p in (run_dir / "checkpoints").glob("*_steps.zip"))
         usage_error(f"--checkpoint {steps}: no {zip_path}; the run has {have}")
-    ev = np.load(run_dir / "evaluations.npz")
+    ev = _load_npz(run_dir / "evaluations.npz", f"--checkpoint {steps}")
     hit = np.flatnonzero(ev["timesteps"] == steps)
     if not hit.size:
         usage_error(f"--checkpoint {steps}: the run was not evaluated at {steps} steps")
     res, lens = ev["results"][hit[0]], ev["ep_lengths"][hit[0]]
+    stats, pkl = _checkpoint_statistics(run_dir, rec, steps)
     stage = run_dir / f"checkpoint_{steps}"
     stage.mkdir(exist_ok=True)
+    if pkl is not None:
+        atomic.copy(pkl, stage / "vecnormalize.pkl")
+    else:
+        (stage / "vecnormalize.pkl").unlink(missing_ok=True)
     if rec.get("backend") == "sbx":  # ship SB3's file of the same weights
         from experiments.backend_sbx import to_sb3
         from fourws_gym.sb3 import NativeVecEnv
 
         spaces = NativeVecEnv(rec["env_id"], n_envs=1, **rec.get("env_kwargs", {}))
         model = algo_class("sac", "sbx").load(zip_path)
-        to_sb3(model, spaces).save(stage / "final_model.zip")
+        atomic.save_model(to_sb3(model, spaces), stage / "final_model.zip")
         spaces.close()
     else:
-        shutil.copy(zip_path, stage / "final_model.zip")
-    rec = dict(rec, n_timesteps=steps, _ship_dir=str(stage))
+        atomic.copy(zip_path, stage / "final_model.zip")
+    rec = dict(rec, n_timesteps=steps, obs_normalization=stats, _ship_dir=str(stage))
     rec["command"] = f"{rec['command']}  (shipped: its checkpoint at {steps} steps)"
     rec["wall_time_s"] = None  # the run's wall time covers more steps than shipped
     rec["final_eval"] = {
@@ -783,45 +934,56 @@ def checkpoint_record(run_dir: Path, rec: dict[str, Any], steps: int) -> dict[st
     return rec
 
 
-def ship(run_dir: Path, name: str, record: dict[str, Any]) -> dict[str, Any]:
+#: The fields of a run's record that a shipped agent's JSON keeps.
+SHIP_KEYS = ("command", "algo", "env_id", "seed", "train_env_seed", "n_timesteps", "n_envs",
+             "normalize", "env_kwargs", "eval_env_kwargs", "hyperparams", "versions",
+             "git_commit", "wall_time_s", "steps_per_s", "final_eval")  # fmt: skip
+
+
+def check_ship_name(name: str, algo: str | None = None, seed: int | None = None,
+                    overwrite: bool = False) -> None:  # fmt: skip
+    """Usage error unless ``name`` is ``<algo>_seed<seed>`` (of the run shipped, when
+    ``algo`` and ``seed`` are given) and, without ``overwrite``, names no shipped agent."""
+    m = _SHIP_NAME.fullmatch(name)
+    want = f"{algo or '<algo>'}_seed{'<seed>' if seed is None else seed}"
+    if m is None or (algo is not None and (m.group(1), int(m.group(2))) != (algo, seed)):
+        here = f" (here {want})" if algo is not None else ""
+        usage_error(f"--ship {name!r}: a shipped agent is named <algo>_seed<seed> after the "
+                    f"run it comes from{here}, the name agents.load_policy and fourws "
+                    "evaluate --controllers resolve")  # fmt: skip
+    if not overwrite and (PRETRAINED_DIR / f"{name}.zip").exists():
+        usage_error(f"--ship {name}: {PRETRAINED_DIR / name}.zip is a shipped agent already; "
+                    "pass --overwrite to replace it")  # fmt: skip
+
+
+def ship(run_dir: Path, name: str, record: dict[str, Any], overwrite: bool = False
+         ) -> dict[str, Any]:  # fmt: skip
     """Copy ``run_dir/final_model.zip`` (:func:`inference_copy`) to agents/pretrained/NAME.zip
     and write NAME.json with the provenance and the recorded deterministic evaluation on the
-    nominal scenario."""
+    nominal scenario. Both are made and evaluated in a temporary folder beside them, then
+    renamed into place: a failure leaves the shipped agents as they were."""
+    import tempfile
+
     from experiments.evaluate import nominal_record
 
+    check_ship_name(name, record["algo"], record["seed"], overwrite)
     PRETRAINED_DIR.mkdir(parents=True, exist_ok=True)
     dst = PRETRAINED_DIR / f"{name}.zip"
-    inference_copy(run_dir / "final_model.zip", dst, record["algo"])
-    meta = {
-        k: record[k]
-        for k in (
-            "command",
-            "algo",
-            "env_id",
-            "seed",
-            "train_env_seed",
-            "n_timesteps",
-            "n_envs",
-            "normalize",
-            "env_kwargs",
-            "eval_env_kwargs",
-            "hyperparams",
-            "versions",
-            "git_commit",
-            "wall_time_s",
-            "steps_per_s",
-            "final_eval",
-        )
-    }
+    meta = {k: record[k] for k in SHIP_KEYS}
     meta["backend"] = record.get("backend", "sb3")  # the model file is SB3's either way
     meta["shipped_with"] = _command_line()
     meta["obs_normalization"] = record.get("obs_normalization")
     meta["action_mode"] = record["eval_env_kwargs"].get("action_mode", "gains")
-    (PRETRAINED_DIR / f"{name}.json").write_text(json.dumps(meta, indent=2))
-    meta["nominal_eval"] = nominal_record(name)
-    meta["nominal_eval_git_commit"] = _git_commit()
-    (PRETRAINED_DIR / f"{name}.json").write_text(json.dumps(meta, indent=2))
-    return {"zip": str(dst), "json": str(PRETRAINED_DIR / f"{name}.json")}
+    with tempfile.TemporaryDirectory(prefix=".ship-", dir=PRETRAINED_DIR) as tmp:
+        staged = Path(tmp) / f"{name}.zip"
+        inference_copy(run_dir / "final_model.zip", staged, record["algo"])
+        atomic.write_json(staged.with_suffix(".json"), meta)
+        meta["nominal_eval"] = nominal_record(str(staged))
+        meta["nominal_eval_git_commit"] = _git_commit()
+        atomic.write_json(staged.with_suffix(".json"), meta)
+        os.replace(staged, dst)
+        os.replace(staged.with_suffix(".json"), dst.with_suffix(".json"))
+    return {"zip": str(dst), "json": str(dst.with_suffix(".json"))}
 
 
 def record_nominal(names: list[str]) -> dict[str, dict[str, Any]]:
@@ -834,8 +996,26 @@ def record_nominal(names: list[str]) -> dict[str, dict[str, Any]]:
         meta = json.loads(path.read_text())
         meta["nominal_eval"] = out[name] = nominal_record(name)
         meta["nominal_eval_git_commit"] = _git_commit()
-        path.write_text(json.dumps(meta, indent=2))
+        atomic.write_json(path, meta)
     return out
+
+
+def _run_record(run_dir: Path) -> dict[str, Any]:
+    """The ``run.json`` of ``--from-run``: usage error unless it is a run's record with the
+    fields a shipped agent keeps."""
+    path = run_dir / "run.json"
+    try:
+        rec = json.loads(read_text(path, "--from-run"))
+    except ValueError as e:
+        usage_error(f"--from-run {path}: not a valid run record ({e})")
+    missing = [k for k in SHIP_KEYS if not isinstance(rec, dict) or k not in rec]
+    if missing:
+        usage_error(f"--from-run {path}: not a valid run record (no {', '.join(missing)})")
+    if rec["algo"] not in ALGOS or isinstance(rec["seed"], bool) or not isinstance(
+            rec["seed"], int) or not isinstance(rec["eval_env_kwargs"], dict):  # fmt: skip
+        usage_error(f"--from-run {path}: not a valid run record (algo {rec['algo']!r}, seed "
+                    f"{rec['seed']!r}, eval_env_kwargs {rec['eval_env_kwargs']!r})")  # fmt: skip
+    return rec
 
 
 def run(args: argparse.Namespace) -> int:
@@ -844,8 +1024,8 @@ def run(args: argparse.Namespace) -> int:
     train_rllib.check_backend_args(args)
     if args.backend == "rllib":
         return train_rllib.run(args)
-    if args.ship is not None and not _SHIP_NAME.fullmatch(args.ship):
-        usage_error(f"--ship {args.ship!r}: a file name is expected (letters, digits, _ . -)")
+    if args.ship is not None:  # the form now; the run's algo and seed once they are known
+        check_ship_name(args.ship, overwrite=True)
     if args.checkpoint is not None and not args.from_run:
         usage_error("--checkpoint needs --from-run RUN_DIR")
     if args.record_nominal:
@@ -863,21 +1043,24 @@ def run(args: argparse.Namespace) -> int:
         if not args.ship:
             usage_error("--from-run needs --ship NAME")
         run_dir = Path(args.from_run)
-        try:
-            rec = json.loads(read_text(run_dir / "run.json", "--from-run"))
-        except ValueError as e:
-            usage_error(f"--from-run {run_dir / 'run.json'}: not a valid run record ({e})")
+        rec = _run_record(run_dir)
+        check_ship_name(args.ship, rec["algo"], rec["seed"], args.overwrite)
         if not (run_dir / "final_model.zip").is_file() and args.checkpoint is None:
             usage_error(f"--from-run {run_dir}: the run has no final_model.zip")
         if args.checkpoint is not None:
             rec = checkpoint_record(run_dir, rec, args.checkpoint)
             run_dir = Path(rec.pop("_ship_dir"))
-        rec["shipped"] = ship(run_dir, args.ship, rec)
-        (run_dir / "run.json").write_text(json.dumps(rec, indent=2))
+        try:
+            rec["shipped"] = ship(run_dir, args.ship, rec, args.overwrite)
+        except ValueError as e:  # a model file load_policy cannot read
+            usage_error(f"--from-run {run_dir}: {e}")
+        atomic.write_json(run_dir / "run.json", rec)
         print(f"shipped {run_dir} as {rec['shipped']['zip']}")
         return 0
     if args.algo is None:
         usage_error("--algo is required (ppo or sac)")
+    if args.ship is not None:
+        check_ship_name(args.ship, args.algo, args.seed, args.overwrite)
     rec = train(args)
     fe = rec["final_eval"]
     rounded = rec["n_timesteps"] != rec["n_timesteps_requested"]
@@ -900,7 +1083,7 @@ def main(argv=None) -> int:
         prog="python -m experiments.train", description=__doc__.split("\n")[0]
     )
     add_arguments(p)
-    return run(p.parse_args(argv))
+    return guarded(run, p.parse_args(argv))
 
 
 if __name__ == "__main__":

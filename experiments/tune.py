@@ -424,7 +424,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m experiments.tune",
                                 description=__doc__.split("\n")[0])  # fmt: skip
     add_arguments(p)
-    return run(p.parse_args(argv))
+    from experiments.checks import guarded
+
+    return guarded(run, p.parse_args(argv))
 
 
 if __name__ == "__main__":
