@@ -191,3 +191,151 @@ def test_ray_backend_without_ray_is_a_clear_error(monkeypatch, tmp_path):
         "fourws: error: --backend ray: Ray is not installed (pip install 'fourws-gym[ray]'); "
         "--backend process runs the same tasks over worker processes"
     )
+
+
+# --- faults: a worker that dies, a parent that is killed or interrupted ----------------------
+def _kill_self(i):
+    """A task whose worker dies (SIGKILL) on task 1."""
+    import os
+    import signal
+
+    if i == 1:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return i
+
+
+def test_a_worker_that_dies_is_one_clear_error(capsys):
+    from experiments.checks import CommandFailed, guarded
+
+    with pytest.raises(CommandFailed, match=r"a worker process died \(pid \d+: killed by SIGKILL"):
+        parallel.ordered_map(_kill_self, range(4), workers=2, backend="process")
+
+    def run(_):
+        return parallel.ordered_map(_kill_self, range(4), workers=2, backend="process")
+
+    assert guarded(run, None) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("fourws: error: a worker process died (pid ")
+
+
+EVALUATE = [sys.executable, "-m", "experiments.cli", "evaluate", "--controllers", "2ws",
+            "--n-test", "200", "--robustness", "--workers", "2", "--backend", "process",
+            "--no-figures"]  # fmt: skip
+
+
+def _tree() -> dict[int, int]:
+    """pid -> parent pid of every process (from /proc)."""
+    import os
+
+    out = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    out[int(d)] = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _descendants(pid: int) -> dict[int, int]:
+    """Every descendant of ``pid`` -> its depth below ``pid`` (1: a child)."""
+    tree, out, todo = _tree(), {}, [(pid, 0)]
+    while todo:
+        p, depth = todo.pop()
+        for c, parent in tree.items():
+            if parent == p and c not in out:
+                out[c] = depth + 1
+                todo.append((c, depth + 1))
+    return out
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _start_evaluate(tmp_path):
+    """A real ``fourws evaluate`` over 2 worker processes (its own session, as a shell
+    job), once both workers run: (process, its descendants)."""
+    import subprocess
+    import time
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    proc = subprocess.Popen([*EVALUATE, "--out", str(tmp_path / "ev")], cwd=root,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    deadline = time.monotonic() + 600  # (a cold numba cache compiles first)
+    while True:
+        kids = _descendants(proc.pid)
+        if sum(d == 2 for d in kids.values()) >= 2:  # the fork server's two workers
+            return proc, kids
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"evaluate ended or never started its workers: {proc.stderr.read()}")
+        time.sleep(0.05)
+
+
+def _left(pids, seconds: float = 10.0) -> list[int]:
+    """Those of ``pids`` still running after ``seconds`` (then killed: the test leaves no
+    process behind either)."""
+    import os
+    import signal
+    import time
+
+    deadline = time.monotonic() + seconds
+    while any(_running(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = [p for p in pids if _running(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    return left
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", ["SIGKILL", "SIGTERM", "SIGINT"])
+def test_evaluate_leaves_no_process_behind_when_killed_or_interrupted(tmp_path, sig):
+    """SIGKILL or SIGTERM to the parent, or Ctrl-C (SIGINT to the process group): within
+    seconds no worker, fork server or resource tracker is left; SIGTERM and Ctrl-C end in
+    one line and status 143 / 130."""
+    import os
+    import signal
+
+    proc, kids = _start_evaluate(tmp_path)
+    signum = getattr(signal, sig)
+    if sig == "SIGINT":
+        os.killpg(proc.pid, signum)
+    else:
+        os.kill(proc.pid, signum)
+    rc = proc.wait(60)
+    assert _left(kids) == []
+    err = proc.stderr.read().strip().splitlines()
+    if sig == "SIGKILL":
+        assert rc == -signal.SIGKILL
+    else:
+        assert rc == 128 + signum
+        assert err[-1:] == [f"fourws: interrupted ({sig})"], err
+        assert not any("Traceback" in line for line in err), err
+    assert not (tmp_path / "ev" / "summary.md").exists()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_evaluate_whose_worker_is_killed_fails_in_one_line(tmp_path):
+    import os
+    import signal
+
+    proc, kids = _start_evaluate(tmp_path)
+    worker = max(p for p, d in kids.items() if d == 2)
+    os.kill(worker, signal.SIGKILL)
+    rc = proc.wait(60)
+    assert _left(kids) == []
+    err = proc.stderr.read().strip().splitlines()
+    assert rc == 1
+    assert err[-1].startswith(f"fourws: error: a worker process died (pid {worker}: killed by "
+                              "SIGKILL)"), err  # fmt: skip
+    assert not any("Traceback" in line for line in err), err
+    assert not (tmp_path / "ev" / "summary.md").exists()
