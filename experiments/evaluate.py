@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import math
 import time
 from dataclasses import dataclass, field
@@ -62,8 +63,8 @@ import gymnasium as gym
 import numpy as np
 
 import fourws_gym  # noqa: F401  (registers the envs)
+from experiments import atomic, parallel
 from experiments import metrics as M
-from experiments import parallel
 from experiments.checks import nonnegative_int, output_dir, positive_int, usage_error
 from fourws_gym.envs.core import REASONS
 
@@ -133,8 +134,10 @@ def _save(fig, path):
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=120, format=Path(path).suffix.lstrip(".") or "png")
     plt.close(fig)
+    atomic.write_bytes(path, buf.getvalue())
     return path
 
 
@@ -160,13 +163,26 @@ class Agent:
 
 
 def expand_controllers(names, seeds=None) -> list[Agent]:
-    """Agents to evaluate: ``ppo`` / ``sac`` expand to every shipped seed (or ``seeds``)."""
+    """Agents to evaluate: ``ppo`` / ``sac`` expand to every shipped seed (or ``seeds``),
+    ``ppo_seed1`` (a name of ``agents.rl.valid_names``, in any case) is that shipped seed;
+    an agent named twice is evaluated once."""
     from agents import load_policy
     from agents.rl import agent_meta, policy_env_kwargs, shipped_agents
 
     out = []
+    stems = {s.lower(): s for s in shipped_agents()}
     for name in names:
-        if name in CLASSICAL:
+        key = str(name).lower()
+        if key in CLASSICAL or key in ("ppo", "sac"):
+            name = key
+        if key in stems:
+            stem = stems[key]
+            algo, seed = stem.split("_seed")
+            if seeds is not None and int(seed) not in seeds:
+                usage_error(f"--controllers {name}: seed {seed} is not among --seeds "
+                            f"{' '.join(map(str, seeds))}")  # fmt: skip
+            out.append(Agent(algo, stem, int(seed), policy_env_kwargs(stem)))
+        elif name in CLASSICAL:
             out.append(Agent(name, name))
         elif name in ("ppo", "sac"):
             shipped = shipped_agents(name)
@@ -207,7 +223,7 @@ def expand_controllers(names, seeds=None) -> list[Agent]:
             else:
                 label = p.stem
             out.append(Agent(label, str(p), meta.get("seed"), policy_env_kwargs(p)))
-    return out
+    return list({a.name: a for a in out}.values())
 
 
 # --- episodes --------------------------------------------------------------------------------
@@ -713,10 +729,11 @@ def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     keys = list(rows[0])
     for r in rows[1:]:
         keys += [k for k in r if k not in keys]
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
+    text = io.StringIO(newline="")
+    w = csv.DictWriter(text, fieldnames=keys)
+    w.writeheader()
+    w.writerows(rows)
+    atomic.write_text(path, text.getvalue())
 
 
 def read_scenarios_csv(path: str | Path) -> list[dict[str, Any]]:
@@ -864,7 +881,9 @@ def write_frame(out: Path, controller: str = "box-scheduled", step: int = 120) -
     for _ in range(step):
         obs, *_ = env.step(policy.predict(obs)[0])
     path = out / "frame.png"
-    plt.imsave(path, env.render())
+    buf = io.BytesIO()
+    plt.imsave(buf, env.render(), format="png")
+    atomic.write_bytes(path, buf.getvalue())
     env.close()
     return path
 
@@ -875,7 +894,7 @@ def write_results(episodes, scenarios, out: Path, figures: bool = True,
     rows = summarize(episodes)
     table = markdown_table(rows)
     target = target_report(rows)
-    (out / "summary.md").write_text(table + ("\n\n" + target + "\n" if target else "\n"))
+    atomic.write_text(out / "summary.md", table + ("\n\n" + target + "\n" if target else "\n"))
     write_csv(out / "summary.csv", rows)
     write_csv(out / "episodes.csv", [e.row() for e in episodes])
     write_csv(
@@ -921,7 +940,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="first test-set seed (>= 0)")  # fmt: skip
     p.add_argument("--robustness", action="store_true",
                    help="also evaluate on the perturbed plants (" + "; ".join(
-                       PLANT_LABELS.values()) + ")")  # fmt: skip
+                       PLANT_LABELS.values()).replace("%", "%%") + ")")  # fmt: skip
     _common_arguments(p)
 
 

@@ -33,6 +33,12 @@ writes ``<out>/best_hyperparams.yml``: the file's hyperparameters with the best 
 values, in the RL Zoo's format (``fourws train --hyperparams-file`` reads it, and so does
 ``python -m rl_zoo3.train -conf``; ``n_timesteps`` stays the file's), and
 ``<out>/trials.csv`` (every trial: number, state, value, evaluations, parameters).
+
+Ctrl-C (or SIGTERM) stops the sweep at once: the running trial is stored as FAIL, the
+files are written for the trials so far, and the command ends in one line with status 130
+(143). Each trial records the process that runs it (user attribute ``owner``: host, pid
+and the process's start time); a trial left RUNNING by a process that is gone (killed)
+is marked FAIL when the study is next resumed, with a line saying so.
 """
 
 from __future__ import annotations
@@ -40,12 +46,16 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import logging
 import math
+import os
+import socket
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from experiments import atomic
 from experiments import train as T
 from experiments.checks import int_at_least, output_dir, positive_int, usage_error
 
@@ -213,6 +223,7 @@ def objective(optuna, args: argparse.Namespace, base: dict[str, Any], dims: tupl
     """The study's objective: one trial trains and returns its last validation return."""
 
     def run_trial(trial) -> float:
+        trial.set_user_attr("owner", owner())
         params = {d.name: d.suggest(trial) for d in dims}
         hp = {**base, **sampled_hyperparams(args.algo, params, base)}
         hp["n_timesteps"] = args.timesteps
@@ -246,6 +257,62 @@ def objective(optuna, args: argparse.Namespace, base: dict[str, Any], dims: tupl
         return value
 
     return run_trial
+
+
+def _start_time(pid: int) -> int | None:
+    """The start time of the running process ``pid`` (clock ticks since boot, /proc); None
+    where it has ended (a zombie included) or cannot be read."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return None if fields[0] in "ZX" else int(fields[19])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def owner() -> dict[str, Any]:
+    """This process, as a trial records the process that runs it."""
+    return {"host": socket.gethostname(), "pid": os.getpid(), "started": _start_time(os.getpid())}
+
+
+def _gone(rec: Any) -> bool:
+    """Whether the process of an ``owner`` record has ended (False where that cannot be
+    known: another host). A RUNNING trial without a record was never started by a
+    trial function of this module (its process was killed between the two): gone."""
+    if not isinstance(rec, dict) or not isinstance(rec.get("pid"), int):
+        return True
+    if rec.get("host") != socket.gethostname():
+        return False
+    if os.path.isdir("/proc"):  # the same pid and start time: the same process
+        started = _start_time(rec["pid"])
+        return started is None or started != rec.get("started")
+    try:
+        os.kill(rec["pid"], 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        pass
+    return False
+
+
+def fail_stale_trials(optuna, study) -> list[int]:
+    """Mark FAIL the RUNNING trials whose process has ended (:func:`_gone`); their
+    numbers."""
+    stale = [t.number for t in study.get_trials(deepcopy=False,
+                                                 states=(optuna.trial.TrialState.RUNNING,))
+             if _gone(t.user_attrs.get("owner"))]  # fmt: skip
+    for number in stale:
+        study.tell(number, state=optuna.trial.TrialState.FAIL, skip_if_finished=True)
+    return stale
+
+
+class _NoInterruptTraceback(logging.Filter):
+    """Drops Optuna's warning (with a traceback) about a trial that failed by a
+    KeyboardInterrupt: the command says it in one line."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        return not isinstance(exc, KeyboardInterrupt)
 
 
 #: Settings a resumed study must share with the call that resumes it.
@@ -291,15 +358,18 @@ def best_file_text(study, args: argparse.Namespace, base: dict[str, Any]) -> str
 
 
 def write_trials_csv(path: Path, study) -> None:
+    import io
+
     names = list(dict.fromkeys(k for t in study.trials for k in t.params))
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["number", "state", "value", "n_evaluations", "last_evaluation", *names])
-        for t in study.trials:
-            inter = t.intermediate_values
-            last = inter[max(inter)] if inter else ""
-            w.writerow([t.number, t.state.name, "" if t.value is None else t.value, len(inter),
-                        last, *[t.params.get(k, "") for k in names]])  # fmt: skip
+    f = io.StringIO(newline="")
+    w = csv.writer(f)
+    w.writerow(["number", "state", "value", "n_evaluations", "last_evaluation", *names])
+    for t in study.trials:
+        inter = t.intermediate_values
+        last = inter[max(inter)] if inter else ""
+        w.writerow([t.number, t.state.name, "" if t.value is None else t.value, len(inter),
+                    last, *[t.params.get(k, "") for k in names]])  # fmt: skip
+    atomic.write_text(path, f.getvalue())
 
 
 # --- command line ------------------------------------------------------------------------------
@@ -389,6 +459,10 @@ def run(args: argparse.Namespace) -> int:
     probe = optuna.create_study(storage=storage, study_name=args.study_name,
                                 direction="maximize", load_if_exists=True)  # fmt: skip
     _check_resumed(probe, _study_settings(args, base))
+    stale = fail_stale_trials(optuna, probe)
+    if stale:
+        print(f"{args.study_name}: trial(s) {', '.join(map(str, stale))} were left RUNNING by "
+              "a process that has ended (killed); marked FAIL")  # fmt: skip
     n_before = len(probe.trials)
     study = optuna.load_study(
         study_name=args.study_name,
@@ -406,14 +480,28 @@ def run(args: argparse.Namespace) -> int:
         print(f"  trial {t.number}: {t.state.name.lower()}{value} ({steps} evaluation(s)) "
               + json.dumps(t.params), flush=True)  # fmt: skip
 
-    study.optimize(objective(optuna, args, base, dims), n_trials=args.trials, callbacks=[log],
-                   gc_after_trial=True)  # fmt: skip
+    quiet = _NoInterruptTraceback()
+    logging.getLogger("optuna.study._optimize").addFilter(quiet)
+    try:
+        study.optimize(objective(optuna, args, base, dims), n_trials=args.trials,
+                       callbacks=[log], gc_after_trial=True)  # fmt: skip
+    except KeyboardInterrupt as e:
+        mine = owner()
+        running = [t.number for t in study.get_trials(deepcopy=False)
+                   if t.state.name == "RUNNING" and t.user_attrs.get("owner") == mine]
+        for number in running:  # (Optuna stores a trial that it interrupts as FAIL itself)
+            study.tell(number, state=optuna.trial.TrialState.FAIL, skip_if_finished=True)
+        write_trials_csv(out / "trials.csv", study)
+        raise type(e)(f"the running trial is stored as FAIL; {out / 'trials.csv'} written; "
+                      "the same command resumes the study") from None  # fmt: skip
+    finally:
+        logging.getLogger("optuna.study._optimize").removeFilter(quiet)
     write_trials_csv(out / "trials.csv", study)
     if not any(t.state.name == "COMPLETE" for t in study.trials):
         print(f"no trial completed (all pruned or failed); wrote {out / 'trials.csv'}")
         return 1
     best_path = out / "best_hyperparams.yml"
-    best_path.write_text(best_file_text(study, args, base))
+    atomic.write_text(best_path, best_file_text(study, args, base))
     b = study.best_trial
     print(f"best: trial {b.number}, validation return {b.value:.3f}; wrote {best_path} and "
           f"{out / 'trials.csv'}")  # fmt: skip

@@ -192,3 +192,90 @@ def test_shipped_and_tuned_files_run_through_plain_rl_zoo(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     models = sorted((tmp_path / "zoo").rglob(f"{ENV}.zip"))
     assert [m.parent.parent.name for m in models] == ["ppo", "sac", "sac"]
+
+
+# --- faults: a killed or interrupted sweep -------------------------------------------------------
+def test_stale_running_trials_are_failed_and_live_ones_kept():
+    import socket
+
+    study = optuna.create_study(direction="maximize")
+    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    dead = int(done.stdout)
+    owners = [U.owner(),  # this process: running
+              {"host": socket.gethostname(), "pid": dead, "started": 1},  # ended
+              None,  # killed before its trial function recorded it
+              {"host": socket.gethostname() + ".elsewhere", "pid": dead, "started": 1},
+              {"host": socket.gethostname(), "pid": os.getpid(), "started": -1}]  # pid reused
+    for rec in owners:
+        t = study.ask()
+        if rec is not None:
+            t.set_user_attr("owner", rec)
+    assert U.fail_stale_trials(optuna, study) == [1, 2, 4]
+    states = [t.state.name for t in study.trials]
+    assert states == ["RUNNING", "FAIL", "FAIL", "RUNNING", "FAIL"]
+    assert U.fail_stale_trials(optuna, study) == []
+
+
+#: TINY with trials too long to end by themselves (the test ends them).
+LONG = [*TINY[:1], "100000", *TINY[2:]]
+
+
+def _tune_process(out: Path) -> subprocess.Popen:
+    """``fourws tune`` of one LONG trial in a subprocess, once its trial runs."""
+    import time
+
+    argv = [sys.executable, "-m", "experiments.cli", "tune", "--algo", "ppo", "--trials", "1",
+            "--out", str(out), *LONG]  # fmt: skip
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    storage = f"sqlite:///{(out / 'study.db').resolve()}"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            trials = optuna.load_study(study_name=f"ppo-{ENV}", storage=storage).trials
+        except Exception:  # noqa: BLE001 - the storage or the study is not made yet
+            trials = []
+        if trials and trials[-1].state.name == "RUNNING" and "owner" in trials[-1].user_attrs:
+            return proc
+        time.sleep(0.2)
+    proc.kill()
+    pytest.fail(f"the trial never ran: {proc.communicate()}")
+
+
+def test_killed_sweep_resumes_with_its_trial_failed_and_an_interrupted_one_fails_at_once(
+        tmp_path, monkeypatch):  # fmt: skip
+    import signal
+
+    out = tmp_path / "sweep"
+    storage = f"sqlite:///{(out / 'study.db').resolve()}"
+    proc = _tune_process(out)
+    proc.kill()  # SIGKILL: trial 0 stays RUNNING in the storage
+    proc.communicate()
+    study = optuna.load_study(study_name=f"ppo-{ENV}", storage=storage)
+    assert [t.state.name for t in study.trials] == ["RUNNING"]
+    def at_once(trial):  # the resumed call's trial: the file's hyperparameters, at once
+        trial.set_user_attr("hyperparams", {})
+        return 1.0
+
+    with monkeypatch.context() as m:
+        m.setattr(U, "objective", lambda *a: at_once)
+        code, text = _tune("--algo", "ppo", "--trials", "1", "--out", str(out), *LONG)
+    assert code == 0, text
+    assert (f"ppo-{ENV}: trial(s) 0 were left RUNNING by a process that has ended (killed); "
+            "marked FAIL") in text  # fmt: skip
+    study = optuna.load_study(study_name=f"ppo-{ENV}", storage=storage)
+    assert [t.state.name for t in study.trials] == ["FAIL", "COMPLETE"]
+    # Ctrl-C: the running trial is FAIL at once, one line, status 130, trials.csv written
+    proc = _tune_process(out)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert lines[-1].startswith("fourws: interrupted (SIGINT); the running trial is stored as "
+                                "FAIL"), lines  # fmt: skip
+    assert not any("Traceback" in line for line in lines), err
+    study = optuna.load_study(study_name=f"ppo-{ENV}", storage=storage)
+    assert [t.state.name for t in study.trials] == ["FAIL", "COMPLETE", "FAIL"]
+    rows = (out / "trials.csv").read_text().splitlines()
+    assert [r.split(",")[1] for r in rows[1:]] == ["FAIL", "COMPLETE", "FAIL"]

@@ -126,6 +126,10 @@ class Scenario:
         if not isinstance(options, dict):
             raise TypeError(f"options must be a dict, got {type(options).__name__}")
         allowed = {"speed", "mu", "direction", *self.keys}
+        odd = [k for k in options if not isinstance(k, str)]
+        if odd:
+            raise TypeError(f"reset option names must be strings (this env's: "
+                            f"{', '.join(sorted(allowed))}), got {odd[0]!r}")  # fmt: skip
         unknown = set(options) - allowed
         if unknown:
             raise ValueError(f"unknown reset option(s): {', '.join(sorted(unknown))}; "
