@@ -338,3 +338,55 @@ def test_figures_mark_an_episode_that_ended_early(tmp_path, monkeypatch):
         if shipped_agents("ppo"):  # the seeds' line styles, each in the legend
             assert {"ppo seed 0", "ppo seed 1"} <= set(texts)
             assert ("ppo seed 0", "-") in styles and ("ppo seed 1", "--") in styles
+
+
+def test_checkpoints_keep_their_own_observation_statistics_and_ship_them(tmp_path, monkeypatch):
+    """A normalize=true run: each checkpoint and best_model.zip keep the VecNormalize
+    statistics of their moment (a record beside them, read by load_policy); --from-run
+    --checkpoint ships the checkpoint's, and its recorded nominal evaluation is that of the
+    checkpoint loaded by itself (the same weights, the same statistics)."""
+    import pickle
+
+    from experiments import evaluate as E
+    from experiments import train
+
+    args = _train_args(tmp_path, "ppo", timesteps=256, n_envs=4, checkpoint_freq=128,
+                       hyperparams=["n_steps=32", "batch_size=64", "n_epochs=2",
+                                    "normalize=true"])  # fmt: skip
+    args.no_tensorboard = True
+    rec = train.train(args)
+    out = tmp_path / "ppo"
+    ckpt = out / "checkpoints" / "ppo_128_steps.zip"
+    side = json.loads(ckpt.with_suffix(".json").read_text())
+    with open(out / "checkpoints" / "ppo_vecnormalize_128_steps.pkl", "rb") as f:
+        assert side["obs_normalization"] == train.obs_statistics(pickle.load(f))
+    assert (side["algo"], side["seed"], side["n_timesteps"]) == ("ppo", 7, 128)
+    assert side["obs_normalization"]["mean"] != rec["obs_normalization"]["mean"]
+    # load_policy normalises a checkpoint with its own statistics
+    env = gym.make("FourWS-CurveRandom-v0")
+    obs, _ = env.reset(seed=0)
+    rms = side["obs_normalization"]
+    want = np.clip((obs - np.array(rms["mean"])) / np.sqrt(np.array(rms["var"]) + rms["epsilon"]),
+                   -rms["clip_obs"], rms["clip_obs"]).astype(np.float32)  # fmt: skip
+    np.testing.assert_array_equal(load_policy(ckpt, env).normalize(obs), want)
+    best = json.loads((out / "best_model.json").read_text())
+    at = out / "checkpoints" / f"ppo_{best['n_timesteps']}_steps.json"
+    assert best["obs_normalization"] == json.loads(at.read_text())["obs_normalization"]
+    # shipping the checkpoint: its statistics, its evaluation
+    monkeypatch.setattr(train, "PRETRAINED_DIR", tmp_path / "pretrained")
+    ship = argparse.Namespace(**{**vars(args), "from_run": str(out), "checkpoint": 128,
+                                 "ship": "ppo_seed7", "timesteps": None})  # fmt: skip
+    assert train.run(ship) == 0
+    meta = json.loads((tmp_path / "pretrained" / "ppo_seed7.json").read_text())
+    assert meta["obs_normalization"] == side["obs_normalization"] and meta["n_timesteps"] == 128
+    assert meta["nominal_eval"] == E.nominal_record(str(ckpt))
+    from agents.rl import SB3Policy  # (the final statistics would read it otherwise)
+
+    stale = SB3Policy(load_policy(ckpt, env).model, rec["obs_normalization"])
+    assert not np.array_equal(stale.normalize(obs), want)
+    assert sorted(p.name for p in (tmp_path / "pretrained").iterdir()) == [
+        "ppo_seed7.json", "ppo_seed7.zip"]  # nothing staged is left
+    with pytest.raises(SystemExit):  # replacing a shipped agent needs --overwrite
+        train.run(ship)
+    ship.overwrite = True
+    assert train.run(ship) == 0

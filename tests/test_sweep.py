@@ -155,14 +155,40 @@ def _load_policy(spec, tmp_path):
     return pol.predict(obs if not hasattr(env, "num_envs") else np.zeros((2, 16), np.float32))[0]
 
 
+#: A run's record as ``fourws train`` writes it (the fields --from-run --ship reads).
+RUN_RECORD = {"command": "fourws train --algo ppo --seed 7", "algo": "ppo",
+              "env_id": "FourWS-CurveRandom-v0", "seed": 7, "train_env_seed": 7000,
+              "n_timesteps": 5, "n_envs": 1, "normalize": False, "env_kwargs": {},
+              "eval_env_kwargs": {}, "hyperparams": {}, "versions": {}, "git_commit": None,
+              "wall_time_s": 1.0, "steps_per_s": 5.0, "final_eval": {},
+              "obs_normalization": None}  # fmt: skip
+
+
 def _cli_files(tmp_path):
+    import json
+
     (tmp_path / "corrupt.zip").write_bytes(b"not a zip")
     (tmp_path / "bad.yml").write_text("FourWS-CurveRandom-v0: [1,\n")
     (tmp_path / "other.yml").write_text("Other-v0:\n  n_steps: 8\n")
     (tmp_path / "a_file").write_text("x")
-    for run, text in (("run_nozip", "{}"), ("run_badjson", "{bad")):
-        (tmp_path / run).mkdir()
+    norm = dict(RUN_RECORD, obs_normalization={"mean": [0.0] * 16, "var": [1.0] * 16,
+                                               "clip_obs": 10.0, "epsilon": 1e-8})  # fmt: skip
+    for run, text in (("run_nozip", "{}"), ("run_badjson", "{bad"), ("run_list", "[]"),
+                      ("run_ok", json.dumps(RUN_RECORD)), ("run_ckpt", json.dumps(RUN_RECORD)),
+                      ("run_badnpz", json.dumps(RUN_RECORD)), ("run_norm", json.dumps(norm)),
+                      ("done", "{}")):  # fmt: skip
+        (tmp_path / run).mkdir(exist_ok=True)
         (tmp_path / run / "run.json").write_text(text)
+    for run in ("run_ckpt", "run_badnpz", "run_norm"):
+        (tmp_path / run / "checkpoints").mkdir(exist_ok=True)
+        (tmp_path / run / "checkpoints" / "ppo_5_steps.zip").write_bytes(b"PK")
+    (tmp_path / "run_badnpz" / "evaluations.npz").write_bytes(b"not an npz")
+    np.savez(tmp_path / "run_norm" / "evaluations.npz", timesteps=[5], results=[[1.0]],
+             ep_lengths=[[3]])  # fmt: skip
+    (tmp_path / "done" / "final_model.zip").write_bytes(b"PK")
+    (tmp_path / "partial" / "checkpoints").mkdir(parents=True, exist_ok=True)
+    (tmp_path / "partial" / "best_model.zip").write_bytes(b"PK")
+    (tmp_path / "partial" / "notes.txt").write_text("the user's own file")
 
 
 #: Put before a case's own train flags (the last occurrence wins): an input the command
@@ -240,6 +266,8 @@ BAD = [
     ("reset", "fast", TypeError, r"options must be a dict"),
     ("reset", [("speed", 20.0)], TypeError, r"options must be a dict"),
     ("reset", {"speed": None}, TypeError, r"options: speed must be a real number"),
+    ("reset", {1: 2}, TypeError,
+     r"reset option names must be strings \(this env's: direction, mu, radius, speed\), got 1"),
     ("reset", {"mu": NAN}, ValueError, r"options: mu must be finite"),
     ("reset", {"direction": 0}, ValueError, r"options: direction must be 'left', 'right'"),
     ("reset", {"radius": 50.0}, ValueError,
@@ -445,10 +473,24 @@ CLI_BAD = [
     ('train --checkpoint 5', '--checkpoint needs --from-run RUN_DIR'),
     ("train --algo ppo --out '{tmp}/a_file/sub'", '--out .*a_file/sub: cannot create this folder'),
     ("train --from-run '{tmp}'", '--from-run needs --ship NAME'),
-    ("train --from-run '{tmp}/none' --ship x", '--from-run .*none/run.json: no such file'),
-    ("train --from-run '{tmp}/run_badjson' --ship x", '--from-run .*run.json: not a valid run record'),
-    ("train --from-run '{tmp}/run_nozip' --ship x", '--from-run .*run_nozip: the run has no final_model.zip'),
-    ("train --from-run '{tmp}/run_nozip' --ship ../x", "--ship '../x': a file name is expected"),
+    ("train --from-run '{tmp}/none' --ship ppo_seed7", '--from-run .*none/run.json: no such file'),
+    ("train --from-run '{tmp}/run_badjson' --ship ppo_seed7", '--from-run .*run.json: not a valid run record'),
+    ("train --from-run '{tmp}/run_nozip' --ship ../x", "--ship '../x': a shipped agent is named <algo>_seed<seed> after the run it comes from, the name agents.load_policy and fourws evaluate --controllers resolve$"),
+    ("train --from-run '{tmp}/run_nozip' --ship ppo_seed7", "--from-run .*run_nozip/run.json: not a valid run record \\(no command, algo, env_id, seed, "),
+    ("train --from-run '{tmp}/run_list' --ship ppo_seed7", "--from-run .*run_list/run.json: not a valid run record \\(no command, algo"),
+    ("train --from-run '{tmp}/run_ok' --ship mytest", "--ship 'mytest': a shipped agent is named <algo>_seed<seed> after the run it comes from, the name"),
+    ("train --from-run '{tmp}/run_ok' --ship ppo_seed0", "--ship 'ppo_seed0': a shipped agent is named <algo>_seed<seed> after the run it comes from \\(here ppo_seed7\\)"),
+    ("train --from-run '{tmp}/run_ok' --ship sac_seed7", "\\(here ppo_seed7\\)"),
+    ("train --from-run '{tmp}/run_ok' --ship ppo_seed7", "--from-run .*run_ok: the run has no final_model.zip"),
+    ("train --from-run '{tmp}/run_ok' --ship ppo_seed7 --checkpoint 5", "--checkpoint 5: no .*run_ok/checkpoints/ppo_5_steps.zip; the run has \\[\\]"),
+    ("train --from-run '{tmp}/run_ckpt' --ship ppo_seed7 --checkpoint 5", "--checkpoint 5: the run has no .*run_ckpt/evaluations.npz"),
+    ("train --from-run '{tmp}/run_badnpz' --ship ppo_seed7 --checkpoint 5", "--checkpoint 5: .*run_badnpz/evaluations.npz is not a run's evaluations file"),
+    ("train --from-run '{tmp}/run_norm' --ship ppo_seed7 --checkpoint 5", "--checkpoint 5: the run normalises its observations but its checkpoint has no statistics of its own \\(ppo_5_steps.json or ppo_vecnormalize_5_steps.pkl\\)"),
+    ("train --algo ppo --out '{tmp}/done'", "--out .*done: holds a finished run: final_model.zip, run.json; pass --overwrite to replace it, or choose another --out$"),
+    ("train --algo ppo --out '{tmp}/partial'", "--out .*partial: holds a partial run \\(no run.json: it was killed or failed\\): best_model.zip, checkpoints; pass --overwrite"),
+    ("train --algo ppo --ship mytest", "--ship 'mytest': a shipped agent is named <algo>_seed<seed>"),
+    ("train --algo ppo --seed 7 --ship ppo_seed0", "--ship 'ppo_seed0': .*\\(here ppo_seed7\\)"),
+    ("train --algo sac --ship sac_seed0", "--ship sac_seed0: .*agents/pretrained/sac_seed0.zip is a shipped agent already; pass --overwrite to replace it"),
     ('train --record-nominal ppo_seed9', "--record-nominal ppo_seed9: no shipped agent 'ppo_seed9' \\(have \\['ppo_seed0'"),
     ('tune --algo dqn --trials 2', "argument --algo: invalid choice: 'dqn'"),
     ('tune --trials 2', 'the following arguments are required: --algo'),
@@ -464,6 +506,7 @@ CLI_BAD = [
     ("reproduce --out '{tmp}/a_file/sub'", '--out .*: cannot create this'),
     ("evaluate --out '{tmp}/ev' --seeds 7", '--seeds 7: no shipped ppo agent of that seed \\(have 0, 1, 2\\)'),
     ("evaluate --out '{tmp}/a_file'", '--out .*a_file: is a file'),
+    ("evaluate --out '{tmp}/ev' --controllers ppo_seed0 --seeds 1", "--controllers ppo_seed0: seed 0 is not among --seeds 1"),
     ("evaluate --out '{tmp}/ev' --controllers pid", "--controllers: unknown controller 'pid'; valid: box, .* or the path of an SB3 .zip"),
     ("evaluate --out '{tmp}/ev' --controllers '{tmp}/none.zip'", '--controllers .*none.zip: no such file'),
     ("evaluate --out '{tmp}/ev' --controllers '{tmp}/corrupt.zip'", '--controllers .*corrupt.zip: .*not a readable SB3 model file'),
@@ -535,6 +578,8 @@ ACCEPTED = [
     ("load_policy", ("Box", "vector"), "classical controllers drive the vector env too"),
     ("cli", ["evaluate", "--controllers", "2ws", "--n-test", "0", "--no-figures", "--out",
              "{tmp}/ev"], "no test scenario: the nominal curve only"),
+    ("cli", ["evaluate", "--controllers", "ppo_seed1", "SAC", "--n-test", "0", "--no-figures",
+             "--out", "{tmp}/ev"], "a shipped agent by its file name; names in any case"),
 ]  # fmt: skip
 
 
@@ -574,3 +619,165 @@ def test_every_entry_point_and_sub_command_is_swept():
     assert {c[0] for c in BAD} == set(ENTRIES)
     assert {c[1][0] for c in BAD if c[0] == "cli" and c[1]} >= set(COMMANDS)
     assert len({(c[0], repr(c[1])) for c in BAD}) == len(BAD)  # no case twice
+
+
+# --- the command line's help and names --------------------------------------------------------
+@pytest.mark.parametrize("command", ["", "optimize", "reproduce", "train", "tune", "evaluate",
+                                     "compare", "lanechange"])  # fmt: skip
+def test_every_sub_command_help_exits_0(command, capsys):
+    from experiments.cli import COMMANDS, main
+
+    assert command == "" or command in COMMANDS
+    with pytest.raises(SystemExit) as e:
+        main([*([command] if command else []), "--help"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.startswith(f"usage: fourws {command}".rstrip())
+
+
+def test_help_covers_every_sub_command():
+    from experiments.cli import COMMANDS
+
+    cases = test_every_sub_command_help_exits_0.pytestmark[0].args[1]
+    assert set(cases) == {"", *COMMANDS}
+
+
+def test_evaluate_accepts_every_controller_name_its_error_lists(tmp_path):
+    from agents.rl import shipped_agents, valid_names
+    from experiments import evaluate as E
+
+    with pytest.raises(CLIError) as e:
+        _cli(["evaluate", "--out", "{tmp}/ev", "--controllers", "pid"], tmp_path)
+    listed = re.search(r"valid: (.*) or the path of", str(e.value)).group(1).split(", ")
+    assert listed == valid_names() and set(shipped_agents()) <= set(listed)
+    for name in listed:
+        (agent,) = E.expand_controllers([name])
+        if name in shipped_agents():  # its algorithm's row, its seed
+            algo, seed = name.split("_seed")
+            assert (agent.controller, agent.name, agent.seed) == (algo, name, int(seed))
+        elif name in ("ppo", "sac"):
+            assert agent.controller == name
+    # one agent named twice is evaluated once
+    assert [a.name for a in E.expand_controllers(["ppo", "ppo_seed0", "PPO_SEED0", "2ws",
+                                                  "2WS"], seeds=[0])] == ["ppo_seed0", "2ws"]
+
+
+# --- faults: result files are written whole or not at all -------------------------------------
+def test_a_result_file_is_whole_after_a_failure_or_a_kill_in_its_write(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from experiments import atomic
+
+    path = tmp_path / "final_model.zip"
+    atomic.write_bytes(path, b"old run")
+
+    def half(f):
+        f.write(b"new run, half written")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        atomic.write(path, half)
+    assert path.read_bytes() == b"old run" and sorted(os.listdir(tmp_path)) == [path.name]
+    # SIGKILL in the middle of the write (as a kill during the final save)
+    code = ("import os, signal, sys; from experiments import atomic\n"
+            "def half(f):\n    f.write(b'new'); f.flush(); os.kill(os.getpid(), signal.SIGKILL)\n"
+            f"atomic.write({str(path)!r}, half)\n")  # fmt: skip
+    root = Path(__file__).resolve().parent.parent
+    r = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, check=False)
+    assert r.returncode == -9, r.stderr
+    assert path.read_bytes() == b"old run"
+    (left,) = set(os.listdir(tmp_path)) - {path.name}  # a temporary file no reader takes
+    assert re.fullmatch(r"\.final_model\.zip\..*\.tmp", left)
+    # the folder then holds a partial run for train: its outputs include that file
+    from experiments import train as T
+
+    assert any(Path(left).match(pat) for pat in T.RUN_OUTPUTS)
+    atomic.write_json(tmp_path / "r.json", {"x": float("nan"), "y": [1.5, float("inf")]})
+    assert (tmp_path / "r.json").read_text().split() == ['{', '"x":', 'null,', '"y":', '[',
+                                                         '1.5,', 'null', ']', '}']  # fmt: skip
+    assert oct((tmp_path / "r.json").stat().st_mode & 0o777) == oct(0o666 & ~_umask())
+
+
+def _umask() -> int:
+    import os
+
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def test_overwrite_clears_only_a_runs_outputs(tmp_path):
+    from experiments import train as T
+
+    _cli_files(tmp_path)
+    out = T.run_folder(tmp_path / "partial", overwrite=True)
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    assert T.run_folder(tmp_path / "partial") == out  # now empty of outputs: accepted
+
+
+def test_ship_with_a_bad_name_writes_nothing(tmp_path, monkeypatch):
+    from experiments import train as T
+
+    _cli_files(tmp_path)
+    (tmp_path / "run_ok" / "final_model.zip").write_bytes(b"PK")
+    monkeypatch.setattr(T, "PRETRAINED_DIR", tmp_path / "pretrained")
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    for name in ("mytest", "ppo_seed0", "sac_seed7"):
+        with pytest.raises(CLIError, match=rf"--ship '{name}': a shipped agent is named"):
+            _cli(["train", "--from-run", "{tmp}/run_ok", "--ship", name, "--checkpoint", "5"],
+                 tmp_path)  # fmt: skip
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
+def test_interrupted_train_leaves_a_partial_run_that_a_new_train_refuses(tmp_path):
+    """Ctrl-C during training: one line, status 130, no run.json, whole checkpoints; a new
+    train into the folder is refused until --overwrite, which starts afresh."""
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    argv = ["--algo", "ppo", "--seed", "3", "--timesteps", "1000000", "--n-envs", "2",
+            "--hyperparams", "n_steps=32", "batch_size=64", "n_epochs=1", "--eval-freq", "64",
+            "--eval-episodes", "1", "--checkpoint-freq", "64", "--no-progress",
+            "--no-tensorboard", "--env-kwargs", "max_episode_steps=40", "--out", str(out)]
+    root = Path(__file__).resolve().parent.parent
+    proc = subprocess.Popen([sys.executable, "-m", "experiments.cli", "train", *argv], cwd=root,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    deadline = time.monotonic() + 300
+    while not list(out.glob("checkpoints/ppo_*_steps.zip")):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"no checkpoint: {proc.communicate()}")
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole process group
+    _, err = proc.communicate(timeout=120)
+    lines = err.strip().splitlines()
+    assert proc.returncode == 130, err
+    assert lines[-1] == (f"fourws: interrupted (SIGINT); {out} holds the partial run (no "
+                         "run.json); fourws train --overwrite starts it again")  # fmt: skip
+    assert not any("Traceback" in line for line in lines), err
+    assert not (out / "run.json").exists()
+    from agents import load_policy
+
+    for ckpt in out.glob("checkpoints/ppo_*_steps.zip"):  # whole files, each with its record
+        assert json.loads(ckpt.with_suffix(".json").read_text())["seed"] == 3
+        load_policy(ckpt, gym.make("FourWS-CurveRandom-v0"))
+    with pytest.raises(CLIError, match=r"holds a partial run \(no run.json: it was killed or "
+                                       r"failed\): best_model.json, best_model.zip, "
+                                       r"checkpoints, evaluations.npz; pass --overwrite"):
+        _cli(["train", *argv], tmp_path)
+    short = [*argv, "--timesteps", "64", "--checkpoint-freq", "1000", "--overwrite"]
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert _cli(["train", *short], tmp_path) == 0
+    assert not list(out.glob("checkpoints/*"))  # the old run's checkpoints are gone
+    rec = json.loads((out / "run.json").read_text())
+    assert rec["n_timesteps"] == 64
+    ev = np.load(out / "evaluations.npz")
+    assert ev["timesteps"].tolist() == [64]
+    assert rec["best_eval_mean_return"] == pytest.approx(ev["results"].mean(axis=1).max())
