@@ -216,6 +216,9 @@ def expand_controllers(names, seeds=None) -> list[Agent]:
                 load_policy(p, gym.make(NOMINAL_ENV, **policy_env_kwargs(p)))
             except ValueError as e:
                 usage_error(f"--controllers {name}: {e}")
+            except (KeyError, TypeError, AttributeError) as e:  # a record's field that is off
+                usage_error(f"--controllers {name}: its record (run.json or {p.stem}.json) "
+                            f"does not fit the model ({type(e).__name__}: {e})")  # fmt: skip
             if pt2 is not None and pt2 != p:
                 label = p.name  # an RLlib run folder
             elif p.stem in ("final_model", "best_model", "final_policy", "best_policy"):

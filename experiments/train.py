@@ -101,6 +101,8 @@ RUN_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "vec_e
 #: which the RL Zoo ignores (it reads only the env id's entry), and the keys it may hold.
 PROJECT_SECTION = "fourws"
 PROJECT_KEYS = ("vec_env",)
+#: The VecNormalize arguments ``normalize`` may set (its gamma is the algorithm's).
+NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "epsilon")
 #: Constructor arguments the command line sets itself.
 CLI_SET = {"env": "--env", "seed": "--seed", "device": "cpu", "verbose": "0",
            "tensorboard_log": "--no-tensorboard / --out"}  # fmt: skip
@@ -215,7 +217,10 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> 
         usage_error(f"{flag} {path}: no mapping of hyperparameters for {key!r} (has {has})")
     hp = dict(data[key])
     section = data.get(PROJECT_SECTION) or {}
-    own = section.get(key) if isinstance(section, dict) else None
+    if not isinstance(section, dict):
+        usage_error(f"{flag} {path}: {PROJECT_SECTION} must be a mapping of env ids to "
+                    f"settings ({', '.join(PROJECT_KEYS)}), got {section!r}")  # fmt: skip
+    own = section.get(key)
     where = f"{flag} {path}: {PROJECT_SECTION}.{key}"
     if own is None:
         return hp
@@ -283,6 +288,16 @@ def _normalize(v: Any) -> dict[str, Any] | None:
         norm = {"norm_obs": True, "norm_reward": True}
     if not (norm is False or norm is None or isinstance(norm, dict)):
         raise TypeError("must be true, false or a dict(...) of VecNormalize arguments")
+    for k, x in (norm or {}).items():
+        if k not in NORMALIZE_KEYS:
+            raise ValueError(f"{k!r} is not a VecNormalize argument here; valid: "
+                             f"{', '.join(NORMALIZE_KEYS)}")  # fmt: skip
+        flag = k.startswith("norm_")
+        if flag and not isinstance(x, bool):
+            raise TypeError(f"{k} must be true or false, got {x!r}")
+        if not flag and (isinstance(x, bool) or not isinstance(x, int | float)
+                         or not math.isfinite(x) or x <= 0):  # fmt: skip
+            raise ValueError(f"{k} must be a finite number > 0, got {x!r}")
     return dict(norm) if norm else None
 
 
@@ -1029,10 +1044,18 @@ def run(args: argparse.Namespace) -> int:
     if args.checkpoint is not None and not args.from_run:
         usage_error("--checkpoint needs --from-run RUN_DIR")
     if args.record_nominal:
+        have = sorted(p.stem for p in PRETRAINED_DIR.glob("*_seed*.json"))
         for name in args.record_nominal:
-            if not (PRETRAINED_DIR / f"{name}.json").is_file():
-                have = sorted(p.stem for p in PRETRAINED_DIR.glob("*_seed*.json"))
+            path = PRETRAINED_DIR / f"{name}.json"
+            if not (_SHIP_NAME.fullmatch(name) and path.is_file()
+                    and path.with_suffix(".zip").is_file()):  # fmt: skip
                 usage_error(f"--record-nominal {name}: no shipped agent {name!r} (have {have})")
+            try:
+                if not isinstance(json.loads(path.read_text()), dict):
+                    raise ValueError("not an object")
+            except (ValueError, UnicodeDecodeError) as e:
+                usage_error(f"--record-nominal {name}: {path} is not a shipped agent's "
+                            f"record ({e})")  # fmt: skip
         for name, m in record_nominal(args.record_nominal).items():
             print(
                 f"{name}: nominal RMS beta {math.degrees(m['rms_beta']):.4f} deg, return "

@@ -455,7 +455,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         storage = optuna.storages.RDBStorage(args.storage)
     except Exception as e:  # noqa: BLE001 - SQLAlchemy's many errors: one line for the user
-        usage_error(f"--storage {args.storage}: cannot open it ({type(e).__name__}: {e})")
+        first = (str(e).strip().splitlines() or [""])[0]  # (SQLAlchemy adds lines of help)
+        usage_error(f"--storage {args.storage}: cannot open it ({type(e).__name__}: {first})")
     probe = optuna.create_study(storage=storage, study_name=args.study_name,
                                 direction="maximize", load_if_exists=True)  # fmt: skip
     _check_resumed(probe, _study_settings(args, base))

@@ -170,7 +170,14 @@ def _cli_files(tmp_path):
     (tmp_path / "corrupt.zip").write_bytes(b"not a zip")
     (tmp_path / "bad.yml").write_text("FourWS-CurveRandom-v0: [1,\n")
     (tmp_path / "other.yml").write_text("Other-v0:\n  n_steps: 8\n")
-    (tmp_path / "a_file").write_text("x")
+    (tmp_path / "a_file").write_text("x" * 200)
+    (tmp_path / "project5.yml").write_text("FourWS-CurveRandom-v0: {n_steps: 8}\nfourws: 5\n")
+    from agents.rl import pretrained_dir
+
+    (tmp_path / "badstats").mkdir(exist_ok=True)
+    (tmp_path / "badstats" / "m.zip").write_bytes((pretrained_dir() / "ppo_seed0.zip").read_bytes())
+    (tmp_path / "badstats" / "m.json").write_text('{"algo": "ppo", "obs_normalization": '
+                                                  '{"mean": [0]}}')  # fmt: skip
     norm = dict(RUN_RECORD, obs_normalization={"mean": [0.0] * 16, "var": [1.0] * 16,
                                                "clip_obs": 10.0, "epsilon": 1e-8})  # fmt: skip
     for run, text in (("run_nozip", "{}"), ("run_badjson", "{bad"), ("run_list", "[]"),
@@ -460,6 +467,13 @@ CLI_BAD = [
     ('train --algo ppo --hyperparams learning_rate=lin_x', "hyperparameter learning_rate='lin_x'"),
     ("train --algo ppo --hyperparams 'policy_kwargs=dict(net_arch=[64'", 'hyperparameter policy_kwargs=.*was never closed'),
     ('train --algo ppo --hyperparams normalize=3', 'hyperparameter normalize=3: must be true, false or a dict'),
+    ("train --algo ppo --hyperparams 'normalize=dict(norm_obs=5)'", "hyperparameter normalize='dict\\(norm_obs=5\\)': norm_obs must be true or false, got 5"),
+    ("train --algo ppo --hyperparams 'normalize=dict(gamma=0.9)'", "hyperparameter normalize=.*'gamma' is not a VecNormalize argument here; valid: norm_obs, norm_reward, clip_obs, clip_reward, epsilon"),
+    ("train --algo ppo --hyperparams 'normalize=dict(clip_obs=-1)'", "hyperparameter normalize=.*clip_obs must be a finite number > 0, got -1"),
+    ("train --algo ppo --hyperparams-file '{tmp}/project5.yml'", "--hyperparams-file .*project5.yml: fourws must be a mapping of env ids to settings \\(vec_env\\), got 5"),
+    ('train --record-nominal box_gains', "--record-nominal box_gains: no shipped agent 'box_gains' \\(have \\['ppo_seed0'"),
+    ("tune --algo ppo --trials 1 --out '{tmp}/o' --storage 'sqlite:///{tmp}/a_file'", "--storage .*a_file: cannot open it \\(DatabaseError: \\(sqlite3.DatabaseError\\) file is not a database\\)$"),
+    ("evaluate --out '{tmp}/ev' --controllers '{tmp}/badstats/m.zip'", "--controllers .*m.zip: its record \\(run.json or m.json\\) does not fit the model \\(KeyError: 'var'\\)"),
     ('train --algo ppo --hyperparams vec_env=gpu', "hyperparameter vec_env='gpu': must be native, dummy or subproc"),
     ("train --algo ppo --out '{tmp}/o' --hyperparams policy=Foo", 'PPO refused the hyperparameters: Policy Foo unknown'),
     ('train --algo ppo --env-kwargs spede=3', "--env-kwargs: unknown env argument\\(s\\): spede \\(did you mean 'speed'\\?\\); valid \\(documented in fourws_gym.envs.curve.FourWSCurveEnv's docstring\\): model, tire"),
