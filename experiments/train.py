@@ -29,8 +29,15 @@ SB3 trains whole rollouts: ``--timesteps`` is rounded up to a multiple of
 
 The run writes to ``--out``: ``final_model.zip``, ``best_model.zip`` (EvalCallback),
 ``vecnormalize.pkl`` when normalising, ``checkpoints/``, TensorBoard logs in ``tb/``,
-``evaluations.npz`` and ``run.json`` (exact command, seed, versions, hyperparameters, wall
-time, steps/s, final evaluation). ``--backend sbx`` trains SAC with SBX, the JAX version of
+``evaluations.npz`` and, last, ``run.json`` (exact command, seed, versions, hyperparameters,
+wall time, steps/s, final evaluation). Every file is written atomically
+(:mod:`experiments.atomic`): a kill leaves whole files, and a folder without ``run.json``
+is a partial run. Beside each model saved before the end (``best_model.zip``,
+``checkpoints/<algo>_<N>_steps.zip``) a record ``<model>.json`` keeps the VecNormalize
+observation statistics of that moment, which ``agents.load_policy`` applies (SB3's
+``<algo>_vecnormalize_<N>_steps.pkl`` is kept too). A ``--out`` that holds a finished or
+partial run is refused unless ``--overwrite``, which removes that run's outputs first.
+``--backend sbx`` trains SAC with SBX, the JAX version of
 SB3 (the optional extra ``sbx``; :mod:`experiments.backend_sbx`): ~4x the steps/s of SB3 at
 the same settings; ``final_model.zip`` is then the SB3 model of the same weights and
 ``final_model_sbx.zip`` SBX's own (``best_model.zip`` and ``checkpoints/`` are SBX files;
@@ -38,7 +45,9 @@ the same settings; ``final_model.zip`` is then the SB3 model of the same weights
 default reward (only the non-reward ``env_kwargs`` such as ``action_mode`` carry over) and
 a fixed validation set of scenarios (seeds ``VALIDATION_SEED + i``), the same at every
 evaluation. ``--ship NAME`` also copies the final model to ``agents/pretrained/NAME.zip``
-with ``NAME.json`` (its provenance and its recorded evaluation on the nominal scenario).
+with ``NAME.json`` (its provenance and its recorded evaluation on the nominal scenario);
+NAME is ``<algo>_seed<seed>`` of the run (checked before anything runs or is written), and
+an agent already shipped under it is replaced only with ``--overwrite``.
 
 ``--backend rllib`` trains with Ray RLlib instead (:mod:`experiments.train_rllib`; the
 optional extra ``pip install -e ".[rllib]"``): the same YAML, seeds, validation scenarios and
@@ -701,14 +710,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     train_rllib.add_arguments(p)
 
 
-def run_folder(path: str | Path, overwrite: bool = False) -> Path:
+def run_folder(path: str | Path, overwrite: bool = False,
+               outputs: tuple[str, ...] = RUN_OUTPUTS) -> Path:  # fmt: skip
     """The run folder ``--out``, created now: usage error when it holds a run's outputs
-    (:data:`RUN_OUTPUTS`: a finished run, or the partial one of a killed run) unless
+    (``outputs``, glob patterns: a finished run, or the partial one of a killed run) unless
     ``overwrite``, which removes them first (nothing else in the folder is touched)."""
     import shutil
 
     out = output_dir(path)
-    found = sorted({p.name for pat in RUN_OUTPUTS for p in out.glob(pat)})
+    found = sorted({p.name for pat in outputs for p in out.glob(pat)})
     if found and not overwrite:
         what = ("a finished run" if "run.json" in found
                 else "a partial run (no run.json: it was killed or failed)")  # fmt: skip

@@ -36,7 +36,6 @@ loads with torch alone.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import time
@@ -45,7 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from experiments.checks import output_dir, usage_error
+from experiments import atomic
+from experiments.checks import usage_error
 
 RLLIB_INSTALL = "pip install -e '.[rllib]'"
 #: The Ray version the extra pins (``pyproject.toml``).
@@ -54,6 +54,24 @@ ENV_NAME = "fourws-native-vector"
 #: Files of a run folder that ``agents.load_policy`` reads.
 POLICY_FILE = "final_policy.pt2"
 BEST_POLICY_FILE = "best_policy.pt2"
+#: What an RLlib run writes into ``--out`` (glob patterns; see ``experiments.train.run_folder``).
+RUN_OUTPUTS = ("run.json", "final_checkpoint", "*.partial", POLICY_FILE, BEST_POLICY_FILE,
+               "*.tmp.pt2", "evaluations.npz", ".evaluations.partial.npz", "checkpoints",
+               atomic.TEMP_GLOB)  # fmt: skip
+
+
+def _save_whole(algo, folder: Path) -> None:
+    """``algo.save_to_path(folder)`` into ``<folder>.partial``, renamed to ``folder`` once
+    complete: a kill leaves no half-written checkpoint under the final name."""
+    import shutil
+
+    tmp = folder.with_name(folder.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.parent.mkdir(parents=True, exist_ok=True)
+    algo.save_to_path(str(tmp.resolve()))
+    if folder.exists():
+        shutil.rmtree(folder)
+    os.replace(tmp, folder)
 #: ``run.json`` ``backend`` of this path.
 BACKEND = "rllib"
 #: SB3 VecNormalize's defaults, which the runners' reward normalisation copies.
@@ -498,7 +516,10 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     """Train with RLlib; returns the ``run.json`` record (see the module docstring)."""
     require_ray()
     raw, run, rs = prepare(args)
-    out = output_dir(args.out or f"runs/rllib_{args.algo}_s{args.seed}")
+    from experiments import train as T
+
+    out = T.run_folder(args.out or f"runs/rllib_{args.algo}_s{args.seed}",
+                       getattr(args, "overwrite", False), RUN_OUTPUTS)  # fmt: skip
     address = args.address or os.environ.get("RAY_ADDRESS") or None
     import ray
 
@@ -589,14 +610,16 @@ def _train(args, raw, run, rs, out, address):
             evals["timesteps"].append(steps)
             evals["results"].append(rets)
             evals["ep_lengths"].append(lens)
-            np.savez(out / "evaluations.npz", **{k: np.asarray(v) for k, v in evals.items()})
+            partial = out / ".evaluations.partial.npz"  # then renamed: written whole
+            np.savez(partial, **{k: np.asarray(v) for k, v in evals.items()})
+            atomic.move_into(partial, out / "evaluations.npz")
             if rets.mean() > best:
                 best = float(rets.mean())
                 export_actor(_learner_module(algo), args.algo, out / BEST_POLICY_FILE, obs_dim)
             while next_eval <= steps:
                 next_eval += args.eval_freq
         if steps >= next_ckpt and steps < target:
-            algo.save_to_path(str((out / "checkpoints" / f"{args.algo}_{steps}_steps").resolve()))
+            _save_whole(algo, out / "checkpoints" / f"{args.algo}_{steps}_steps")
             while next_ckpt <= steps:
                 next_ckpt += args.checkpoint_freq
         if not args.no_progress:
@@ -606,7 +629,7 @@ def _train(args, raw, run, rs, out, address):
     wall = time.perf_counter() - t0
     if not args.no_progress:
         print()
-    algo.save_to_path(str((out / "final_checkpoint").resolve()))
+    _save_whole(algo, out / "final_checkpoint")
     export_actor(_learner_module(algo), args.algo, out / POLICY_FILE, obs_dim)
     algo.stop()
     record = run_record(
@@ -615,7 +638,7 @@ def _train(args, raw, run, rs, out, address):
         best_return=best, obs_shape=[obs_dim], action_shape=act_shape, versions=versions(),
         torch_threads=torch.get_num_threads(),
     )  # fmt: skip
-    (out / "run.json").write_text(json.dumps(record, indent=2, allow_nan=False))
+    atomic.write_json(out / "run.json", record)
     return record
 
 
