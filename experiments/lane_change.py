@@ -25,6 +25,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from experiments import atomic
 from experiments import evaluate as E
 from experiments.checks import nonnegative_int, output_dir
 
@@ -111,7 +112,7 @@ def run(args) -> int:
     rows, _ = evaluate_lane(args.n_test)
     table = E.markdown_table(rows)
     print(table)
-    (out / "summary.md").write_text(table)
+    atomic.write_text(out / "summary.md", table)
     print(f"wrote {out / 'summary.md'}")
     if args.frame:
         print(f"wrote {render_frame(Path(args.frame))}")

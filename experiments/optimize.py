@@ -41,6 +41,7 @@ from agents.tuning import (
     band_margin,
     tune_constant,
 )
+from experiments import atomic
 from experiments.checks import nonnegative_int, output_dir, positive_int
 
 __all__ = ["BAND_MARGIN", "CurveRollout", "RunMetrics", "optimize", "paper_optimisation"]
@@ -268,7 +269,7 @@ def run(args) -> int:
             data = {"rear": r["gains"], "objective": "J", "metrics": m.as_dict(),
                     "nfev": r["nfev"], "seed": args.seed,
                     "command": command.format("rear")}  # fmt: skip
-            _pretrained("box_gains.json").write_text(json.dumps(data, indent=2) + "\n")
+            atomic.write_text(_pretrained("box_gains.json"), json.dumps(data, indent=2) + "\n")
             print(f"wrote {_pretrained('box_gains.json')}")
     if args.problem in ("all", "scheduled"):
         t0 = time.perf_counter()
@@ -286,7 +287,7 @@ def run(args) -> int:
                     "cost": r["cost"], "nfev": r["nfev"], "seed": args.seed,
                     "training_scenarios": r["scenarios"],
                     "command": command.format("scheduled")}  # fmt: skip
-            _pretrained("box_scheduled.json").write_text(json.dumps(data, indent=2) + "\n")
+            atomic.write_text(_pretrained("box_scheduled.json"), json.dumps(data, indent=2) + "\n")
             print(f"wrote {_pretrained('box_scheduled.json')}")
     if args.problem in ("all", "oracle"):
         from agents.baselines import BoxOraclePolicy
@@ -306,9 +307,9 @@ def run(args) -> int:
         if args.write_baseline:
             data = {"seed": args.seed, "test_seed": TEST_SEED, "scenarios": entries,
                     "command": command.format("oracle")}  # fmt: skip
-            _pretrained("box_oracle.json").write_text(json.dumps(data, indent=2) + "\n")
+            atomic.write_text(_pretrained("box_oracle.json"), json.dumps(data, indent=2) + "\n")
             print(f"wrote {_pretrained('box_oracle.json')}")
-    (out / "optimize.json").write_text(json.dumps(report, indent=2, default=str))
+    atomic.write_text(out / "optimize.json", json.dumps(report, indent=2, default=str))
     print(f"report: {out / 'optimize.json'}")
     return 0
 

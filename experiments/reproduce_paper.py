@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 
+from experiments import atomic
 from experiments.checks import nonnegative_int, output_dir
 from experiments.optimize import PAPER_DRIVER, CurveRollout, paper_optimisation
 
@@ -83,8 +85,10 @@ def plot(series, out: Path) -> list[Path]:
         ax.legend(frameon=False)
         fig.tight_layout()
         p = out / f"{name}.png"
-        fig.savefig(p)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
         plt.close(fig)
+        atomic.write_bytes(p, buf.getvalue())
         paths.append(p)
     return paths
 
@@ -92,12 +96,13 @@ def plot(series, out: Path) -> list[Path]:
 def write_csv(series, path: Path) -> None:
     n = min(len(s["t"]) for s in series.values())
     keys = [k for k in next(iter(series.values())) if k != "t"]
-    with path.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["t"] + [f"{k}_{m}" for m in series for k in keys])
-        for i in range(n):
-            w.writerow([f"{series['III']['t'][i]:.4f}"]
-                       + [f"{series[m][k][i]:.9g}" for m in series for k in keys])  # fmt: skip
+    f = io.StringIO(newline="")
+    w = csv.writer(f)
+    w.writerow(["t"] + [f"{k}_{m}" for m in series for k in keys])
+    for i in range(n):
+        w.writerow([f"{series['III']['t'][i]:.4f}"]
+                   + [f"{series[m][k][i]:.9g}" for m in series for k in keys])  # fmt: skip
+    atomic.write_text(path, f.getvalue())
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -120,7 +125,7 @@ def run(args) -> int:
     series = simulate_models(best["gains"])
     write_csv(series, out / "series.csv")
     comparison = compare(series)
-    (out / "comparison.json").write_text(json.dumps(
+    atomic.write_text(out / "comparison.json", json.dumps(
         {"optimisation": {"strict": strict, "used": best}, "comparison": comparison}, indent=2
     ))  # fmt: skip
     for p in plot(series, out):
