@@ -664,12 +664,17 @@ def test_evaluate_accepts_every_controller_name_its_error_lists(tmp_path):
     listed = re.search(r"valid: (.*) or the path of", str(e.value)).group(1).split(", ")
     assert listed == valid_names() and set(shipped_agents()) <= set(listed)
     for name in listed:
-        (agent,) = E.expand_controllers([name])
+        agents = E.expand_controllers([name])
+        if name in ("ppo", "sac"):  # every shipped seed
+            assert [a.name for a in agents] == shipped_agents(name)
+            assert {a.controller for a in agents} == {name}
+            continue
+        (agent,) = agents
         if name in shipped_agents():  # its algorithm's row, its seed
             algo, seed = name.split("_seed")
             assert (agent.controller, agent.name, agent.seed) == (algo, name, int(seed))
-        elif name in ("ppo", "sac"):
-            assert agent.controller == name
+        else:
+            assert (agent.controller, agent.name, agent.seed) == (name, name, None)
     # one agent named twice is evaluated once
     assert [a.name for a in E.expand_controllers(["ppo", "ppo_seed0", "PPO_SEED0", "2ws",
                                                   "2WS"], seeds=[0])] == ["ppo_seed0", "2ws"]
