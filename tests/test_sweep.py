@@ -749,9 +749,11 @@ def test_ship_with_a_bad_name_writes_nothing(tmp_path, monkeypatch):
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
 
 
-def test_interrupted_train_leaves_a_partial_run_that_a_new_train_refuses(tmp_path):
-    """Ctrl-C during training: one line, status 130, no run.json, whole checkpoints; a new
-    train into the folder is refused until --overwrite, which starts afresh."""
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_interrupted_train_leaves_a_partial_run_that_a_new_train_refuses(tmp_path, sig):
+    """Ctrl-C (SIGINT to the process group) or SIGTERM during training: one line, status
+    130 / 143, no run.json, whole checkpoints; a new train into the folder is refused until
+    --overwrite, which starts afresh."""
     import json
     import os
     import signal
@@ -774,11 +776,15 @@ def test_interrupted_train_leaves_a_partial_run_that_a_new_train_refuses(tmp_pat
             proc.kill()
             pytest.fail(f"no checkpoint: {proc.communicate()}")
         time.sleep(0.1)
-    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole process group
+    signum = getattr(signal, sig)
+    if sig == "SIGINT":
+        os.killpg(proc.pid, signum)  # Ctrl-C: the whole process group
+    else:
+        os.kill(proc.pid, signum)
     _, err = proc.communicate(timeout=120)
     lines = err.strip().splitlines()
-    assert proc.returncode == 130, err
-    assert lines[-1] == (f"fourws: interrupted (SIGINT); {out} holds the partial run (no "
+    assert proc.returncode == 128 + signum, err
+    assert lines[-1] == (f"fourws: interrupted ({sig}); {out} holds the partial run (no "
                          "run.json); fourws train --overwrite starts it again")  # fmt: skip
     assert not any("Traceback" in line for line in lines), err
     assert not (out / "run.json").exists()
@@ -787,6 +793,8 @@ def test_interrupted_train_leaves_a_partial_run_that_a_new_train_refuses(tmp_pat
     for ckpt in out.glob("checkpoints/ppo_*_steps.zip"):  # whole files, each with its record
         assert json.loads(ckpt.with_suffix(".json").read_text())["seed"] == 3
         load_policy(ckpt, gym.make("FourWS-CurveRandom-v0"))
+    if sig != "SIGINT":
+        return
     with pytest.raises(CLIError, match=r"holds a partial run \(no run.json: it was killed or "
                                        r"failed\): best_model.json, best_model.zip, "
                                        r"checkpoints, evaluations.npz; pass --overwrite"):
