@@ -141,6 +141,12 @@ class SB3Policy:
 
     ``obs_rms`` (``{"mean", "var", "clip_obs", "epsilon"}``, VecNormalize's observation
     statistics) is applied to the observation before the model sees it.
+
+    Deterministic actions of an ``MlpPolicy`` come from :class:`agents.actor.MLPActor`:
+    the model's actor in float64, in a fixed order of operations, so that they are the same
+    bits on every CPU and for every batch size (torch's float32 actions are not: its BLAS
+    picks kernels by CPU model and batch size). They agree with SB3's ``predict`` to its
+    float32 precision. Stochastic actions, and other architectures, come from SB3.
     """
 
     def __init__(
@@ -149,6 +155,9 @@ class SB3Policy:
         self.model = model
         self.name = name
         self.meta = meta or {}
+        from .actor import mlp_actor
+
+        self.actor = mlp_actor(model)
         self._norm = None
         if obs_rms:
             mean = np.asarray(obs_rms["mean"], dtype=np.float64)
@@ -163,6 +172,13 @@ class SB3Policy:
         return np.clip((obs - mean) / std, -clip, clip).astype(np.float32)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        if deterministic and self.actor is not None:
+            obs = self.normalize(observation)
+            d = self.actor.obs_dim
+            if obs.shape[-1:] != (d,) or obs.ndim > 2:
+                raise ValueError(f"{self.name}: observation of shape {obs.shape}; expected "
+                                 f"({d},) or (n, {d})")  # fmt: skip
+            return self.actor(obs).astype(np.float32), state
         return self.model.predict(
             self.normalize(observation),
             state=state,

@@ -35,12 +35,15 @@ plane with the curve of constant k1r, k2r = 0, from -0.03 to eq 9's zero-sidesli
 Episodes of one controller run in lockstep (one batched ``predict`` per step over all its
 scenarios); the nominal episode runs alone, as :func:`nominal_record` does, so that a
 shipped agent's recorded nominal evaluation is reproduced bit for bit. ``box-oracle`` is
-one policy per env (it reads its env's scenario).
+one policy per env (it reads its env's scenario). A shipped agent's recorded nominal
+evaluation holds the tolerance it is reproduced to, measured by a 1-ulp perturbation of
+its observations (:func:`nominal_record`).
 
 ``--workers N`` (default: the CPU count) runs the episodes over N worker processes, or Ray
 tasks (``--backend``; :mod:`experiments.parallel`), in chunks (:func:`episode_chunks`): an
-RL agent's episodes of one set stay one chunk (a network's output depends in its last bits
-on the batch it is computed in), a classical controller's are cut into blocks of
+RL agent's episodes of one set stay one chunk (a network that SB3's torch forward computes,
+one of another architecture than :class:`agents.actor.MLPActor` serves, depends in its last
+bits on the batch it is computed in), a classical controller's are cut into blocks of
 :data:`BLOCK` scenarios (its gains are computed row by row, the same in any batch; tested).
 The results are assembled in the serial order, and the files are byte for byte those of
 ``--workers 1`` (which runs the same chunks in this process). Before the episodes,
@@ -303,14 +306,86 @@ def run_episodes(
     return out
 
 
-def nominal_record(name: str) -> dict[str, Any]:
+#: The metrics of a recorded nominal evaluation that are compared within its tolerance,
+#: and those that must reproduce exactly.
+RECORDED_METRICS = ("cost", "rms_beta", "max_abs_beta", "drag_work", "max_abs_e_y", "return",
+                    "frac_fyx_neg")  # fmt: skip
+RECORDED_EXACT = ("length", "band_exit", "completed")
+#: The perturbation a recorded tolerance is measured with: these seeds of :class:`UlpNoise`.
+ULP_SEEDS = tuple(range(16))
+#: A recorded relative tolerance is this factor times the largest relative change that the
+#: perturbation seeds gave, and at least :data:`MIN_REL_TOLERANCE`.
+TOLERANCE_FACTOR = 4.0
+MIN_REL_TOLERANCE = 1e-6
+
+
+class UlpNoise:
+    """A controller that sees each observation element moved by one unit in the last place
+    of float32 (up, down, or not at all, drawn from ``seed``): the size of a last-bit
+    difference of the env's physics between two CPUs or two compilers."""
+
+    def __init__(self, policy, seed: int):
+        self.policy = policy
+        self.rng = np.random.default_rng(seed)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        x = np.asarray(observation, dtype=np.float32)
+        step = self.rng.integers(-1, 2, size=x.shape)
+        x = np.where(step > 0, np.nextafter(x, np.float32(np.inf)),
+                     np.where(step < 0, np.nextafter(x, np.float32(-np.inf)), x))  # fmt: skip
+        return self.policy.predict(x, state, episode_start, deterministic)
+
+
+def nominal_record(name: str, tolerance: bool = False) -> dict[str, Any]:
     """Deterministic metrics of a controller (``load_policy`` name) on the nominal scenario,
-    the record a shipped agent's JSON keeps and the tests reproduce."""
+    the record a shipped agent's JSON keeps and the tests reproduce.
+
+    With ``tolerance``, the record also holds ``tolerance``: per metric of
+    :data:`RECORDED_METRICS` the relative tolerance a reproduction is held to, from
+    :func:`nominal_spread` (a closed loop that amplifies last-bit differences gets a wide
+    one, and the record says how wide)."""
     from agents.rl import policy_env_kwargs
 
     agent = Agent(name, name, None, policy_env_kwargs(name))
     ((m, _),) = run_episodes(agent, [None], NOMINAL_ENV)
-    return {"env_id": NOMINAL_ENV, "deterministic": True, **_clean(m)}
+    rec = {"env_id": NOMINAL_ENV, "deterministic": True, **_clean(m)}
+    if tolerance:
+        spread = nominal_spread(name, rec)
+        rec["tolerance"] = {
+            "rel": {k: max(MIN_REL_TOLERANCE, TOLERANCE_FACTOR * v) for k, v in spread.items()},
+            "spread": spread,
+            "measured_by": f"{len(ULP_SEEDS)} runs with a 1-ulp float32 noise on every "
+            f"observation (experiments.evaluate.UlpNoise); tolerance = max("
+            f"{MIN_REL_TOLERANCE:g}, {TOLERANCE_FACTOR:g} x the largest relative change)",
+        }
+    return rec
+
+
+def nominal_spread(name: str, record: dict[str, Any] | None = None,
+                   seeds=ULP_SEEDS) -> dict[str, float]:  # fmt: skip
+    """The largest relative change of each metric of :data:`RECORDED_METRICS` from
+    ``record`` (the unperturbed nominal evaluation) over runs of the controller with
+    :class:`UlpNoise` of each seed. ValueError when a perturbation changes one of
+    :data:`RECORDED_EXACT` (the episode's length, exit or completion)."""
+    from agents import load_policy
+    from agents.rl import policy_env_kwargs
+
+    record = record or nominal_record(name)
+    agent = Agent(name, name, None, policy_env_kwargs(name))
+    env = gym.make(NOMINAL_ENV, **agent.env_kwargs)
+    spread = dict.fromkeys(RECORDED_METRICS, 0.0)
+    for seed in seeds:
+        policy = UlpNoise(load_policy(name, env), seed)
+        ((m, _),) = run_episodes(agent, [None], NOMINAL_ENV, policy=policy)
+        for k in RECORDED_EXACT:
+            if m[k] != record[k]:
+                raise ValueError(f"{name}: a 1-ulp observation noise (seed {seed}) changes "
+                                 f"{k} from {record[k]!r} to {m[k]!r}")  # fmt: skip
+        for k in RECORDED_METRICS:
+            ref = record[k]
+            spread[k] = max(spread[k], abs(m[k] - ref) / max(abs(ref), 1e-300))
+    env.close()
+    return spread
 
 
 def _clean(m: dict[str, Any]) -> dict[str, Any]:

@@ -818,7 +818,7 @@ def ship(run_dir: Path, name: str, record: dict[str, Any]) -> dict[str, Any]:
     meta["obs_normalization"] = record.get("obs_normalization")
     meta["action_mode"] = record["eval_env_kwargs"].get("action_mode", "gains")
     (PRETRAINED_DIR / f"{name}.json").write_text(json.dumps(meta, indent=2))
-    meta["nominal_eval"] = nominal_record(name)
+    meta["nominal_eval"] = nominal_record(name, tolerance=True)
     meta["nominal_eval_git_commit"] = _git_commit()
     (PRETRAINED_DIR / f"{name}.json").write_text(json.dumps(meta, indent=2))
     return {"zip": str(dst), "json": str(PRETRAINED_DIR / f"{name}.json")}
@@ -832,7 +832,7 @@ def record_nominal(names: list[str]) -> dict[str, dict[str, Any]]:
     for name in names:
         path = PRETRAINED_DIR / f"{name}.json"
         meta = json.loads(path.read_text())
-        meta["nominal_eval"] = out[name] = nominal_record(name)
+        meta["nominal_eval"] = out[name] = nominal_record(name, tolerance=True)
         meta["nominal_eval_git_commit"] = _git_commit()
         path.write_text(json.dumps(meta, indent=2))
     return out

@@ -285,18 +285,52 @@ def _mode_kwargs(name):
 
 @pytest.mark.parametrize("name", SHIPPED or ["none"])
 def test_shipped_agent_reproduces_its_recorded_nominal_evaluation(name):
+    """Within the tolerance its record states: last-bit differences of the physics between
+    CPUs move a chattering closed loop's metrics far more than a smooth one's."""
     if name == "none":
         pytest.skip("no shipped RL agents")
-    from experiments.evaluate import nominal_record
+    from experiments.evaluate import RECORDED_EXACT, RECORDED_METRICS, nominal_record
 
     recorded = agent_meta(name)["nominal_eval"]
+    rel = recorded["tolerance"]["rel"]
     now = nominal_record(name)
-    assert now["length"] == recorded["length"]
-    assert now["band_exit"] == recorded["band_exit"]
-    assert now["completed"] == recorded["completed"]
-    for k in ("cost", "rms_beta", "max_abs_beta", "drag_work", "max_abs_e_y", "return",
-              "frac_fyx_neg"):  # fmt: skip
-        assert now[k] == pytest.approx(recorded[k], rel=1e-6, abs=1e-9), k
+    for k in RECORDED_EXACT:
+        assert now[k] == recorded[k], k
+    for k in RECORDED_METRICS:
+        assert now[k] == pytest.approx(recorded[k], rel=rel[k], abs=1e-9), k
+
+
+@pytest.mark.parametrize("name", SHIPPED or ["none"])
+def test_recorded_tolerance_covers_a_one_ulp_perturbation(name):
+    """Seeds of the 1-ulp observation noise that the recorded tolerance was not measured
+    with stay inside it, and keep the episode's length and completion."""
+    if name == "none":
+        pytest.skip("no shipped RL agents")
+    from experiments import evaluate as E
+
+    recorded = agent_meta(name)["nominal_eval"]
+    rel = recorded["tolerance"]["rel"]
+    assert set(rel) == set(E.RECORDED_METRICS) and min(rel.values()) >= E.MIN_REL_TOLERANCE
+    seeds = [1000 + k for k in range(4)]
+    assert not set(seeds) & set(E.ULP_SEEDS)
+    spread = E.nominal_spread(name, recorded, seeds=seeds)
+    for k in E.RECORDED_METRICS:
+        assert spread[k] <= rel[k], k
+
+
+def test_ulp_noise_moves_each_observation_by_at_most_one_ulp():
+    from experiments.evaluate import UlpNoise
+
+    class Echo:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return obs, state
+
+    obs = np.random.default_rng(0).normal(size=(50, 16)).astype(np.float32)
+    seen, _ = UlpNoise(Echo(), seed=3).predict(obs)
+    ulps = np.abs(seen.view(np.int32).astype(np.int64) - obs.view(np.int32))
+    assert ulps.max() == 1 and 0.5 < (ulps == 1).mean() < 0.8  # 2 of 3 elements move
+    again, _ = UlpNoise(Echo(), seed=3).predict(obs)
+    np.testing.assert_array_equal(seen, again)
 
 
 def test_figures_mark_an_episode_that_ended_early(tmp_path, monkeypatch):
