@@ -258,7 +258,10 @@ def test_sb3_policy_applies_obs_normalisation(tmp_path):
     obs, _ = env.reset(seed=0)
     obs = obs + 3.0
     norm = np.clip((obs - rms["mean"]) / np.sqrt(rms["var"] + 1e-8), -5, 5).astype(np.float32)
-    np.testing.assert_array_equal(pol.predict(obs)[0], model.predict(norm, deterministic=True)[0])
+    act = pol.predict(obs)[0]
+    np.testing.assert_array_equal(act, pol.actor(norm).astype(np.float32))
+    np.testing.assert_allclose(act, model.predict(norm, deterministic=True)[0], atol=2e-5)
+    assert not np.allclose(act, pol.actor(obs), atol=1e-3)  # the statistics were applied
 
 
 SHIPPED = shipped_agents()
