@@ -2,7 +2,8 @@
 built into an extension module by the install, so that a first run does not compile.
 
 numba compiles a kernel on its first call (``cache=True`` keeps the machine code for later
-processes): on these machines 19-26 s before the first ``env.step`` of a fresh install.
+processes), so a fresh install would wait for the compiler before its first ``env.step``
+(``docs/PERFORMANCE.md`` gives the times).
 The install (``pip install -e .``: ``setup.py`` runs this file) compiles the entries of
 :data:`EXPORTS` ahead of time with numba's ``pycc`` into ``fourws_gym/_aot*.so``, for this
 machine's CPU (on a CPU with AVX-512, the SIMD step a second time in 512-bit vectors:
@@ -15,7 +16,7 @@ that record equals this process's (:func:`record`): the same sources, compiler a
 give the same LLVM input and the same code generation, hence the same bits
 (``tests/test_aot.py`` compares every export with its dispatcher over whole episodes).
 Anywhere else (an edited source, another numba, another CPU, a build that failed, or
-``FOURWS_AOT=0``) it returns the dispatcher, which compiles on its first call as before;
+``FOURWS_AOT=0``) it returns the dispatcher, which compiles on its first call;
 :func:`status` says which and why.
 
 The exports release the GIL (numba's ``nogil``): the vector env's ``num_threads`` > 1

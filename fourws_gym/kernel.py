@@ -20,11 +20,12 @@ method on a_y: around a point a_y* it evaluates each tyre's force F_j and its an
 load sensitivity dF_j/dF_z, writes Sum F_y and Sum M_z as affine functions of a_y, and
 solves eqs (19, 20) for (dV/dt, dp/dt) with the loop closed to first order. The start
 a_y* is the lateral acceleration carried by the suspension, from the body-roll state:
-eq (20) with dp/dt = 0 gives a_y* = -Sum M_x / (m_s h_ra). One Newton step (the default,
-``n_newton=1``) then leaves a residual below 1e-4 m/s^2 over a curve entry to
-a_y = 7 m/s^2; two steps below 1e-8; the tests check both against a tightly iterated
-reference. The right-hand side stays a pure function of the state, so RK4 keeps its
-order. Model II has no load transfer and Model I is linear: both are exact.
+eq (20) with dp/dt = 0 gives a_y* = -Sum M_x / (m_s h_ra). Against a tightly iterated
+reference over a curve entry to a_y ~ 6 m/s^2, one Newton step (the default,
+``n_newton=1``) leaves a residual below 2e-4 m/s^2 in dV/dt (and in dp/dt h_ra, dr/dt L),
+two steps below 1e-7 and three below 1e-11 (``tests/test_models.py`` checks the three).
+The right-hand side stays a pure function of the state, so RK4 keeps its order. Model II
+has no load transfer and Model I is linear: both are exact.
 """
 
 from __future__ import annotations
@@ -196,7 +197,7 @@ def _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu):
 
     The small functions of the hot path are inlined by LLVM (``forceinline``), not by
     numba (``inline="always"``): numba re-runs its front end on every inlined body at every
-    level of nesting, which cost 50 of the 88 s of a cold start."""
+    level of nesting, a compile time that grows with the depth of the calls."""
     ff = fr = xf = xr = gf = gr = yf = yr = 0.0
     for j in range(int(P[P_NWHEEL])):
         F, g = _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu)[2:]

@@ -143,7 +143,7 @@ class FourWSLaneChangeEnv(FourWSEnv):
 
     The reference path follows each lane's centre line and changes lanes by S-curves of
     clothoids and arcs (:func:`~fourws_gym.envs.course.s_curve`) that begin and end
-    ``overlap`` (5 m) inside the lanes they join; a straight run-up and run-out (20 m)
+    ``overlap`` (4 m) inside the lanes they join; a straight run-up and run-out (20 m)
     frame the course. Lengths are measured along the path. In each lane the tolerance band
     is what keeps the car's body inside the cones, (lane width - b)/2, less the path's
     largest offset from the lane's centre there (for the reference car, b = 1.61 m: 0.154,
@@ -169,7 +169,7 @@ class FourWSLaneChangeEnv(FourWSEnv):
     ``gym.make("FourWS-LaneChange-v0", **kwargs)``: every argument of ``FourWS-Curve-v0``
     except its curve geometry and radius (range); the course section has ``speed``
     (22.2 m/s), ``mu``, ``direction`` ("left": lane 3 to the left), ``lane_offset``
-    (3.5 m), ``overlap`` (5 m), ``run_up``, ``run_out`` (20 m), ``band`` (1.5 m),
+    (3.5 m), ``overlap`` (4 m), ``run_up``, ``run_out`` (20 m), ``band`` (1.5 m),
     ``preview_distances``, ``road_mu_factor``; the randomization section ``randomize``,
     ``speed_range`` ((16.7, 25) m/s), ``mu_range``, ``max_lateral_acc``,
     ``randomize_direction``. The driver's defaults differ from the curve's (above). The lanes
