@@ -28,9 +28,12 @@ RL rows are mean +/- std (ddof 1) over training seeds of each seed's mean.
 
 Outputs in ``--out`` (``results/``): ``summary.md``, ``summary.csv``, ``episodes.csv`` (one row
 per controller, seed, set and episode, units in the column names), ``test_scenarios.csv``,
-``scan.csv`` (the constant-gain family) and figures ``nominal_beta_fyx.png``,
-``nominal_paths.png`` and ``tradeoff.png`` (every controller on the (drag work, RMS beta)
-plane with the curve of constant k1r, k2r = 0, from -0.03 to eq 9's zero-sideslip ratio).
+``scan_nominal.csv`` and ``scan_test.csv`` (the constant-gain family, with the figures) and
+figures ``nominal_beta_fyx.png``, ``nominal_paths.png``, ``tradeoff.png`` (every controller on
+the (drag work, RMS beta) plane with the curve of constant k1r, k2r = 0, from -0.03 to eq 9's
+zero-sideslip ratio) and ``frame.png`` (a rendered frame of ``box-scheduled`` on the nominal
+curve). ``fourws compare --docs docs`` also writes the tables into ``docs/RESULTS.md`` and
+copies three figures there (:func:`write_docs`).
 
 Episodes of one controller run in lockstep (one batched ``predict`` per step over all its
 scenarios); the nominal episode runs alone, as :func:`nominal_record` does, so that a
@@ -53,6 +56,8 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import platform
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -888,6 +893,46 @@ def write_results(episodes, scenarios, out: Path, figures: bool = True,
     return {"rows": rows, "table": table, "target": target, "figures": figs}
 
 
+RESULTS_HEAD = """# Results
+
+The study's tables as the commands write them: each section below is written by the command
+it names (its `--docs DIR` writes `DIR/RESULTS.md`), never by hand. The protocol is in the
+docstring of `experiments/evaluate.py`.
+"""
+DOCS_FIGURES = ("nominal_beta_fyx.png", "tradeoff.png", "frame.png")  # compare --docs copies
+
+
+def cpu_name() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; else what :mod:`platform` knows)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def write_docs(docs: Path, command: str, title: str, summary: str, figures=()) -> Path:
+    """Write ``summary`` (a command's ``summary.md``) as the section ``title`` of
+    ``docs/RESULTS.md``, between two markers naming ``command`` (that section replaced, the
+    others kept), with the CPU it ran on, and copy ``figures`` into ``docs``."""
+    path = docs / "RESULTS.md"
+    begin, end = (f"<!-- written by {command}: {m} -->" for m in ("begin", "end"))
+    block = (f"{begin}\n## {title}\n\nWritten by `{command} --docs {docs}` on {cpu_name()} "
+             "(an RL agent's closed loop can differ in its last bits from CPU to CPU).\n\n"
+             f"{summary.strip()}\n{end}")  # fmt: skip
+    text = path.read_text() if path.exists() else RESULTS_HEAD
+    if begin in text and end in text:
+        text = text[: text.index(begin)] + block + text[text.index(end) + len(end) :]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    path.write_text(text)
+    for f in figures:
+        shutil.copyfile(f, docs / Path(f).name)
+    return path
+
+
 # --- command line ----------------------------------------------------------------------------
 def _common_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="results", help="output folder")
@@ -927,6 +972,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_compare_arguments(p: argparse.ArgumentParser) -> None:
     _common_arguments(p)
+    p.add_argument("--docs", default=None, metavar="DIR",
+                   help="also write the tables into DIR/RESULTS.md and copy the figures "
+                   "to DIR (the project's docs/: --docs docs)")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -971,7 +1019,15 @@ def run_compare(args: argparse.Namespace) -> int:
     args.seeds = None
     args.test_seed = TEST_SEED
     args.robustness = True
-    return run(args)
+    docs = output_dir(args.docs, "--docs") if args.docs else None
+    rc = run(args)
+    if docs is not None:
+        out = Path(args.out)
+        figs = [] if args.no_figures else [out / f for f in DOCS_FIGURES]
+        path = write_docs(docs, "fourws compare", "The curve: learned vs Box-tuned rear steering",
+                          (out / "summary.md").read_text(), figs)  # fmt: skip
+        print(f"Wrote {path}" + (f" and copied {', '.join(DOCS_FIGURES)}" if figs else ""))
+    return rc
 
 
 def main(argv=None) -> int:

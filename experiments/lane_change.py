@@ -13,7 +13,8 @@ scenarios of ``FourWS-LaneChangeRandom-v0`` (scenario i from seed ``TEST_SEED + 
 The protocol is the curve's (:mod:`experiments.evaluate`): completion first, then J, RMS
 beta and drag work over the scenarios every controller completes, and J paired against
 ``box-oracle``. Writes ``summary.md`` and, with ``--frame``, a rendered frame of the
-2WS car in lane 3.
+2WS car in lane 3; ``--docs docs`` also writes the table into ``docs/RESULTS.md`` and the
+frame to ``docs/lane_change_frame.png``.
 """
 
 from __future__ import annotations
@@ -104,10 +105,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="held-out randomised lane changes (seeds 2,000,000 + i)")  # fmt: skip
     p.add_argument("--out", default="results/lane_change", help="output folder")
     p.add_argument("--frame", default=None, help="also write a rendered frame (PNG) here")
+    p.add_argument("--docs", default=None, metavar="DIR",
+                   help="also write the table into DIR/RESULTS.md and the frame to "
+                   "DIR/lane_change_frame.png (the project's docs/: --docs docs)")  # fmt: skip
 
 
 def run(args) -> int:
     out = output_dir(args.out)
+    docs = output_dir(args.docs, "--docs") if args.docs else None
     rows, _ = evaluate_lane(args.n_test)
     table = E.markdown_table(rows)
     print(table)
@@ -115,6 +120,10 @@ def run(args) -> int:
     print(f"wrote {out / 'summary.md'}")
     if args.frame:
         print(f"wrote {render_frame(Path(args.frame))}")
+    if docs is not None:
+        title = "The ISO 3888-1 lane change: the classical controllers"
+        print(f"wrote {E.write_docs(docs, 'fourws lanechange', title, table)}, "
+              f"{render_frame(docs / 'lane_change_frame.png')}")  # fmt: skip
     return 0
 
 
