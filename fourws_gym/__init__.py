@@ -5,14 +5,14 @@ The physics (Models I, II, III, tyres, RK4) lives in :mod:`fourws_gym.kernel` an
 by :func:`simulate`; the Gymnasium environments are registered on import
 (``fourws_gym.envs.ENVS``): ``FourWS-Curve-v0``, ``FourWS-CurveSplitMu-v0``,
 ``FourWS-LaneChange-v0`` and their randomised variants (``...Random-v0``).
+
+Importing the package compiles nothing and deletes nothing: numba compiles each entry on
+its first call (or loads it from its cache, or the install's ahead-of-time build serves:
+:mod:`fourws_gym.aot`), and the guard against stale cached code runs just before the first
+compile (:mod:`fourws_gym._cache`).
 """
 
-from ._cache import guard_numba_cache
-
-guard_numba_cache()  # before any compiled module is imported (each entry says when it
-# compiles: _cache.first_compile_notice)
-
-# ruff: noqa: E402
+from . import _cache  # noqa: F401  (first: hooks numba's caching of the compiled modules)
 from .envs import register_envs
 from .params import VehicleParams
 from .simulate import SimResult, derivatives, simulate

@@ -1,21 +1,35 @@
-"""Guard against stale numba caches.
+"""numba's cache of the package's compiled functions: the stale-cache guard, the first
+compile's preparations, the in-memory fallback and the first-run notices.
 
 numba's ``cache=True`` keys a compiled function on its own source file only: when a
 callee in another file changes (the kernel's parameter layout, say), a caller loaded from
-the cache still runs the old, inlined callee. Before anything compiled is imported, this
-hashes each compiled module together with the modules it calls into (:data:`_DEPENDS`)
-and deletes the cached machine code of exactly the modules whose hash changed, so that
-they, and only they, are rebuilt (an edit of the env's step does not recompile the
-physics kernel).
+the cache still runs the old, inlined callee. The guard (:func:`guard_numba_cache`) hashes
+each compiled module together with the modules it calls into (:data:`_DEPENDS`) and deletes
+the cached machine code of exactly the modules whose hash changed, so that they, and only
+they, are rebuilt (an edit of the env's step does not recompile the physics kernel). It
+does so in the directory numba caches each module in, wherever that is (beside the source,
+under ``NUMBA_CACHE_DIR``, or numba's user-wide cache: numba's own locator says), and keeps
+the hashes of the code cached there beside it (:data:`STAMP_NAME`).
+
+Importing the package deletes and compiles nothing. Importing this module hooks numba's
+caching of the package's own compiled functions (:func:`install`; every other function's
+caching is numba's, untouched): before the first of them compiles, or loads from the
+cache, in a process (:func:`prepare`), the guard runs, then what the modules registered
+with :func:`before_first_compile` (the Magic Formula's one signature,
+:mod:`fourws_gym.tires`). Where numba finds no writable cache directory for a module (a
+read-only install, and no writable ``NUMBA_CACHE_DIR`` or user cache), its functions
+compile in memory, in every process, and one line on stderr says so at the first compile.
 """
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
+import inspect
 import json
 import os
 import sys
+import threading
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parent
@@ -28,7 +42,8 @@ _DEPENDS = {
     "envs/core.py": ("fastmath.py", "tires.py", "kernel.py", "envs/path.py"),
 }
 _SOURCES = tuple(_DEPENDS)
-_STAMP = _ROOT / "__pycache__" / "numba_sources.json"
+#: The record of the source hashes of the code cached in a cache directory, in it.
+STAMP_NAME = "numba_sources.json"
 
 
 def _digests() -> dict[str, str]:
@@ -44,12 +59,154 @@ def _digests() -> dict[str, str]:
     return out
 
 
-def _cache_files(name: str):
-    """The cached index and code files of compiled module ``name`` (numba's naming:
-    ``<stem>.<function>-<line>.py<ver>[.<n>].nb[ic]`` beside the source)."""
-    src = _ROOT / name
-    for pattern in (f"{src.stem}.*.nbi", f"{src.stem}.*.nbc"):
-        yield from (src.parent / "__pycache__").glob(pattern)
+def _cache_files(folder: str | os.PathLike, name: str):
+    """The cached index and code files of compiled module ``name`` in cache directory
+    ``folder`` (numba's naming: ``<stem>.<function>-<line>.py<ver>[.<n>].nb[ic]``)."""
+    stem = Path(name).stem
+    for pattern in (f"{stem}.*.nbi", f"{stem}.*.nbc"):
+        yield from Path(folder).glob(pattern)
+
+
+#: (module, numba's cache object) of each compiled function of the package (:func:`install`).
+_CACHES: list[tuple[str, object]] = []
+#: Modules compiled in memory (no writable cache directory), and why.
+_IN_MEMORY: dict[str, str] = {}
+_FIRST: list = []
+_LOCK = threading.RLock()
+_RUN = {"guard": False, "started": False, "done": False}
+
+
+def _module_of(py_func) -> str | None:
+    """The package-relative path of the source of ``py_func`` (None: not the package's)."""
+    try:
+        path = Path(inspect.getfile(py_func)).resolve()
+        return path.relative_to(_ROOT).as_posix()
+    except (TypeError, ValueError, OSError):
+        return None
+
+
+def _hook(cache, name: str) -> None:
+    """Make numba's cache object ``cache`` of a function of module ``name`` run
+    :func:`prepare` before its first load (numba looks in the cache before compiling)."""
+    load = cache.load_overload
+
+    def load_overload(sig, target_context):
+        prepare()
+        return load(sig, target_context)
+
+    cache.load_overload = load_overload
+    _CACHES.append((name, cache))
+
+
+def install() -> None:
+    """Hook numba's caching of the package's compiled functions (once per process; this
+    module does it on import, before any compiled module is imported): each one's cache runs
+    :func:`prepare` before its first use, and one that numba cannot cache (no writable cache
+    directory) compiles in memory instead of failing at its decorator."""
+    from numba.core.caching import NullCache
+    from numba.core.dispatcher import Dispatcher
+
+    original = Dispatcher.enable_caching
+    if getattr(original, "fourws_gym", False):
+        return
+
+    def enable_caching(self):
+        name = _module_of(self.py_func)
+        if name is None:
+            return original(self)
+        try:
+            original(self)
+        except RuntimeError as e:  # (numba: "cannot cache function ...: no locator available")
+            self._cache = NullCache()
+            _IN_MEMORY.setdefault(name, str(e))
+        _hook(self._cache, name)
+        return None
+
+    enable_caching.fourws_gym = True
+    Dispatcher.enable_caching = enable_caching
+
+
+def before_first_compile(fn) -> None:
+    """Run ``fn()`` in :func:`prepare`: before the first compile of the package's code."""
+    _FIRST.append(fn)
+
+
+def prepare() -> None:
+    """Once per process, before the first of the package's compiled functions compiles or
+    loads from the cache: :func:`guard_numba_cache`, a line on stderr where some compile in
+    memory, then the functions of :func:`before_first_compile` (which may compile: their
+    compiles come back here and pass)."""
+    if _RUN["done"]:
+        return
+    with _LOCK:
+        if _RUN["started"]:  # (done, or this thread's own compiles below)
+            return
+        _RUN["started"] = True
+        try:
+            _guard_once()
+            if _IN_MEMORY:
+                folders = sorted({str(Path(n).parent) for n in _IN_MEMORY})
+                print(f"fourws-gym: numba has no writable cache directory for "
+                      f"{', '.join(('fourws_gym/' + f).rstrip('/.') for f in folders)} "
+                      "(a read-only install, no writable NUMBA_CACHE_DIR): compiling in "
+                      "memory, in every process", file=sys.stderr, flush=True)  # fmt: skip
+            for fn in _FIRST:
+                fn()
+        finally:
+            _RUN["done"] = True
+
+
+def cache_dirs() -> dict[str, list[str]]:
+    """Each directory numba caches the package's compiled code in (in this process: its
+    locator's choice, ``NUMBA_CACHE_DIR`` included), with the modules cached there."""
+    out: dict[str, set[str]] = {}
+    for name, cache in _CACHES:
+        folder = getattr(cache, "cache_path", None)
+        if folder is not None and name in _DEPENDS:
+            out.setdefault(str(folder), set()).add(name)
+    return {k: sorted(v) for k, v in out.items()}
+
+
+def guard_numba_cache() -> list[str]:
+    """Delete the cached code of every compiled module whose sources changed since the
+    cache was written, in each directory of :func:`cache_dirs`; returns their names (the
+    modules that will compile on first use). A directory where that fails keeps its files,
+    and this process's functions of those modules compile in memory."""
+    try:
+        new = _digests()
+    except OSError:  # (sources not readable: nothing to compare with; numba's own stamps)
+        return []
+    stale_all: set[str] = set()
+    for folder, names in cache_dirs().items():
+        stamp = Path(folder) / STAMP_NAME
+        try:
+            old = json.loads(stamp.read_text())
+        except (OSError, ValueError):
+            old = {}
+        old = old if isinstance(old, dict) else {}
+        stale = [name for name in names if old.get(name) != new[name]]
+        if not stale:
+            continue
+        stale_all.update(stale)
+        try:
+            for name in stale:
+                for f in _cache_files(folder, name):
+                    f.unlink(missing_ok=True)
+            tmp = stamp.with_name(f"{STAMP_NAME}.{os.getpid()}.tmp")
+            tmp.write_text(json.dumps({**old, **{n: new[n] for n in names}}, indent=1))
+            tmp.replace(stamp)
+        except OSError:  # (stale files that stay: not read by this process)
+            for name, cache in _CACHES:
+                if name in stale and getattr(cache, "cache_path", None) == folder:
+                    cache.disable()
+    return sorted(stale_all)
+
+
+def _guard_once() -> None:
+    with _LOCK:
+        if not _RUN["guard"]:
+            _RUN["guard"] = True
+            guard_numba_cache()
 
 
 _NOTIFIED: set = set()
@@ -57,13 +214,19 @@ _QUIET = [0]
 
 
 def is_compiled(dispatcher) -> bool:
-    """Whether the compiled entry ``dispatcher`` (numba, ``cache=True``) runs without
-    compiling: it has machine code in this process or in numba's cache, wherever numba keeps
-    it (``NUMBA_CACHE_DIR`` included). (A function that numba cannot cache counts as
-    compiled: nothing can be done for it ahead of its first call.)"""
-    index = getattr(getattr(getattr(dispatcher, "_cache", None), "_cache_file", None),
-                    "_index_path", None)  # fmt: skip
-    return index is None or bool(dispatcher.signatures) or os.path.exists(index)
+    """Whether the compiled entry ``dispatcher`` runs without compiling: an ahead-of-time
+    compiled function (not a numba dispatcher), or a dispatcher with machine code in this
+    process or in numba's cache, wherever numba keeps it (``NUMBA_CACHE_DIR`` included;
+    the cache guarded first: :func:`guard_numba_cache`)."""
+    from numba.core.dispatcher import Dispatcher
+
+    if not isinstance(dispatcher, Dispatcher):
+        return True
+    if dispatcher.signatures:
+        return True
+    _guard_once()
+    index = getattr(getattr(dispatcher._cache, "_cache_file", None), "_index_path", None)
+    return index is not None and os.path.exists(index)
 
 
 @contextlib.contextmanager
@@ -89,22 +252,4 @@ def first_compile_notice(dispatcher, what: str, seconds: int) -> bool:
     return True
 
 
-def guard_numba_cache() -> list[str]:
-    """Delete the cached code of every compiled module whose sources changed since the
-    cache was written; returns their names (the modules that will compile on first use)."""
-    try:
-        new = _digests()
-        try:
-            old = json.loads(_STAMP.read_text())
-        except (OSError, ValueError):
-            old = {}
-        stale = [name for name in _SOURCES if old.get(name) != new[name]]
-        for name in stale:
-            for f in _cache_files(name):
-                f.unlink(missing_ok=True)
-        if stale:
-            _STAMP.parent.mkdir(exist_ok=True)
-            _STAMP.write_text(json.dumps(new, indent=1))
-        return stale
-    except OSError:  # read-only install: numba then recompiles in memory as needed
-        return []
+install()

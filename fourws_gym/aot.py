@@ -218,6 +218,9 @@ def build(out_dir: str | os.PathLike, name: str = MODULE) -> Path:
     # The exports release the GIL (as nogil=True): the vector env's threads run the SIMD
     # step's blocks side by side (num_threads > 1).
     pycc_compiler.Flags = ReleaseGIL
+    from . import _cache
+
+    _cache.prepare()  # (what the JIT's first compile does: the Magic Formula's signature)
     sigs = _signatures()
     cc = CC(name)
     cc.target_cpu = "host"

@@ -22,7 +22,7 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 
-from ._cache import first_compile_notice
+from ._cache import before_first_compile, first_compile_notice
 from .checks import boolean, num
 from .checks import finite_array as _check_finite
 from .fastmath import FM as _FM
@@ -109,11 +109,16 @@ def mf52(coef, base, stride, alpha, fz, mu):
     return (F if on else 0.0), (dF if on else 0.0)
 
 
-# Compiled here, at import, for _MF_SIG alone (what ``njit(_MF_SIG)`` does), saying so where
-# numba's cache does not hold it: the one compile at import (about 2 s).
-first_compile_notice(mf52, "the Magic Formula tyre", 2)
-mf52.compile(_MF_SIG)
-mf52.disable_compile()
+def _compile_mf52() -> None:
+    """Compile :func:`mf52` for _MF_SIG alone (what ``njit(_MF_SIG)`` does at import), saying
+    so where numba's cache does not hold it (about 2 s): before the package's first compile
+    (:func:`fourws_gym._cache.before_first_compile`), so that its callers find it."""
+    first_compile_notice(mf52, "the Magic Formula tyre", 2)
+    mf52.compile(_MF_SIG)
+    mf52.disable_compile()
+
+
+before_first_compile(_compile_mf52)
 
 
 #: Compiled on first use (a vehicle with a tyre other than the Magic Formula, Model II, the
