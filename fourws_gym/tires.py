@@ -329,6 +329,50 @@ _MF_SECTIONS = {
 }
 _MF_REQUIRED = ("FNOMIN", "PCY1", "PDY1", "PDY2", "PEY1", "PEY2", "PKY1", "PKY2")
 
+#: The ``[UNITS]`` of a ``.tir`` file (the TNO / MF-Tyre convention): each field's accepted
+#: names (case-insensitive) and their value in SI units. The Magic Formula coefficients are
+#: dimensionless (slip angles in radians); of the keys read here only FNOMIN has a unit
+#: (FORCE), converted to newtons on load. ANGLE must be radians: the coefficients' angles
+#: (the shifts PHY1, PHY2) are in radians by the formula's definition.
+TIR_UNITS: dict[str, dict[str, float]] = {
+    "LENGTH": {"meter": 1.0, "metre": 1.0, "m": 1.0, "mm": 1e-3, "millimeter": 1e-3,
+               "cm": 1e-2, "centimeter": 1e-2, "km": 1e3, "kilometer": 1e3,
+               "inch": 0.0254, "in": 0.0254, "foot": 0.3048, "ft": 0.3048,
+               "mile": 1609.344},
+    "FORCE": {"newton": 1.0, "n": 1.0, "kn": 1e3, "kilonewton": 1e3, "kilo_newton": 1e3,
+              "millinewton": 1e-3, "pound_force": LBF, "lbf": LBF,
+              "kpound_force": 1e3 * LBF, "kilogram_force": 9.80665, "kgf": 9.80665,
+              "dyne": 1e-5},
+    "ANGLE": {"radians": 1.0, "radian": 1.0, "rad": 1.0},
+    "MASS": {"kg": 1.0, "kilogram": 1.0, "gram": 1e-3, "g": 1e-3, "tonne": 1e3,
+             "pound_mass": 0.45359237, "lbm": 0.45359237, "slug": 14.593902937206364},
+    "TIME": {"second": 1.0, "sec": 1.0, "s": 1.0, "millisecond": 1e-3, "ms": 1e-3,
+             "minute": 60.0, "min": 60.0, "hour": 3600.0, "h": 3600.0},
+}  # fmt: skip
+#: The keys read from a ``.tir`` file that have a unit, and its ``[UNITS]`` field.
+_TIR_DIMENSIONAL = {"FNOMIN": "FORCE"}
+
+
+def tir_units(units: dict, source: str) -> dict[str, float]:
+    """The SI factor of each ``[UNITS]`` field of a ``.tir`` file (SI where absent); a
+    ValueError naming the field and the accepted values for anything else."""
+    unknown = sorted(set(units) - set(TIR_UNITS))
+    if unknown:
+        raise ValueError(f"{source}: [UNITS] has unknown field(s) {', '.join(unknown)}; the "
+                         f"fields are {', '.join(TIR_UNITS)}")  # fmt: skip
+    out = {}
+    for field, names in TIR_UNITS.items():
+        value = units.get(field, next(iter(names)))
+        factor = names.get(value.strip().lower()) if isinstance(value, str) else None
+        if factor is None:
+            hint = (" (the Magic Formula's angles are radians)" if field == "ANGLE" else "")
+            raise ValueError(
+                f"{source}: [UNITS] {field} = {value!r} is not supported{hint}; use one of "
+                f"{', '.join(repr(n) for n in names)}"
+            )
+        out[field] = factor
+    return out
+
 
 @dataclass(frozen=True)
 class MagicFormulaTire(Tire):
@@ -389,7 +433,9 @@ class MagicFormulaTire(Tire):
     def from_tir(cls, path, symmetric: bool = False) -> MagicFormulaTire:
         """Read the pure-lateral MF 5.2 coefficients from a ``.tir`` property file.
 
-        ``symmetric=True`` drops the asymmetric terms (PHY1, PHY2, PVY1, PVY2, PEY3) so that
+        Its ``[UNITS]`` (:data:`TIR_UNITS`; SI where absent) convert FNOMIN to newtons; a
+        unit not listed there is refused (ValueError naming the field and the accepted
+        names). ``symmetric=True`` drops the asymmetric terms (PHY1, PHY2, PVY1, PVY2, PEY3) so that
         the tyre gives zero force at zero slip and mirrors exactly (MODEL.md §5).
         """
         if not isinstance(path, str | os.PathLike):
@@ -406,16 +452,19 @@ class MagicFormulaTire(Tire):
 
     @classmethod
     def _from_sections(cls, data, source, symmetric):
+        units = tir_units(data.get("UNITS", {}), source)
         flat: dict[str, float | str] = {}
-        for sec in data.values():
-            flat.update(sec)
+        for name, sec in data.items():
+            if name != "UNITS":
+                flat.update(sec)
         kwargs = {}
         for f in fields(cls):
             if f.name in flat:
                 v = flat[f.name]
                 if isinstance(v, str):
                     raise ValueError(f"{source}: key {f.name} must be a number, got {v!r}")
-                kwargs[f.name] = float(v)
+                unit = _TIR_DIMENSIONAL.get(f.name)
+                kwargs[f.name] = float(v) * units[unit] if unit else float(v)  # (to SI)
         missing = [k for k in _MF_REQUIRED if k not in kwargs]
         if missing:
             raise ValueError(f"{source}: missing required key(s) {', '.join(missing)}")
@@ -434,12 +483,15 @@ class MagicFormulaTire(Tire):
         return cls._from_sections(parse_tir(text, "pacejka_205_60R15.tir"), "tir", symmetric)
 
     def to_tir(self, path) -> None:
-        """Write the coefficients as a ``.tir`` file that :meth:`from_tir` reads back."""
+        """Write the coefficients as a ``.tir`` file, in SI units (its ``[UNITS]``), that
+        :meth:`from_tir` reads back."""
         vals = asdict(self)
         lines = [
             "[MDI_HEADER]",
             "FILE_TYPE = 'tir'",
             "FILE_VERSION = 3.0",
+            "[UNITS]",
+            *(f"{field} = '{next(iter(names))}'" for field, names in TIR_UNITS.items()),
             "[MODEL]",
             "PROPERTY_FILE_FORMAT = 'MF_05'",
         ]

@@ -1,12 +1,15 @@
 """Tyre models: known values, load dependence, signs, the .tir reader, CALSPAN by hand."""
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import fourws_gym
 from fourws_gym import CalspanTire, LinearTire, MagicFormulaTire
-from fourws_gym.tires import LBF, tire_eval
+from fourws_gym.tires import LBF, parse_tir, tire_eval
 
 MF = MagicFormulaTire.pacejka_205_60r15()
 
@@ -87,6 +90,72 @@ def test_malformed_tir_files(tmp_path, body, match):
     path.write_text(body)
     with pytest.raises(ValueError, match=match):
         MagicFormulaTire.from_tir(path)
+
+
+def _tir_with_units(tmp_path, name, fnomin, **units):
+    """The shipped 205/60R15 file with FNOMIN = ``fnomin`` and the [UNITS] ``units``."""
+    src = Path(fourws_gym.__file__).parent / "data" / "pacejka_205_60R15.tir"
+    text = re.sub(r"(?m)^FNOMIN\s*=\s*4000\b", f"FNOMIN = {fnomin}", src.read_text())
+    for field, unit in units.items():
+        text, n = re.subn(rf"(?m)^{field}\s*=\s*'[^']*'", f"{field} = '{unit}'", text)
+        assert n == 1, field
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_tir_units_are_converted_to_si(tmp_path):
+    """FORCE in kN: FNOMIN 4 (kN) is the N file's 4000, the same forces to the bit (the
+    coefficients are dimensionless); a length, mass or time unit changes nothing read."""
+    si = MagicFormulaTire.from_tir(_tir_with_units(tmp_path, "n.tir", 4000))
+    assert si == MagicFormulaTire.pacejka_205_60r15(symmetric=False) and si.FNOMIN == 4000.0
+    alpha, fz = np.linspace(-0.3, 0.3, 61), np.array([500.0, 4000.0, 9000.0])[:, None]
+    for units in ({"FORCE": "kN"}, {"FORCE": "kilo_newton", "LENGTH": "mm", "MASS": "gram",
+                                    "TIME": "millisecond"}):  # fmt: skip
+        kn = MagicFormulaTire.from_tir(_tir_with_units(tmp_path, "kn.tir", 4, **units))
+        assert kn == si
+        np.testing.assert_array_equal(kn.lateral_force(alpha, fz), si.lateral_force(alpha, fz))
+    assert abs(si.lateral_force(0.1, 4000.0)) < 4000.0  # (not the -95 724 N of 4 N nominal)
+    lbf = MagicFormulaTire.from_tir(_tir_with_units(tmp_path, "lbf.tir", 1000, FORCE="lbf"))
+    assert lbf.FNOMIN == pytest.approx(4448.2216152605, rel=1e-15)
+    no_units = tmp_path / "none.tir"  # (no [UNITS] section: SI)
+    text = (tmp_path / "n.tir").read_text()
+    no_units.write_text(re.sub(r"(?s)\[UNITS\].*?(?=\$)", "", text))
+    assert "[UNITS]" not in no_units.read_text() and "FNOMIN = 4000" in no_units.read_text()
+    assert MagicFormulaTire.from_tir(no_units) == si
+
+
+@pytest.mark.parametrize("units, match", [
+    ({"FORCE": "furlong"}, r"\[UNITS\] FORCE = 'furlong' is not supported; use one of "
+                           r"'newton', 'n', 'kn', "),
+    ({"ANGLE": "degrees"}, r"\[UNITS\] ANGLE = 'degrees' is not supported \(the Magic "
+                           r"Formula's angles are radians\); use one of 'radians', "),
+    ({"LENGTH": "parsec"}, r"\[UNITS\] LENGTH = 'parsec' is not supported; use one of "),
+])  # fmt: skip
+def test_unsupported_tir_units_are_refused(tmp_path, units, match):
+    path = _tir_with_units(tmp_path, "bad.tir", 4, **units)
+    with pytest.raises(ValueError, match=rf"bad.tir: {match}"):
+        MagicFormulaTire.from_tir(path)
+
+
+def test_tir_units_must_be_names_of_known_fields(tmp_path):
+    path = tmp_path / "bad.tir"
+    text = (Path(fourws_gym.__file__).parent / "data" / "pacejka_205_60R15.tir").read_text()
+    path.write_text(text.replace("[UNITS]\n", "[UNITS]\nPRESSURE = 'pascal'\n"))
+    with pytest.raises(ValueError, match=r"bad.tir: \[UNITS\] has unknown field\(s\) PRESSURE; "
+                                         r"the fields are LENGTH, FORCE, ANGLE, MASS, TIME"):
+        MagicFormulaTire.from_tir(path)
+    path.write_text(text.replace("FORCE                    ='newton'", "FORCE = 1000"))
+    with pytest.raises(ValueError, match=r"\[UNITS\] FORCE = 1000.0 is not supported"):
+        MagicFormulaTire.from_tir(path)
+
+
+def test_to_tir_writes_si_units(tmp_path):
+    path = tmp_path / "out.tir"
+    MF.to_tir(path)
+    units = parse_tir(path.read_text())["UNITS"]
+    assert units == {"LENGTH": "meter", "FORCE": "newton", "ANGLE": "radians", "MASS": "kg",
+                     "TIME": "second"}  # fmt: skip
 
 
 def test_calspan_against_hand_computation():
