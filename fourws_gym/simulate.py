@@ -208,9 +208,10 @@ def simulate(
     dr0 = _sample("delta_r", delta_r, np.zeros(1))[0]
     XS = np.empty((n + 1, K.N_STATE))
     O = np.empty((n + 1, K.N_OUT))
-    # (ahead-of-time compiled where the install built it: fourws_gym.aot; it reads C-order
-    # float64 arrays, as a signal's own array, a broadcast one say, need not be)
-    DF, DR = np.ascontiguousarray(DF), np.ascontiguousarray(DR)
+    # (ahead-of-time compiled where the install built it: fourws_gym.aot; it reads aligned
+    # C-ordered float64 arrays, unchecked, as a signal's own array, a broadcast or
+    # transposed one say, need not be)
+    DF, DR = (np.require(v, np.float64, ("C", "A")) for v in (DF, DR))
     integrate = aot.entry(K.integrate)
     integrate(K.MODELS[model], x, df0, dr0, DF, DR, U, mu, K.pack_params(params), h, XS, O)
     bad = ~np.all(np.isfinite(XS), axis=1)

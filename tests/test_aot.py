@@ -108,6 +108,44 @@ def test_the_vector_env_gives_the_same_bits(monkeypatch, built, n, simd):
     np.testing.assert_array_equal(b_a, b_b)
 
 
+#: Actions of every memory layout, byte order and real dtype, and the C-ordered float64
+#: array of the same values (what the compiled step reads).
+ACTION_FORMS = {
+    "fortran": (np.asfortranarray, lambda a: a),
+    "vstack_T": (lambda a: np.vstack([a[:, 0], a[:, 1]]).T, lambda a: a),
+    "strided": (lambda a: np.repeat(a, 2, axis=1)[:, ::2], lambda a: a),
+    "reversed": (lambda a: a[::-1].copy()[::-1], lambda a: a),
+    "big_endian": (lambda a: a.astype(">f8"), lambda a: a),
+    "float32": (lambda a: a.astype(np.float32), lambda a: a.astype(np.float32).astype(float)),
+    "int": (lambda a: np.rint(a).astype(np.int32), lambda a: np.rint(a)),
+}
+
+
+@pytest.mark.parametrize("form", ACTION_FORMS)
+@pytest.mark.parametrize("n, simd", [(3, False), (40, True)])
+def test_the_vector_env_reads_actions_of_any_layout_and_dtype(monkeypatch, built, form, n,
+                                                              simd):  # fmt: skip
+    """The ahead-of-time step reads its arguments unchecked: actions of any layout and
+    real dtype give what the C-ordered float64 array of their values gives."""
+    _use(monkeypatch, built)
+    odd, values = ACTION_FORMS[form]
+    acts = np.random.default_rng(4).uniform(-1, 1, (60, n, 2)) * (1.6 if form == "int" else 1)
+    assert not odd(acts[0]).flags.c_contiguous or odd(acts[0]).dtype != np.float64
+    runs = []
+    for make in (odd, lambda a: np.ascontiguousarray(values(a), dtype=np.float64)):
+        vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n, simd=simd,
+                           vectorization_mode="vector_entry_point")  # fmt: skip
+        assert vec.unwrapped._entry in [getattr(m, vec.unwrapped._entry.__name__, None)
+                                        for m in built]  # fmt: skip
+        obs, _ = vec.reset(seed=3)
+        hist = [obs]
+        for a in acts:
+            hist.append(vec.step(make(a))[0])
+        runs.append(np.array(hist))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert np.abs(runs[1][-1, :, 13]).max() > 0.05  # (the rear wheels steered)
+
+
 def test_the_rollout_the_course_and_simulate_give_the_same_bits(monkeypatch, built):
     from agents.tuning import CurveRollout
 
@@ -160,8 +198,13 @@ def test_the_callers_pass_the_exports_argument_types(monkeypatch):
                                vectorization_mode="vector_entry_point", **kw)  # fmt: skip
             vec.reset(seed=0)
             vec.step(np.zeros((n, 2), np.float32))
+            for odd, _ in ACTION_FORMS.values():  # (any layout and dtype: C-ordered float64)
+                vec.step(odd(np.full((n, 2), 0.5)))
         CurveRollout(randomize=True, **kw).run(k1r=0.05)
     F.simulate(F.VehicleParams.reference(), speed=20, delta_f=0.01, t_end=0.1)
+    for signal in (lambda t: np.asfortranarray(0.01 * t), lambda t: (0.01 * t.T).T,
+                   lambda t: (0.01 * t).astype(">f8"), lambda t: np.float32(0.01) * t):  # fmt: skip
+        F.simulate(F.VehicleParams.reference(), speed=20, delta_f=signal, t_end=0.1)
     names = {name: kind for (_, name), kind in aot.EXPORTS.items()}
     assert set(seen) == set(names)
     for name, types in seen.items():
@@ -213,10 +256,17 @@ def test_a_course_fills_only_an_array_the_compiled_code_reads():
     course = _lane_change_course()
     ok = np.zeros((N_ROWS, course.capacity()))
     assert course.fill(ok) > 0
+    read_only = ok.copy()
+    read_only.flags.writeable = False
+    unaligned = np.frombuffer(bytearray(ok.nbytes + 1), np.float64, ok.size, 1).reshape(ok.shape)
+    assert not unaligned.flags.aligned and unaligned.flags.c_contiguous
     for bad in (ok.astype(np.float32), np.asfortranarray(ok), ok[:, : course.capacity() - 1],
-                np.zeros((N_ROWS + 1, course.capacity())), ok.tolist()):  # fmt: skip
-        with pytest.raises(ValueError, match="PATH must be a C-ordered float64 array"):
+                np.zeros((N_ROWS + 1, course.capacity())), ok.tolist(), ok.astype(">f8"),
+                read_only, unaligned):  # fmt: skip
+        with pytest.raises(ValueError, match="PATH must be a writable, aligned, C-ordered "
+                                             "float64 array of shape"):  # fmt: skip
             course.fill(bad)
+    assert not read_only.any()
 
 
 @pytest.mark.parametrize("n, threads", [(0, 1), (3, 1), (33, 1), (70, 2)])  # n 0: single

@@ -128,14 +128,19 @@ class Course:
         return max(int(math.ceil((self.length + TAIL) / DS)) + 2, self.n_break)
 
     def fill(self, PATH: np.ndarray) -> int:
-        """Write this course into ``PATH`` (N_ROWS, >= capacity()), C-ordered float64 (what
-        the compiled code reads); returns the number of samples."""
+        """Write this course into ``PATH`` (N_ROWS, >= capacity()), a writable, aligned,
+        C-ordered float64 array (what the compiled code writes and reads, unchecked); returns
+        the number of samples."""
         if not (isinstance(PATH, np.ndarray) and PATH.dtype == np.float64
-                and PATH.flags.c_contiguous and PATH.ndim == 2 and PATH.shape[0] == N_ROWS
+                and PATH.flags.c_contiguous and PATH.flags.aligned and PATH.flags.writeable
+                and PATH.ndim == 2 and PATH.shape[0] == N_ROWS
                 and PATH.shape[1] >= self.capacity()):  # fmt: skip
             got = getattr(PATH, "shape", type(PATH).__name__)
-            raise ValueError(f"PATH must be a C-ordered float64 array of shape ({N_ROWS}, >= "
-                             f"{self.capacity()}), got {got!r}")  # fmt: skip
+            if isinstance(PATH, np.ndarray):
+                got = (f"{got!r}, {PATH.dtype}, "
+                       + ", ".join(f"{k}={PATH.flags[k]}" for k in ("C", "A", "W")))  # fmt: skip
+            raise ValueError(f"PATH must be a writable, aligned, C-ordered float64 array of "
+                             f"shape ({N_ROWS}, >= {self.capacity()}), got {got}")  # fmt: skip
         SB, KB = self.breakpoints()
         band, mu = self.segment_values()
         nb = len(SB)

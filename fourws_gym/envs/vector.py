@@ -112,6 +112,7 @@ class FourWSVectorEnv(HoldsEntries, VectorEnv):
         else:
             first_compile_notice(self._entry, "the vector env's step", 20)
         self._steps = np.zeros(num_envs, dtype=np.int64)
+        self._act = np.zeros((num_envs, 2))  # (the actions, as the compiled step reads them)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
         self._was_reset = False
         self._rngs = [seeding.np_random(None)[0] for _ in range(num_envs)]
@@ -255,9 +256,12 @@ class FourWSVectorEnv(HoldsEntries, VectorEnv):
         raw = np.asarray(actions)
         if raw.dtype.kind not in "fiu":
             raise ValueError(f"actions must be real numbers (float or int), got dtype {raw.dtype}")
-        a = raw.astype(np.float64)
-        if a.shape != (self.num_envs, 2):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
+        if raw.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {raw.shape}")
+        # Any memory layout, byte order and real dtype, as the C-ordered float64 array the
+        # compiled step reads (its ahead-of-time form reads the data as that, unchecked).
+        a = self._act
+        np.copyto(a, raw)
         if not np.all(np.isfinite(a)):
             raise ValueError("actions must be finite (got NaN or inf)")
         BB = self._BB
