@@ -8,15 +8,21 @@ The install (``pip install -e .``: ``setup.py`` runs this file) compiles the ent
 machine's CPU (on a CPU with AVX-512, the SIMD step a second time in 512-bit vectors:
 :data:`WIDE`), and writes beside it what it was built from (``_aot.json``: the compiled
 modules' source hashes, the numba, llvmlite, numpy and Python versions, the CPU name and
-features, numba's code-generation settings).
+features, numba's code-generation settings, and each module's file name and content hash).
 
 :func:`entry` returns the ahead-of-time function in place of a numba dispatcher where
 that record equals this process's (:func:`record`): the same sources, compiler and target
 give the same LLVM input and the same code generation, hence the same bits
 (``tests/test_aot.py`` compares every export with its dispatcher over whole episodes).
 Anywhere else (an edited source, another numba, another CPU, a build that failed, or
-``FOURWS_AOT=0``) it returns the dispatcher, which compiles on its first call as before;
+``FOURWS_AOT=0``) it returns the dispatcher, which compiles on its first call;
 :func:`status` says which and why.
+
+Before a module is loaded (its machine code mapped and run), its file's sha256 is checked
+against the record (about 2 ms): a module changed, truncated or patched since the build is
+not loaded, nor is any module of an invalid record (not a JSON object of the record's
+fields, with ``modules`` the name -> file and hash of each); the dispatchers serve instead,
+and one line on stderr says why.
 
 The exports release the GIL (numba's ``nogil``): the vector env's ``num_threads`` > 1
 runs the SIMD step on Python threads, each over its own blocks. Not exported: numba's
@@ -34,6 +40,7 @@ import hashlib
 import json
 import os
 import sys
+from importlib.machinery import EXTENSION_SUFFIXES
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parent
@@ -125,35 +132,95 @@ def record() -> dict:
 _STATE: dict = {}
 
 
+def digest(path: str | os.PathLike) -> str:
+    """The sha256 (hex) of the file at ``path``: a module's content hash in the record."""
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _module_files(built) -> tuple[dict, str]:
+    """The modules of the record ``built`` (the parsed ``_aot.json``), name -> (file, sha256),
+    in :data:`WIDE`, :data:`MODULE` order; or, for an invalid record, {} and why."""
+    bad = f"invalid record {STAMP.name}"
+    if not isinstance(built, dict):
+        return {}, f"{bad} (a JSON {type(built).__name__}, not an object)"
+    if "modules" not in built:
+        return {}, f'{bad} (no "modules": a record from before content hashes; rebuild it)'
+    mods = built["modules"]
+    rule = 'must map each module\'s name to {"file": its file name, "sha256": its hash}'
+    if not isinstance(mods, dict) or not mods or not set(mods) <= {MODULE, WIDE}:
+        return {}, f'{bad} ("modules" {rule}, of {MODULE} and {WIDE}; got {mods!r:.80})'
+    out = {}
+    for name in (WIDE, MODULE):
+        if name not in mods:
+            continue
+        m = mods[name]
+        file = m.get("file") if isinstance(m, dict) else None
+        sha = m.get("sha256") if isinstance(m, dict) else None
+        if not (isinstance(file, str) and Path(file).name == file and file.startswith(name + ".")
+                and file.endswith(tuple(EXTENSION_SUFFIXES)) and isinstance(sha, str)
+                and len(sha) == 64 and set(sha) <= set("0123456789abcdef")):  # fmt: skip
+            return {}, f'{bad} ("modules" {rule}; got {name}: {m!r:.120})'
+        out[name] = (file, sha)
+    return out, ""
+
+
+def _import(files: dict) -> tuple[list, str]:
+    """The modules ``files`` (name -> (file, sha256), beside :data:`STAMP`), each loaded
+    only once its content hash is the recorded one; or [] and why not."""
+    import importlib.util
+
+    for file, sha in files.values():
+        path = STAMP.parent / file
+        try:
+            got = digest(path)
+        except OSError as e:
+            return [], f"{file} does not read ({e.strerror or e})"
+        if got != sha:
+            return [], (f"{file} does not match its record ({STAMP.name}: sha256 {sha[:12]}..., "
+                        f"the file {got[:12]}...): changed since the build")  # fmt: skip
+    modules = []
+    for name, (file, _) in files.items():
+        try:
+            spec = importlib.util.spec_from_file_location(f"{__package__}.{name}",
+                                                          STAMP.parent / file)  # fmt: skip
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+            sys.modules[spec.name] = module
+        except ImportError as e:
+            return [], f"a module does not load ({e})"
+        modules.append(module)
+    return modules, ""
+
+
 def _load() -> list:
     """The extension modules usable here, the wide one first (empty where none is); and
-    why not (cached)."""
+    why not (cached). One line on stderr where the record or a module is damaged."""
     if "modules" not in _STATE:
-        modules, why = [], ""
-        if os.environ.get("FOURWS_AOT", "1") == "0":
+        modules, why, damaged, text = [], "", False, None
+        try:
+            text = None if os.environ.get("FOURWS_AOT", "1") == "0" else STAMP.read_text()
+        except OSError:
+            why = f"not built ({STAMP.name} absent: `pip install -e .` builds it)"
+        if text is None and not why:
             why = "turned off (FOURWS_AOT=0)"
-        else:
+        elif text is not None:
             try:
-                built = json.loads(STAMP.read_text())
-            except (OSError, ValueError):
-                built = None
-            if built is None:
-                why = f"not built ({STAMP.name} absent: `pip install -e .` builds it)"
+                built = json.loads(text)
+            except ValueError as e:
+                built, why = None, f"invalid record {STAMP.name} (not JSON: {e})"
+            files, why = _module_files(built) if not why else ({}, why)
+            now = record()
+            diff = [k for k in now if built.get(k) != now[k]] if files else []
+            if diff:
+                why = (f"built from other {', '.join(diff)} than this process's "
+                       "(`pip install -e .` rebuilds it)")  # fmt: skip
             else:
-                now = record()
-                diff = [k for k in now if built.get(k) != now[k]]
-                if diff:
-                    why = (f"built from other {', '.join(diff)} than this process's "
-                           "(`pip install -e .` rebuilds it)")  # fmt: skip
-                else:
-                    try:
-                        import importlib
-
-                        names = [n for n in (WIDE, MODULE) if n in built.get("modules", ())]
-                        modules = [importlib.import_module(f"{__package__}.{n}") for n in names]
-                    except ImportError as e:
-                        modules, why = [], f"a module does not load ({e})"
+                modules, why = _import(files) if files else ([], why)
+                damaged = not modules
         _STATE["modules"], _STATE["why"] = modules, why
+        if damaged:
+            print(f"fourws-gym: {status()}", file=sys.stderr, flush=True)
     return _STATE["modules"]
 
 
@@ -231,7 +298,7 @@ def build(out_dir: str | os.PathLike, name: str = MODULE) -> Path:
         cc.output_dir = tmp
         cc.compile()
         (built,) = Path(tmp).glob(f"{name}.*")
-        target = out / built.name
+        target = out / (name + EXTENSION_SUFFIXES[0])  # (the name the record gives it)
         built.replace(target)
     return target
 
@@ -254,11 +321,12 @@ def _main(argv: list[str]) -> int:
         build(out, WIDE)
         return 0
     names = [MODULE, WIDE] if _wide_cpu() else [MODULE]
-    want = {**record(), "modules": names}
+    want = record()
     try:
-        up_to_date = json.loads((out / STAMP.name).read_text()) == want and all(
-            any(out.glob(f"{name}.*.so")) for name in names
-        )
+        old = json.loads((out / STAMP.name).read_text())
+        files, why = _module_files(old)
+        up_to_date = not why and {k: old.get(k) for k in want} == want and set(files) == set(
+            names) and all(digest(out / f) == sha for f, sha in files.values())  # fmt: skip
     except (OSError, ValueError):
         up_to_date = False
     if up_to_date:  # (a reinstall, or another environment with this numba, on this CPU)
@@ -271,7 +339,12 @@ def _main(argv: list[str]) -> int:
     if WIDE in names:
         env = dict(os.environ, NUMBA_CPU_FEATURES=want["features"] + WIDE_FEATURES)
         subprocess.run([sys.executable, __file__, "--wide", str(out)], env=env, check=True)
-    (out / STAMP.name).write_text(json.dumps(want, indent=1))
+    suffix = EXTENSION_SUFFIXES[0]  # (build's)
+    want["modules"] = {n: {"file": n + suffix, "sha256": digest(out / (n + suffix))}
+                       for n in names}  # fmt: skip
+    tmp = out / (STAMP.name + ".tmp")
+    tmp.write_text(json.dumps(want, indent=1))
+    tmp.replace(out / STAMP.name)
     print(f"fourws-gym: built {', '.join(names)} ({len(EXPORTS)} entries) in "
           f"{time.perf_counter() - t0:.0f} s")  # fmt: skip
     return 0

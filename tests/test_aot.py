@@ -2,10 +2,10 @@
 dispatchers, entry by entry, over whole episodes; the argument types the package passes are
 the exports' signatures; a build from other sources, another compiler or CPU is refused."""
 
-import importlib.util
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numba as nb
@@ -19,25 +19,37 @@ from fourws_gym.envs import core
 from fourws_gym.envs.path import N_ROWS
 
 
-@pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    """The modules the install built (the wide one first, where the CPU has AVX-512); where
-    they are not usable in this process (a source edited since the install, say), ones built
-    now from these sources (a minute or two)."""
-    modules = aot._load()
-    if modules:
-        return modules
-    out = tmp_path_factory.mktemp("aot")
+@pytest.fixture(scope="session")
+def build_dir(pytestconfig, tmp_path_factory):
+    """A folder with modules built from these sources and their record: pytest's cache
+    folder's, built there now where it holds none of these sources, compiler and CPU (a
+    minute or two), else kept (aot.py builds nothing where they are up to date)."""
+    cache = getattr(pytestconfig, "cache", None)
+    out = cache.mkdir("aot_build") if cache is not None else tmp_path_factory.mktemp("aot")
     subprocess.run([sys.executable, aot.__file__, str(out)], check=True)
     stamp = json.loads((out / aot.STAMP.name).read_text())
     assert {k: v for k, v in stamp.items() if k != "modules"} == aot.record()
-    modules = []
-    for name in (aot.WIDE, aot.MODULE):
-        if name in stamp["modules"]:
-            (path,) = out.glob(f"{name}.*.so")
-            spec = importlib.util.spec_from_file_location(f"fourws_gym.{name}", path)
-            modules.append(importlib.util.module_from_spec(spec))
-            spec.loader.exec_module(modules[-1])
+    return Path(out)
+
+
+@pytest.fixture(scope="module")
+def built(build_dir):
+    """The modules the install built (the wide one first, where the CPU has AVX-512); where
+    they are not usable in this process (a source edited since the install, say), those of
+    :func:`build_dir`, loaded as aot loads the install's (its record checked)."""
+    modules = aot._load()
+    if modules:
+        return modules
+    stamp, state = aot.STAMP, dict(aot._STATE)
+    try:
+        aot.STAMP = build_dir / aot.STAMP.name
+        aot._STATE.clear()
+        modules = aot._load()
+        assert modules, aot.status()
+    finally:
+        aot.STAMP = stamp
+        aot._STATE.clear()
+        aot._STATE.update(state)
     return modules
 
 
@@ -238,14 +250,15 @@ def test_a_build_for_anything_else_is_refused(monkeypatch, tmp_path):
         return aot.status()
 
     assert "not built" in status() and aot.entry(core.env_run_mf) is core.env_run_mf
-    now = aot.record()
+    module = {aot.MODULE: {"file": f"{aot.MODULE}.so", "sha256": "0" * 64}}
+    now = {**aot.record(), "modules": module}
     for key, value in (("sources", {**now["sources"], "kernel.py": "0" * 64}),
                        ("numba", "0.1"), ("cpu", "i486"), ("exports", "edited")):  # fmt: skip
         stamp.write_text(json.dumps({**now, key: value}))
         assert f"built from other {key} than this process's" in status(), key
         assert aot.entry(core.env_step_info_mf) is core.env_step_info_mf
     stamp.write_text("{not json")
-    assert "not built" in status()
+    assert "invalid record _aot.json (not JSON: " in status()
     monkeypatch.setenv("FOURWS_AOT", "0")
     stamp.write_text(json.dumps(now))
     assert status() == ("ahead-of-time compiled entries not in use: turned off (FOURWS_AOT=0); "
