@@ -269,9 +269,10 @@ def test_a_course_fills_only_an_array_the_compiled_code_reads():
     course = _lane_change_course()
     ok = np.zeros((N_ROWS, course.capacity()))
     assert course.fill(ok) > 0
-    read_only = ok.copy()
+    read_only = np.zeros_like(ok)
     read_only.flags.writeable = False
-    unaligned = np.frombuffer(bytearray(ok.nbytes + 1), np.float64, ok.size, 1).reshape(ok.shape)
+    raw = bytearray(ok.nbytes + 1)
+    unaligned = np.frombuffer(raw, np.float64, ok.size, 1).reshape(ok.shape)
     assert not unaligned.flags.aligned and unaligned.flags.c_contiguous
     for bad in (ok.astype(np.float32), np.asfortranarray(ok), ok[:, : course.capacity() - 1],
                 np.zeros((N_ROWS + 1, course.capacity())), ok.tolist(), ok.astype(">f8"),
@@ -279,7 +280,7 @@ def test_a_course_fills_only_an_array_the_compiled_code_reads():
         with pytest.raises(ValueError, match="PATH must be a writable, aligned, C-ordered "
                                              "float64 array of shape"):  # fmt: skip
             course.fill(bad)
-    assert not read_only.any()
+    assert not read_only.any() and not any(raw)  # (nothing written)
 
 
 @pytest.mark.parametrize("n, threads", [(0, 1), (3, 1), (33, 1), (70, 2)])  # n 0: single
