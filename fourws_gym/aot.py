@@ -145,9 +145,13 @@ def _module_files(built) -> tuple[dict, str]:
     if not isinstance(built, dict):
         return {}, f"{bad} (a JSON {type(built).__name__}, not an object)"
     if "modules" not in built:
-        return {}, f'{bad} (no "modules": a record from before content hashes; rebuild it)'
+        return {}, (f'{bad} (no "modules": the modules built and their content hashes; '
+                    "`pip install -e .` rebuilds it)")  # fmt: skip
     mods = built["modules"]
     rule = 'must map each module\'s name to {"file": its file name, "sha256": its hash}'
+    if isinstance(mods, list) and all(isinstance(m, str) for m in mods):
+        return {}, (f'{bad} ("modules" {rule}; got the names alone, {mods!r:.80}, as a record '
+                    "from before content hashes: `pip install -e .` rebuilds it)")  # fmt: skip
     if not isinstance(mods, dict) or not mods or not set(mods) <= {MODULE, WIDE}:
         return {}, f'{bad} ("modules" {rule}, of {MODULE} and {WIDE}; got {mods!r:.80})'
     out = {}
@@ -209,13 +213,13 @@ def _load() -> list:
                 built = json.loads(text)
             except ValueError as e:
                 built, why = None, f"invalid record {STAMP.name} (not JSON: {e})"
-            files, why = _module_files(built) if not why else ({}, why)
-            now = record()
-            diff = [k for k in now if built.get(k) != now[k]] if files else []
-            if diff:
+            now = record() if isinstance(built, dict) else {}
+            diff = [k for k in now if built.get(k) != now[k]]
+            if diff:  # (a build of other sources, say: no module of it is read)
                 why = (f"built from other {', '.join(diff)} than this process's "
                        "(`pip install -e .` rebuilds it)")  # fmt: skip
             else:
+                files, why = _module_files(built) if not why else ({}, why)
                 modules, why = _import(files) if files else ([], why)
                 damaged = not modules
         _STATE["modules"], _STATE["why"] = modules, why

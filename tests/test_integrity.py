@@ -42,26 +42,34 @@ RULE = 'must map each module\'s name to {"file": its file name, "sha256": its ha
 OK_MODULE = {"file": "_aot" + SUFFIX, "sha256": "0" * 64}
 
 
+def _bad_entry(record):  # (a module entry without a plain file name of its own, or a hash)
+    return f'{BAD} ("modules" {RULE}; got _aot: {record["modules"]["_aot"]!r:.120})'
+
+
 @pytest.mark.parametrize("record, why", [
     ([], f"{BAD} (a JSON list, not an object)"),
     ("x", f"{BAD} (a JSON str, not an object)"),
     (5, f"{BAD} (a JSON int, not an object)"),
-    ({}, f'{BAD} (no "modules": a record from before content hashes; rebuild it)'),
+    ({}, f'{BAD} (no "modules": the modules built and their content hashes; `pip install -e '
+         '.` rebuilds it)'),
     ({"modules": 5}, f'{BAD} ("modules" {RULE}, of _aot and _aot_wide; got 5)'),
-    ({"modules": ["_aot"]}, f"{BAD} (\"modules\" {RULE}, of _aot and _aot_wide; got ['_aot'])"),
+    ({"modules": ["_aot"]}, f"{BAD} (\"modules\" {RULE}; got the names alone, ['_aot'], as a "
+                            "record from before content hashes: `pip install -e .` rebuilds it)"),
+    ({"modules": [5]}, f'{BAD} ("modules" {RULE}, of _aot and _aot_wide; got [5])'),
+    ({"modules": {"_aot": OK_MODULE, "_aot_x": OK_MODULE}},
+     lambda r: f'{BAD} ("modules" {RULE}, of _aot and _aot_wide; got {r["modules"]!r:.80})'),
     ({"modules": {}}, f'{BAD} ("modules" {RULE}, of _aot and _aot_wide; got {{}})'),
     ({"modules": {"_aot": 5}}, f'{BAD} ("modules" {RULE}; got _aot: 5)'),
-    ({"modules": {"_aot": {**OK_MODULE, "file": "../_aot" + SUFFIX}}}, None),
-    ({"modules": {"_aot": {**OK_MODULE, "file": "_aot_wide" + SUFFIX}}}, None),
-    ({"modules": {"_aot": {**OK_MODULE, "file": "_aot.txt"}}}, None),
-    ({"modules": {"_aot": {**OK_MODULE, "sha256": "Z" * 64}}}, None),
-    ({"modules": {"_aot": {**OK_MODULE, "sha256": 7}}}, None),
+    ({"modules": {"_aot": {**OK_MODULE, "file": "../_aot" + SUFFIX}}}, _bad_entry),
+    ({"modules": {"_aot": {**OK_MODULE, "file": "_aot_wide" + SUFFIX}}}, _bad_entry),
+    ({"modules": {"_aot": {**OK_MODULE, "file": "_aot.txt"}}}, _bad_entry),
+    ({"modules": {"_aot": {**OK_MODULE, "sha256": "Z" * 64}}}, _bad_entry),
+    ({"modules": {"_aot": {**OK_MODULE, "sha256": 7}}}, _bad_entry),
 ])  # fmt: skip
 def test_a_record_that_is_not_one_is_refused(monkeypatch, tmp_path, capsys, record, why):
-    if isinstance(record, dict):
+    if isinstance(record, dict):  # (the fields of this process's record, and these)
         record = {**aot.record(), **record}
-        if why is None:  # (a module entry without a plain file name of its own, or a hash)
-            why = f'{BAD} ("modules" {RULE}; got _aot: {record["modules"]["_aot"]!r:.120})'
+    why = why(record) if callable(why) else why
     (tmp_path / aot.STAMP.name).write_text(json.dumps(record))
     status = _status(monkeypatch, tmp_path)
     assert status == f"{NOT_IN_USE}{why}; numba compiles them"
@@ -71,6 +79,17 @@ def test_a_record_that_is_not_one_is_refused(monkeypatch, tmp_path, capsys, reco
     env = gym.make("FourWS-Curve-v0")  # the first step: numba's entry
     env.reset(seed=0)
     assert np.all(np.isfinite(env.step(np.zeros(2, np.float32))[0]))
+
+
+def test_a_record_of_other_sources_is_not_read_further(monkeypatch, tmp_path, capsys):
+    """A build of other sources (an edit since the install, say) is not in use, whatever its
+    modules: said by status, without a line on stderr (nothing is damaged)."""
+    other = {**aot.record(), "exports": "0" * 64, "modules": 5}
+    (tmp_path / aot.STAMP.name).write_text(json.dumps(other))
+    assert _status(monkeypatch, tmp_path) == (
+        f"{NOT_IN_USE}built from other exports than this process's (`pip install -e .` "
+        "rebuilds it); numba compiles them")  # fmt: skip
+    assert capsys.readouterr().err == ""
 
 
 def test_a_record_that_is_not_json_is_refused(monkeypatch, tmp_path, capsys):
