@@ -108,15 +108,12 @@ def test_an_edit_of_a_callee_recompiles_its_callers_in_numba_cache_dir(copy, tmp
 
 
 def test_with_no_writable_cache_the_package_compiles_in_memory(copy, tmp_path):
-    """No cache directory numba can write (here: a locator that finds none, as on a
-    read-only install with no NUMBA_CACHE_DIR): the import works, the functions compile in
-    memory, one line says so, nothing is written."""
-    (tmp_path / "nowhere.py").write_text(
-        "class Nowhere:\n    @classmethod\n    def from_function(cls, py_func, py_file):\n"
-        "        return None\n"
-    )
-    env = {"NUMBA_CACHE_LOCATOR_CLASSES": "nowhere.Nowhere",
-           "PYTHONPATH": f"{copy.parent}{os.pathsep}{tmp_path}"}  # fmt: skip
+    """No cache directory numba can write (here: numba's own locators limited to
+    NUMBA_CACHE_DIR's, a folder no one can create, as on a read-only install): the import
+    works, the functions compile in memory, one line says so, nothing is written."""
+    env = {"NUMBA_CACHE_LOCATOR_CLASSES": "UserProvidedCacheLocator",
+           "NUMBA_CACHE_DIR": "/proc/fourws-gym-cache"}  # fmt: skip
+    assert not Path("/proc/fourws-gym-cache").exists()
     code = WHEEL + "from fourws_gym import _cache\nprint(_cache.cache_dirs())\n"
     done = _run(code, copy, **env)
     force, dirs = done.stdout.splitlines()
@@ -125,3 +122,4 @@ def test_with_no_writable_cache_the_package_compiles_in_memory(copy, tmp_path):
                              "fourws_gym, fourws_gym/envs (a read-only install, no writable "
                              "NUMBA_CACHE_DIR): compiling in memory, in every process\n") == 1
     assert not list(tmp_path.rglob("*.nbi")) and not list(tmp_path.rglob("*.nbc"))
+    assert not Path("/proc/fourws-gym-cache").exists()
