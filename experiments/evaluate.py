@@ -995,7 +995,8 @@ def write_docs(docs: Path, command: str, title: str, summary: str, figures=()) -
     path = docs / "RESULTS.md"
     begin, end = (f"<!-- written by {command}: {m} -->" for m in ("begin", "end"))
     block = (f"{begin}\n## {title}\n\nWritten by `{command} --docs {docs}` on {cpu_name()} "
-             "(an RL agent's closed loop can differ in its last bits from CPU to CPU).\n\n"
+             "(a chattering closed loop, SAC's, carries the physics' last bits, which can differ "
+             "from CPU to CPU: docs/STUDY.md).\n\n"
              f"{summary.strip()}\n{end}")  # fmt: skip
     text = path.read_text() if path.exists() else RESULTS_HEAD
     if begin in text and end in text:
