@@ -28,19 +28,25 @@ RL rows are mean +/- std (ddof 1) over training seeds of each seed's mean.
 
 Outputs in ``--out`` (``results/``): ``summary.md``, ``summary.csv``, ``episodes.csv`` (one row
 per controller, seed, set and episode, units in the column names), ``test_scenarios.csv``,
-``scan.csv`` (the constant-gain family) and figures ``nominal_beta_fyx.png``,
-``nominal_paths.png`` and ``tradeoff.png`` (every controller on the (drag work, RMS beta)
-plane with the curve of constant k1r, k2r = 0, from -0.03 to eq 9's zero-sideslip ratio).
+``scan_nominal.csv`` and ``scan_test.csv`` (the constant-gain family, with the figures) and
+figures ``nominal_beta_fyx.png``, ``nominal_paths.png``, ``tradeoff.png`` (every controller on
+the (drag work, RMS beta) plane with the curve of constant k1r, k2r = 0, from -0.03 to eq 9's
+zero-sideslip ratio) and ``frame.png`` (a rendered frame of ``box-scheduled`` on the nominal
+curve). ``fourws compare --docs docs`` also writes the tables into ``docs/RESULTS.md`` and
+copies three figures there (:func:`write_docs`).
 
 Episodes of one controller run in lockstep (one batched ``predict`` per step over all its
 scenarios); the nominal episode runs alone, as :func:`nominal_record` does, so that a
 shipped agent's recorded nominal evaluation is reproduced bit for bit. ``box-oracle`` is
-one policy per env (it reads its env's scenario).
+one policy per env (it reads its env's scenario). A shipped agent's recorded nominal
+evaluation holds the tolerance it is reproduced to, measured by a 1-ulp perturbation of
+its observations (:func:`nominal_record`).
 
 ``--workers N`` (default: the CPU count) runs the episodes over N worker processes, or Ray
 tasks (``--backend``; :mod:`experiments.parallel`), in chunks (:func:`episode_chunks`): an
-RL agent's episodes of one set stay one chunk (a network's output depends in its last bits
-on the batch it is computed in), a classical controller's are cut into blocks of
+RL agent's episodes of one set stay one chunk (a network that SB3's torch forward computes,
+one of another architecture than :class:`agents.actor.MLPActor` serves, depends in its last
+bits on the batch it is computed in), a classical controller's are cut into blocks of
 :data:`BLOCK` scenarios (its gains are computed row by row, the same in any batch; tested).
 The results are assembled in the serial order, and the files are byte for byte those of
 ``--workers 1`` (which runs the same chunks in this process). Before the episodes,
@@ -54,6 +60,7 @@ import argparse
 import csv
 import io
 import math
+import platform
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -322,14 +329,86 @@ def run_episodes(
     return out
 
 
-def nominal_record(name: str) -> dict[str, Any]:
+#: The metrics of a recorded nominal evaluation that are compared within its tolerance,
+#: and those that must reproduce exactly.
+RECORDED_METRICS = ("cost", "rms_beta", "max_abs_beta", "drag_work", "max_abs_e_y", "return",
+                    "frac_fyx_neg")  # fmt: skip
+RECORDED_EXACT = ("length", "band_exit", "completed")
+#: The perturbation a recorded tolerance is measured with: these seeds of :class:`UlpNoise`.
+ULP_SEEDS = tuple(range(16))
+#: A recorded relative tolerance is this factor times the largest relative change that the
+#: perturbation seeds gave, and at least :data:`MIN_REL_TOLERANCE`.
+TOLERANCE_FACTOR = 4.0
+MIN_REL_TOLERANCE = 1e-6
+
+
+class UlpNoise:
+    """A controller that sees each observation element moved by one unit in the last place
+    of float32 (up, down, or not at all, drawn from ``seed``): the size of a last-bit
+    difference of the env's physics between two CPUs or two compilers."""
+
+    def __init__(self, policy, seed: int):
+        self.policy = policy
+        self.rng = np.random.default_rng(seed)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        x = np.asarray(observation, dtype=np.float32)
+        step = self.rng.integers(-1, 2, size=x.shape)
+        x = np.where(step > 0, np.nextafter(x, np.float32(np.inf)),
+                     np.where(step < 0, np.nextafter(x, np.float32(-np.inf)), x))  # fmt: skip
+        return self.policy.predict(x, state, episode_start, deterministic)
+
+
+def nominal_record(name: str, tolerance: bool = False) -> dict[str, Any]:
     """Deterministic metrics of a controller (``load_policy`` name) on the nominal scenario,
-    the record a shipped agent's JSON keeps and the tests reproduce."""
+    the record a shipped agent's JSON keeps and the tests reproduce.
+
+    With ``tolerance``, the record also holds ``tolerance``: per metric of
+    :data:`RECORDED_METRICS` the relative tolerance a reproduction is held to, from
+    :func:`nominal_spread` (a closed loop that amplifies last-bit differences gets a wide
+    one, and the record says how wide)."""
     from agents.rl import policy_env_kwargs
 
     agent = Agent(name, name, None, policy_env_kwargs(name))
     ((m, _),) = run_episodes(agent, [None], NOMINAL_ENV)
-    return {"env_id": NOMINAL_ENV, "deterministic": True, **_clean(m)}
+    rec = {"env_id": NOMINAL_ENV, "deterministic": True, **_clean(m)}
+    if tolerance:
+        spread = nominal_spread(name, rec)
+        rec["tolerance"] = {
+            "rel": {k: max(MIN_REL_TOLERANCE, TOLERANCE_FACTOR * v) for k, v in spread.items()},
+            "spread": spread,
+            "measured_by": f"{len(ULP_SEEDS)} runs with a 1-ulp float32 noise on every "
+            f"observation (experiments.evaluate.UlpNoise); tolerance = max("
+            f"{MIN_REL_TOLERANCE:g}, {TOLERANCE_FACTOR:g} x the largest relative change)",
+        }
+    return rec
+
+
+def nominal_spread(name: str, record: dict[str, Any] | None = None,
+                   seeds=ULP_SEEDS) -> dict[str, float]:  # fmt: skip
+    """The largest relative change of each metric of :data:`RECORDED_METRICS` from
+    ``record`` (the unperturbed nominal evaluation) over runs of the controller with
+    :class:`UlpNoise` of each seed. ValueError when a perturbation changes one of
+    :data:`RECORDED_EXACT` (the episode's length, exit or completion)."""
+    from agents import load_policy
+    from agents.rl import policy_env_kwargs
+
+    record = record or nominal_record(name)
+    agent = Agent(name, name, None, policy_env_kwargs(name))
+    env = gym.make(NOMINAL_ENV, **agent.env_kwargs)
+    spread = dict.fromkeys(RECORDED_METRICS, 0.0)
+    for seed in seeds:
+        policy = UlpNoise(load_policy(name, env), seed)
+        ((m, _),) = run_episodes(agent, [None], NOMINAL_ENV, policy=policy)
+        for k in RECORDED_EXACT:
+            if m[k] != record[k]:
+                raise ValueError(f"{name}: a 1-ulp observation noise (seed {seed}) changes "
+                                 f"{k} from {record[k]!r} to {m[k]!r}")  # fmt: skip
+        for k in RECORDED_METRICS:
+            ref = record[k]
+            spread[k] = max(spread[k], abs(m[k] - ref) / max(abs(ref), 1e-300))
+    env.close()
+    return spread
 
 
 def _clean(m: dict[str, Any]) -> dict[str, Any]:
@@ -910,6 +989,47 @@ def write_results(episodes, scenarios, out: Path, figures: bool = True,
     return {"rows": rows, "table": table, "target": target, "figures": figs}
 
 
+RESULTS_HEAD = """# Results
+
+The study's tables as the commands write them: each section below is written by the command
+it names (its `--docs DIR` writes `DIR/RESULTS.md`), never by hand. The protocol is in the
+docstring of `experiments/evaluate.py`.
+"""
+DOCS_FIGURES = ("nominal_beta_fyx.png", "tradeoff.png", "frame.png")  # compare --docs copies
+
+
+def cpu_name() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; else what :mod:`platform` knows)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def write_docs(docs: Path, command: str, title: str, summary: str, figures=()) -> Path:
+    """Write ``summary`` (a command's ``summary.md``) as the section ``title`` of
+    ``docs/RESULTS.md``, between two markers naming ``command`` (that section replaced, the
+    others kept), with the CPU it ran on, and copy ``figures`` into ``docs``."""
+    path = docs / "RESULTS.md"
+    begin, end = (f"<!-- written by {command}: {m} -->" for m in ("begin", "end"))
+    block = (f"{begin}\n## {title}\n\nWritten by `{command} --docs {docs}` on {cpu_name()} "
+             "(a chattering closed loop, SAC's, carries the physics' last bits, which can differ "
+             "from CPU to CPU: docs/STUDY.md).\n\n"
+             f"{summary.strip()}\n{end}")  # fmt: skip
+    text = path.read_text() if path.exists() else RESULTS_HEAD
+    if begin in text and end in text:
+        text = text[: text.index(begin)] + block + text[text.index(end) + len(end) :]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    atomic.write_text(path, text)
+    for f in figures:
+        atomic.copy(f, docs / Path(f).name)
+    return path
+
+
 # --- command line ----------------------------------------------------------------------------
 def _common_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="results", help="output folder")
@@ -949,6 +1069,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_compare_arguments(p: argparse.ArgumentParser) -> None:
     _common_arguments(p)
+    p.add_argument("--docs", default=None, metavar="DIR",
+                   help="also write the tables into DIR/RESULTS.md and copy the figures "
+                   "to DIR (the project's docs/: --docs docs)")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -993,7 +1116,15 @@ def run_compare(args: argparse.Namespace) -> int:
     args.seeds = None
     args.test_seed = TEST_SEED
     args.robustness = True
-    return run(args)
+    docs = output_dir(args.docs, "--docs") if args.docs else None
+    rc = run(args)
+    if docs is not None:
+        out = Path(args.out)
+        figs = [] if args.no_figures else [out / f for f in DOCS_FIGURES]
+        path = write_docs(docs, "fourws compare", "The curve: learned vs Box-tuned rear steering",
+                          (out / "summary.md").read_text(), figs)  # fmt: skip
+        print(f"Wrote {path}" + (f" and copied {', '.join(DOCS_FIGURES)}" if figs else ""))
+    return rc
 
 
 def main(argv=None) -> int:

@@ -1003,7 +1003,7 @@ def ship(run_dir: Path, name: str, record: dict[str, Any], overwrite: bool = Fal
         staged = Path(tmp) / f"{name}.zip"
         inference_copy(run_dir / "final_model.zip", staged, record["algo"])
         atomic.write_json(staged.with_suffix(".json"), meta)
-        meta["nominal_eval"] = nominal_record(str(staged))
+        meta["nominal_eval"] = nominal_record(str(staged), tolerance=True)
         meta["nominal_eval_git_commit"] = _git_commit()
         atomic.write_json(staged.with_suffix(".json"), meta)
         os.replace(staged, dst)
@@ -1019,7 +1019,7 @@ def record_nominal(names: list[str]) -> dict[str, dict[str, Any]]:
     for name in names:
         path = PRETRAINED_DIR / f"{name}.json"
         meta = json.loads(path.read_text())
-        meta["nominal_eval"] = out[name] = nominal_record(name)
+        meta["nominal_eval"] = out[name] = nominal_record(name, tolerance=True)
         meta["nominal_eval_git_commit"] = _git_commit()
         atomic.write_json(path, meta)
     return out

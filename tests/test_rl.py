@@ -258,7 +258,10 @@ def test_sb3_policy_applies_obs_normalisation(tmp_path):
     obs, _ = env.reset(seed=0)
     obs = obs + 3.0
     norm = np.clip((obs - rms["mean"]) / np.sqrt(rms["var"] + 1e-8), -5, 5).astype(np.float32)
-    np.testing.assert_array_equal(pol.predict(obs)[0], model.predict(norm, deterministic=True)[0])
+    act = pol.predict(obs)[0]
+    np.testing.assert_array_equal(act, pol.actor(norm).astype(np.float32))
+    np.testing.assert_allclose(act, model.predict(norm, deterministic=True)[0], atol=2e-5)
+    assert not np.allclose(act, pol.actor(obs), atol=1e-3)  # the statistics were applied
 
 
 SHIPPED = shipped_agents()
@@ -285,18 +288,52 @@ def _mode_kwargs(name):
 
 @pytest.mark.parametrize("name", SHIPPED or ["none"])
 def test_shipped_agent_reproduces_its_recorded_nominal_evaluation(name):
+    """Within the tolerance its record states: last-bit differences of the physics between
+    CPUs move a chattering closed loop's metrics far more than a smooth one's."""
     if name == "none":
         pytest.skip("no shipped RL agents")
-    from experiments.evaluate import nominal_record
+    from experiments.evaluate import RECORDED_EXACT, RECORDED_METRICS, nominal_record
 
     recorded = agent_meta(name)["nominal_eval"]
+    rel = recorded["tolerance"]["rel"]
     now = nominal_record(name)
-    assert now["length"] == recorded["length"]
-    assert now["band_exit"] == recorded["band_exit"]
-    assert now["completed"] == recorded["completed"]
-    for k in ("cost", "rms_beta", "max_abs_beta", "drag_work", "max_abs_e_y", "return",
-              "frac_fyx_neg"):  # fmt: skip
-        assert now[k] == pytest.approx(recorded[k], rel=1e-6, abs=1e-9), k
+    for k in RECORDED_EXACT:
+        assert now[k] == recorded[k], k
+    for k in RECORDED_METRICS:
+        assert now[k] == pytest.approx(recorded[k], rel=rel[k], abs=1e-9), k
+
+
+@pytest.mark.parametrize("name", SHIPPED or ["none"])
+def test_recorded_tolerance_covers_a_one_ulp_perturbation(name):
+    """Seeds of the 1-ulp observation noise that the recorded tolerance was not measured
+    with stay inside it, and keep the episode's length and completion."""
+    if name == "none":
+        pytest.skip("no shipped RL agents")
+    from experiments import evaluate as E
+
+    recorded = agent_meta(name)["nominal_eval"]
+    rel = recorded["tolerance"]["rel"]
+    assert set(rel) == set(E.RECORDED_METRICS) and min(rel.values()) >= E.MIN_REL_TOLERANCE
+    seeds = [1000 + k for k in range(4)]
+    assert not set(seeds) & set(E.ULP_SEEDS)
+    spread = E.nominal_spread(name, recorded, seeds=seeds)
+    for k in E.RECORDED_METRICS:
+        assert spread[k] <= rel[k], k
+
+
+def test_ulp_noise_moves_each_observation_by_at_most_one_ulp():
+    from experiments.evaluate import UlpNoise
+
+    class Echo:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return obs, state
+
+    obs = np.random.default_rng(0).normal(size=(50, 16)).astype(np.float32)
+    seen, _ = UlpNoise(Echo(), seed=3).predict(obs)
+    ulps = np.abs(seen.view(np.int32).astype(np.int64) - obs.view(np.int32))
+    assert ulps.max() == 1 and 0.5 < (ulps == 1).mean() < 0.8  # 2 of 3 elements move
+    again, _ = UlpNoise(Echo(), seed=3).predict(obs)
+    np.testing.assert_array_equal(seen, again)
 
 
 def test_figures_mark_an_episode_that_ended_early(tmp_path, monkeypatch):
@@ -379,7 +416,8 @@ def test_checkpoints_keep_their_own_observation_statistics_and_ship_them(tmp_pat
     assert train.run(ship) == 0
     meta = json.loads((tmp_path / "pretrained" / "ppo_seed7.json").read_text())
     assert meta["obs_normalization"] == side["obs_normalization"] and meta["n_timesteps"] == 128
-    assert meta["nominal_eval"] == E.nominal_record(str(ckpt))
+    alone = E.nominal_record(str(ckpt))  # (the record adds the tolerance it is held to)
+    assert {k: v for k, v in meta["nominal_eval"].items() if k != "tolerance"} == alone
     from agents.rl import SB3Policy  # (the final statistics would read it otherwise)
 
     stale = SB3Policy(load_policy(ckpt, env).model, rec["obs_normalization"])
