@@ -41,7 +41,7 @@ from agents.tuning import (
     band_margin,
     tune_constant,
 )
-from experiments import atomic
+from experiments import atomic, parallel
 from experiments.checks import nonnegative_int, output_dir, positive_int
 
 __all__ = ["BAND_MARGIN", "CurveRollout", "RunMetrics", "optimize", "paper_optimisation"]
@@ -297,7 +297,9 @@ def run(args) -> int:
         t0 = time.perf_counter()
         oracle = BoxOraclePolicy(FourWSCurveEnv(), seed=args.seed)
         scenarios = test_scenarios(N_TEST)
-        gains = oracle.tune_many(scenarios, workers=args.workers)
+        workers = args.workers or parallel.default_workers()
+        with parallel.Workers(workers, "process") as pool:  # (its workers die with this one)
+            gains = oracle.tune_many(scenarios, workers=workers, mapper=pool.map)
         entries = [{"scenario": sc, "k1r": k1r, "k2r": k2r}
                    for sc, (k1r, k2r) in zip(scenarios, gains, strict=True)]  # fmt: skip
         wall = time.perf_counter() - t0
