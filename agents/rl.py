@@ -112,12 +112,21 @@ def agent_meta(name_or_path: str | Path) -> dict[str, Any]:
     return {}
 
 
+def action_mode_of(meta: dict[str, Any]) -> str | None:
+    """The action mode a provenance record says its policy was trained in: a shipped
+    agent's ``action_mode``, else a run's ``eval_env_kwargs`` / ``env_kwargs``; None when
+    it says none."""
+    for where in (meta, meta.get("eval_env_kwargs"), meta.get("env_kwargs")):
+        if isinstance(where, dict) and where.get("action_mode"):
+            return str(where["action_mode"])
+    return None
+
+
 def policy_env_kwargs(name: str | Path) -> dict[str, Any]:
     """Env arguments the controller needs (the action mode an RL agent was trained in)."""
     if str(name) in CLASSICAL:
         return {}
-    meta = agent_meta(name)
-    mode = meta.get("action_mode") or meta.get("eval_env_kwargs", {}).get("action_mode")
+    mode = action_mode_of(agent_meta(name))
     return {"action_mode": mode} if mode else {}
 
 
@@ -187,9 +196,18 @@ class SB3Policy:
         )
 
 
+OBS_RMS_KEYS = ("mean", "var", "clip_obs", "epsilon")
+
+
 def _obs_rms_from(path: Path, meta: dict) -> dict | None:
-    if meta.get("obs_normalization"):
-        return meta["obs_normalization"]
+    rms = meta.get("obs_normalization")
+    if rms:
+        missing = [k for k in OBS_RMS_KEYS if not isinstance(rms, dict) or k not in rms]
+        if missing:
+            need = ", ".join(OBS_RMS_KEYS)
+            raise ValueError(f"{path}: the record's obs_normalization lacks "
+                             f"{', '.join(missing)} (it needs {need})")  # fmt: skip
+        return rms
     pkl = path.parent / "vecnormalize.pkl"
     if pkl.exists():
         import pickle
@@ -238,7 +256,7 @@ def _check_action_mode(path, env, meta: dict) -> None:
     """ValueError when the policy at ``path`` was trained in another action mode than
     ``env``'s (``meta["action_mode"]``)."""
     cfg = getattr(getattr(env, "unwrapped", env), "config", None)
-    mode = meta.get("action_mode")
+    mode = action_mode_of(meta)
     if cfg is not None and mode and cfg.actuator.action_mode != mode:
         raise ValueError(
             f"{path}: trained with action_mode={mode!r}, the env uses "

@@ -428,3 +428,37 @@ def test_checkpoints_keep_their_own_observation_statistics_and_ship_them(tmp_pat
         train.run(ship)
     ship.overwrite = True
     assert train.run(ship) == 0
+
+
+def test_load_policy_refuses_a_run_of_another_action_mode(tmp_path):
+    """A run folder's run.json (``eval_env_kwargs``) names the action mode, as a shipped
+    agent's JSON does: a gains env refuses a policy trained on delta_r, and the env
+    arguments the policy needs say delta_r."""
+    from stable_baselines3 import PPO
+
+    from agents.rl import policy_env_kwargs
+
+    env = gym.make("FourWS-Curve-v0", action_mode="delta_r")
+    PPO("MlpPolicy", env, n_steps=16, batch_size=16, seed=0, device="cpu").save(
+        tmp_path / "final_model.zip"
+    )
+    (tmp_path / "run.json").write_text(json.dumps(
+        {"algo": "ppo", "env_kwargs": {}, "eval_env_kwargs": {"action_mode": "delta_r"}}
+    ))  # fmt: skip
+    path = tmp_path / "final_model.zip"
+    assert policy_env_kwargs(path) == {"action_mode": "delta_r"}
+    with pytest.raises(ValueError, match="action_mode='delta_r', the env uses 'gains'"):
+        load_policy(str(path), gym.make("FourWS-Curve-v0"))
+    act, _ = load_policy(str(path), env).predict(env.reset(seed=0)[0])
+    assert act.shape == (2,)
+
+
+def test_a_record_without_all_observation_statistics_is_refused(tmp_path):
+    from agents.rl import load_sb3_policy
+
+    (tmp_path / "m.zip").write_bytes((pretrained_dir() / "ppo_seed0.zip").read_bytes())
+    (tmp_path / "m.json").write_text(json.dumps(
+        {"algo": "ppo", "obs_normalization": {"mean": [0.0] * 16, "clip_obs": 10.0}}
+    ))  # fmt: skip
+    with pytest.raises(ValueError, match="obs_normalization lacks var, epsilon"):
+        load_sb3_policy(tmp_path / "m.zip")

@@ -473,7 +473,7 @@ CLI_BAD = [
     ("train --algo ppo --hyperparams-file '{tmp}/project5.yml'", "--hyperparams-file .*project5.yml: fourws must be a mapping of env ids to settings \\(vec_env\\), got 5"),
     ('train --record-nominal box_gains', "--record-nominal box_gains: no shipped agent 'box_gains' \\(have \\['ppo_seed0'"),
     ("tune --algo ppo --trials 1 --out '{tmp}/o' --storage 'sqlite:///{tmp}/a_file'", "--storage .*a_file: cannot open it \\(DatabaseError: \\(sqlite3.DatabaseError\\) file is not a database\\)$"),
-    ("evaluate --out '{tmp}/ev' --controllers '{tmp}/badstats/m.zip'", "--controllers .*m.zip: its record \\(run.json or m.json\\) does not fit the model \\(KeyError: 'var'\\)"),
+    ("evaluate --out '{tmp}/ev' --controllers '{tmp}/badstats/m.zip'", "--controllers .*m.zip: .*m.zip: the record's obs_normalization lacks var, clip_obs, epsilon \\(it needs mean, var, clip_obs, epsilon\\)"),
     ('train --algo ppo --hyperparams vec_env=gpu', "hyperparameter vec_env='gpu': must be native, dummy or subproc"),
     ("train --algo ppo --out '{tmp}/o' --hyperparams policy=Foo", 'PPO refused the hyperparameters: Policy Foo unknown'),
     ('train --algo ppo --env-kwargs spede=3', "--env-kwargs: unknown env argument\\(s\\): spede \\(did you mean 'speed'\\?\\); valid \\(documented in fourws_gym.envs.curve.FourWSCurveEnv's docstring\\): model, tire"),
