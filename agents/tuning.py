@@ -34,9 +34,6 @@ import gymnasium as gym
 import numpy as np
 
 from agents.box import minimize
-from fourws_gym import kernel as K
-from fourws_gym.envs import core
-from fourws_gym.envs.base import episode_stats
 
 #: Margin (m) kept inside the band by tuned gains, so that a run reproduced by the env
 #: (which ends an episode at |e_y| > band) does not end on the band's edge; where the band
@@ -136,69 +133,34 @@ class CurveRollout:
     def compile(self) -> None:
         """Compile the compiled rollout of :meth:`run` for this machine, or load it from
         numba's cache, without running it (as the env's ``compile``)."""
-        env = self.env
-        a0, a1 = self._action(0.0, 0.0)
-        core.compile_entry(core.entry("env_run", env._C, env._P), env._B, env._C, env._PATH,
-                           env._P, env._W, env._out, env._obs, a0, a1, 1)  # fmt: skip
-
-    def _action(self, k1r, k2r):
-        return self.cfg.actuator.gains_to_action(k1r, k2r)
+        self.env.compile_rollout()
 
     def run(self, k1f=None, k2f=None, k1r=0.0, k2r=0.0, record=False, scenario=None):
         """One run; returns :class:`RunMetrics` (and the per-step series if ``record``)."""
         env = self.env
-        C = env._C
+        k1f = 1.0 / env.params.steering_ratio if k1f is None else k1f
         # Drive the whole path even outside the band, so that the worst |e_y| measures by how
         # much a run violates the band (a smooth constraint for the optimiser).
-        C[core.C_BANDCHK] = 0.0
-        C[core.C_K1F] = 1.0 / env.params.steering_ratio if k1f is None else k1f
-        C[core.C_K2F] = 0.0 if k2f is None else k2f
-        if scenario is None:  # the configuration's own (nominal) scenario
-            scenario = env._scn.nominal
-        env.reset(seed=0, options=scenario)
-        B = env._B
-        U = B[core.B_U]
-        max_steps = 10 * int(B[core.B_SEND] / (U * self.cfg.vehicle.control_period) + 10)
-        a0, a1 = self._action(k1r, k2r)
-        if record:
-            fyx_min, fyx_sum, beta_max, n = math.inf, 0.0, 0.0, 0
-            series = []
-            while True:
-                env._step_info(B, C, env._PATH, env._P, env._W, env._out, env._obs, a0, a1,
-                               False)  # fmt: skip
-                f = B[core.B_FYX]
-                fyx_min = min(fyx_min, f)
-                fyx_sum += f
-                beta_max = max(beta_max, abs(B[core.B_BETA]))
-                n += 1
-                series.append([B[core.B_T], B[core.B_S], B[K.S_V], B[K.S_R], B[K.S_PHI],
-                               B[core.B_BETA], B[core.B_AY], f, B[core.B_EY], B[core.B_DF],
-                               B[core.B_DR], B[K.S_X], B[K.S_Y]])  # fmt: skip
-                if B[core.B_TERM] > 0.5 or B[core.B_TRUNC] > 0.5 or n >= max_steps:
-                    break
-        else:  # the same loop, compiled
-            n, fyx_min, fyx_sum, beta_max = core.entry("env_run", C, env._P)(
-                B, C, env._PATH, env._P, env._W, env._out, env._obs, a0, a1, max_steps
-            )
+        run = env.rollout(self.cfg.actuator.gains_to_action(k1r, k2r), scenario=scenario,
+                          front_gains=(k1f, 0.0 if k2f is None else k2f), band_check=False,
+                          record=SERIES if record else ())  # fmt: skip
         self.n_evals += 1
-        stats = episode_stats(B)
+        n = run.steps
         m = RunMetrics(
-            cost=float(B[core.B_COST] / n),
-            rms_beta=stats["episode_rms_beta"],
-            max_abs_beta=float(beta_max),
-            min_F_yx=float(fyx_min),
-            mean_F_yx=float(fyx_sum / n),
-            drag_work=stats["episode_drag_work"],
-            max_abs_e_y=stats["episode_max_abs_e_y"],
-            worst_band=float(B[core.B_WBAND]),
-            worst_e_y=float(B[core.B_WEY]),
-            completed=bool(B[core.B_TRUNC] > 0.5),
-            progress=min(1.0, B[core.B_S] / B[core.B_SEND]),
-            termination=core.REASONS[int(B[core.B_REASON])],
+            cost=run.sum_cost / n,
+            rms_beta=run.episode["episode_rms_beta"],
+            max_abs_beta=run.max_abs_beta,
+            min_F_yx=run.min_F_yx,
+            mean_F_yx=run.sum_F_yx / n,
+            drag_work=run.episode["episode_drag_work"],
+            max_abs_e_y=run.episode["episode_max_abs_e_y"],
+            worst_band=run.worst_band,
+            worst_e_y=run.worst_e_y,
+            completed=run.truncated,
+            progress=run.progress,
+            termination=run.termination,
         )
-        if record:
-            return m, dict(zip(SERIES, np.array(series).T, strict=True))
-        return m
+        return (m, run.series) if record else m
 
 
 def band_constraints(runs: list[RunMetrics], margin: float = 0.0) -> np.ndarray:

@@ -88,11 +88,9 @@ def render_frame(path: Path, at_s: float = 75.0) -> Path:
     """A frame of the 2WS car on the nominal lane change, in lane 3 (``at_s`` m along)."""
     import matplotlib.image as mpimg
 
-    from fourws_gym.envs import core
-
     env = gym.make(NOMINAL, render_mode="rgb_array")
     env.reset(seed=0)
-    while env.unwrapped._B[core.B_S] < at_s:
+    while env.unwrapped.arc_length < at_s:
         *_, te, tr, _ = env.step(np.zeros(2, np.float32))
         if te or tr:
             break

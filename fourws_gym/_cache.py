@@ -46,7 +46,7 @@ _SOURCES = tuple(_DEPENDS)
 STAMP_NAME = "numba_sources.json"
 
 
-def _digests() -> dict[str, str]:
+def digests() -> dict[str, str]:
     """Per compiled module: the hash of its source and of the sources it depends on."""
     raw = {name: (_ROOT / name).read_bytes() for name in _SOURCES}
     out = {}
@@ -173,7 +173,7 @@ def guard_numba_cache() -> list[str]:
     modules that will compile on first use). A directory where that fails keeps its files,
     and this process's functions of those modules compile in memory."""
     try:
-        new = _digests()
+        new = digests()
     except OSError:  # (sources not readable: nothing to compare with; numba's own stamps)
         return []
     stale_all: set[str] = set()

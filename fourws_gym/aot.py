@@ -112,11 +112,11 @@ def record() -> dict:
     import numba
     import numpy
 
-    from ._cache import _digests
+    from ._cache import digests
 
     cfg = numba.config
     return {
-        "sources": _digests(),
+        "sources": digests(),
         "exports": hashlib.sha256(Path(__file__).read_bytes()).hexdigest(),  # (this file)
         "python": sys.version.split()[0],
         "numba": numba.__version__,
@@ -264,7 +264,7 @@ def build(out_dir: str | os.PathLike, name: str = MODULE) -> Path:
     """Compile the exports of module ``name`` (:data:`MODULE`: all of :data:`EXPORTS`;
     :data:`WIDE`: :data:`WIDE_EXPORTS`) ahead of time into ``out_dir``, for this machine's
     CPU with the features numba's JIT uses in this process (for :data:`WIDE`, a process
-    started with ``NUMBA_CPU_FEATURES`` set to them plus :data:`WIDE_FEATURES`: :func:`_main`
+    started with ``NUMBA_CPU_FEATURES`` set to them plus :data:`WIDE_FEATURES`: :func:`main`
     does it). Takes a minute or two on 2 cores; numba's pycc needs a C compiler."""
     import importlib
     import tempfile
@@ -308,7 +308,7 @@ def build(out_dir: str | os.PathLike, name: str = MODULE) -> Path:
     return target
 
 
-def _main(argv: list[str]) -> int:
+def main(argv: list[str]) -> int:
     """``python fourws_gym/aot.py OUT_DIR``: :data:`MODULE`, then on a CPU with AVX-512
     :data:`WIDE` (in a process of its own: ``--wide``), then their record, without importing
     the package's envs (the build environment has numba and numpy alone); nothing where
@@ -366,5 +366,5 @@ if __name__ == "__main__":
         sys.modules[name] = mod
     from fourws_gym import _cache, aot
 
-    _cache._QUIET[0] += 1  # (no first-compile notices: the build says what it builds)
-    sys.exit(aot._main(sys.argv[1:]))
+    with _cache.quiet():  # (no first-compile notices: the build says what it builds)
+        sys.exit(aot.main(sys.argv[1:]))

@@ -364,7 +364,7 @@ def _model3(P, generic, V, p, r, phi, U, df, dr, cdf, sdf, cdr, sdr, mu, out, fu
     return ay, dp, sfy, smz, fyx, smx, lifted
 
 
-#: The thin wrappers around rhs below (_rhs_at, rk4_step, step) are inlined by numba into
+#: The thin wrappers around rhs below (rhs_at, rk4_step, step) are inlined by numba into
 #: their callers (``inline="always"``; small bodies, no nested inlining): a compiled
 #: function of their own would link, optimise and generate rhs's machine code once more.
 #: rhs compiles on first use, once for ``model`` None (:data:`MODEL_III_MF`) and once for
@@ -452,7 +452,7 @@ def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out, 
 
 
 @nb.njit(inline="always", cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
-def _rhs_at(model, x, df, dr, U, mu, P, W, out):
+def rhs_at(model, x, df, dr, U, mu, P, W, out):
     """:func:`rhs` at ``x`` itself (derivative in ``W[0]``), steer trigonometry done here."""
     sf, cf = fsincos(df)
     sr, cr = fsincos(dr)
@@ -499,7 +499,7 @@ def step(model, x, df, dr, U, mu, P, h, n_sub, W, out):
     """
     for _ in range(n_sub):
         rk4_step(model, x, df, df, df, dr, dr, dr, U, mu, P, h, W, out)
-    _rhs_at(model, x, df, dr, U, mu, P, W, out)
+    rhs_at(model, x, df, dr, U, mu, P, W, out)
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
@@ -692,11 +692,11 @@ def integrate(model, x0, df0, dr0, DF, DR, U, mu, P, h, XS, OUTS):
     n = DF.shape[0]
     XS[0, :] = x0
     x = x0.copy()
-    _rhs_at(model, x, df0, dr0, U, mu, P, W, OUTS[0])
+    rhs_at(model, x, df0, dr0, U, mu, P, W, OUTS[0])
     for k in range(n):
         rk4_step(
             model, x, DF[k, 0], DF[k, 1], DF[k, 2], DR[k, 0], DR[k, 1], DR[k, 2],
             U, mu, P, h, W, OUTS[k + 1],
         )  # fmt: skip
         XS[k + 1, :] = x
-        _rhs_at(model, x, DF[k, 2], DR[k, 2], U, mu, P, W, OUTS[k + 1])
+        rhs_at(model, x, DF[k, 2], DR[k, 2], U, mu, P, W, OUTS[k + 1])

@@ -264,6 +264,6 @@ def derivatives(
     if isinstance(n_newton, bool):
         raise TypeError(f"n_newton must be an integer >= 1, got {n_newton!r}")
     W, out = np.zeros((5, K.N_STATE)), np.empty(K.N_OUT)
-    K._rhs_at(K.MODELS[model], x, df, dr, U, mu, K.pack_params(params, n_newton), W, out)
+    K.rhs_at(K.MODELS[model], x, df, dr, U, mu, K.pack_params(params, n_newton), W, out)
     dx = {name: float(W[0, i]) for i, name in enumerate(K.STATE_FIELDS)}
     return dx, {name: float(out[i]) for i, name in enumerate(K.OUTPUT_FIELDS)}

@@ -188,7 +188,7 @@ def test_weight_transfer_loop_against_tight_reference(ref, n_newton, tol):
     worst = 0.0
     for i in range(0, len(res.t), 20):
         x = np.array([res.V[i], res.p[i], res.r[i], res.phi[i], 0, 0, 0.0])
-        K._rhs_at(3, x, res.delta_f[i], 0.0, U, 1.0, P, W, out)
+        K.rhs_at(3, x, res.delta_f[i], 0.0, U, 1.0, P, W, out)
         dx = W[0]
         dV, dp, dr = _tight_reference(ref, x, res.delta_f[i], 0.0, U)
         worst = max(worst, abs(dx[0] - dV), abs(dx[1] - dp) * ref.h_ra, abs(dx[2] - dr) * ref.L)

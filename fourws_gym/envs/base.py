@@ -9,6 +9,7 @@ subclasses :class:`FourWSEnv`, sets ``scenario_class`` and writes the docstring.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
@@ -100,6 +101,24 @@ def episode_stats(B) -> dict:
     """The statistics of row ``B``'s episode so far, as the compiled step keeps them: RMS beta
     (rad), drag work (J, the integral of max(0, -F_yx) U dt), max |e_y| (m), duration (s)."""
     return {k: float(B[core.B_INFO + _V[f]]) for k, f in EPISODE_FIELDS.items()}
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """One episode of :meth:`FourWSEnv.rollout` under a constant action."""
+
+    steps: int  # control steps driven
+    min_F_yx: float  # the least F_yx over the steps (N)
+    sum_F_yx: float  # F_yx summed over the steps (N)
+    max_abs_beta: float  # the largest |beta| over the steps (rad)
+    sum_cost: float  # the task's cost J summed over the valid steps, unclipped
+    worst_band: float  # the band's half-width at the step closest to its edge (m) ...
+    worst_e_y: float  # ... and |e_y| there (m)
+    truncated: bool  # the end of the path reached
+    progress: float  # the share of the path driven, at most 1
+    termination: str  # why the episode ended (``core.REASONS``; "" if it did not)
+    episode: dict  # :func:`episode_stats`
+    series: dict | None  # the recorded row fields, one array per name (``record``)
 
 
 def parse_action(action) -> tuple[float, float]:
@@ -339,6 +358,100 @@ class FourWSEnv(HoldsEntries, gym.Env):
         envs' compiles out over its workers)."""
         self._buf.compile()
 
+    def compiled_entries(self, rollout: bool = False) -> dict:
+        """The compiled entries this env runs, by part: ``"reset"`` (its reset and step) and,
+        with ``rollout``, ``"rollout"`` (:meth:`rollout`'s compiled loop); for
+        :func:`fourws_gym._cache.is_compiled` and the evaluation's compile plan."""
+        out = {"reset": self._step_info}
+        if rollout:
+            out["rollout"] = core.entry("env_run", self._C, self._P)
+        return out
+
+    def compile_rollout(self) -> None:
+        """Compile :meth:`rollout`'s loop for this machine, or load it from numba's cache,
+        without running it (as :meth:`compile`)."""
+        run = self.compiled_entries(rollout=True)["rollout"]
+        core.compile_entry(run, self._B, self._C, self._PATH, self._P, self._W, self._out,
+                           self._obs, 0.0, 0.0, 1)  # fmt: skip
+
+    def rollout(self, action, *, scenario: dict | None = None, seed: int = 0,
+                front_gains: tuple[float, float] | None = None, band_check: bool = True,
+                max_steps: int | None = None,
+                record: tuple[str, ...] = ()) -> RunSummary:  # fmt: skip
+        """One episode under the constant ``action``, in the env's compiled loop (no Python
+        per step): ``reset(seed=seed, options=scenario)`` (``scenario=None``: the
+        configuration's nominal scenario), then steps until the episode ends or
+        ``max_steps`` (default: ten times the steps that the path takes at the speed U).
+
+        ``front_gains`` (k1f, k2f) replace the configuration's front steer law
+        (delta_f = k1f theta_s + k2f dtheta_s, eq 43) for this episode; ``band_check=False``
+        drives the whole path even outside the band (no ``"band_exit"``), so that the worst
+        |e_y| measures by how much a run leaves the band. The configuration is restored
+        afterwards. ``record`` names row fields (``core.B_INDEX``: ``"t"``, ``"s"``,
+        ``"beta"``, ``"X"``, ...) recorded after every step (a Python loop over the same
+        compiled step) into :attr:`RunSummary.series`.
+        """
+        a0, a1 = parse_action(action)
+        unknown = [f for f in record if f not in core.B_INDEX]
+        if unknown:
+            raise ValueError(
+                f"record: unknown row field(s) {unknown}; known: {tuple(core.B_INDEX)}"
+            )
+        if max_steps is not None and (isinstance(max_steps, bool) or max_steps is None
+                                      or not isinstance(max_steps, int | np.integer)
+                                      or max_steps < 1):  # fmt: skip
+            raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+        C = self._C
+        keep = (core.C_K1F, core.C_K2F, core.C_BANDCHK)
+        saved = [C[i] for i in keep]
+        try:
+            if front_gains is not None:
+                C[core.C_K1F], C[core.C_K2F] = (float(g) for g in front_gains)
+            C[core.C_BANDCHK] = 1.0 if band_check else 0.0
+            self.reset(seed=seed, options=self._scn.nominal if scenario is None else scenario)
+            return self._run(a0, a1, max_steps, record)
+        finally:
+            for i, v in zip(keep, saved, strict=True):
+                C[i] = v
+            self._needs_reset = True
+
+    def _run(self, a0, a1, max_steps, record) -> RunSummary:
+        B = self._B
+        if max_steps is None:
+            U = B[core.B_U]
+            max_steps = 10 * int(B[core.B_SEND] / (U * self.config.vehicle.control_period) + 10)
+        max_steps = int(max_steps)
+        args = (B, self._C, self._PATH, self._P, self._W, self._out, self._obs, a0, a1)
+        series = None
+        if record:
+            idx = [core.B_INDEX[f] for f in record]
+            fyx_min, fyx_sum, beta_max, n = math.inf, 0.0, 0.0, 0
+            rows = []
+            while True:
+                self._step_info(*args, False)
+                f = B[core.B_FYX]
+                fyx_min = min(fyx_min, f)
+                fyx_sum += f
+                beta_max = max(beta_max, abs(B[core.B_BETA]))
+                n += 1
+                rows.append([B[i] for i in idx])
+                if B[core.B_TERM] > 0.5 or B[core.B_TRUNC] > 0.5 or n >= max_steps:
+                    break
+            series = dict(zip(record, np.array(rows).T, strict=True))
+        else:
+            n, fyx_min, fyx_sum, beta_max = core.entry("env_run", self._C, self._P)(
+                *args, max_steps
+            )
+        return RunSummary(
+            steps=int(n), min_F_yx=float(fyx_min), sum_F_yx=float(fyx_sum),
+            max_abs_beta=float(beta_max), sum_cost=float(B[core.B_COST]),
+            worst_band=float(B[core.B_WBAND]), worst_e_y=float(B[core.B_WEY]),
+            truncated=bool(B[core.B_TRUNC] > 0.5),
+            progress=min(1.0, float(B[core.B_S] / B[core.B_SEND])),
+            termination=core.REASONS[int(B[core.B_REASON])], episode=episode_stats(B),
+            series=series,
+        )  # fmt: skip
+
     # --- Gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -447,6 +560,11 @@ class FourWSEnv(HoldsEntries, gym.Env):
     def course(self) -> Course:
         """The episode's course (segments, band, friction, cones)."""
         return self._buf.courses[0]
+
+    @property
+    def arc_length(self) -> float:
+        """The car's arc length s along the path (m): its projection on the path."""
+        return float(self._B[core.B_S])
 
     @property
     def state(self) -> dict:

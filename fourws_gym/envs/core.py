@@ -35,6 +35,8 @@ _B_FIELDS = (
     "sum_beta2", "worst_band", "worst_e_y", "n_steps", "sum_cost",
 )  # fmt: skip
 _B = index(_B_FIELDS)
+#: Index of each field of the row ``B`` by name.
+B_INDEX = _B
 N_B = len(_B_FIELDS)
 B_STATE = _B["V"]
 B_ACT0, B_ACT1 = _B["act0"], _B["act1"]
@@ -227,7 +229,7 @@ def env_observe(model, B, C, PATH, P, W, out, obs):
     _at_car(B, C, PATH)
     _driver(B, C, PATH, out)
     B[B_DF] = _clip(C[C_K1F] * B[B_THETA] + C[C_K2F] * B[B_DTHETA], -C[C_DFMAX], C[C_DFMAX])
-    K._rhs_at(model, x, B[B_DF], B[B_DR], B[B_U], B[B_MUROAD], P, W, out)
+    K.rhs_at(model, x, B[B_DF], B[B_DR], B[B_U], B[B_MUROAD], P, W, out)
     B[B_BETA], B[B_FYX], B[B_AY] = out[K.O_BETA], out[K.O_FYX], out[K.O_AY]
     _observe(B, C, PATH, obs)
 

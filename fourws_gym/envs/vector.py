@@ -250,6 +250,13 @@ class FourWSVectorEnv(HoldsEntries, VectorEnv):
             args += () if self.num_threads == 1 else (self.num_threads,)
         core.compile_entry(self._entry, self._BB, self._C, self._PATHS, self._P, *args)
 
+    def compiled_entries(self) -> dict:
+        """The compiled entries this env runs, by part: ``"reset"`` (the cars' reset, the
+        single env's entry) and ``"simd"`` or ``"cars"`` (the batched step, through the SIMD
+        kernel or car by car); for :func:`fourws_gym._cache.is_compiled` and the
+        evaluation's compile plan."""
+        return {"reset": self._buf.step_info, ("simd" if self._simd else "cars"): self._entry}
+
     def step(self, actions):
         if not self._was_reset:
             raise gym.error.ResetNeeded("step() called before reset(); call reset() first")
