@@ -39,9 +39,9 @@ _DEPENDS = {
     "tires.py": ("fastmath.py",),
     "kernel.py": ("fastmath.py", "tires.py"),
     "envs/path.py": ("fastmath.py",),
-    "envs/core.py": ("fastmath.py", "tires.py", "kernel.py", "envs/path.py"),
+    "envs/core.py": ("fastmath.py", "tires.py", "kernel.py", "envs/path.py", "envs/layout.py"),
 }
-_SOURCES = tuple(_DEPENDS)
+_SOURCES = tuple(dict.fromkeys((*_DEPENDS, *(d for deps in _DEPENDS.values() for d in deps))))
 #: The record of the source hashes of the code cached in a cache directory, in it.
 STAMP_NAME = "numba_sources.json"
 

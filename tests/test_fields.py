@@ -7,15 +7,15 @@ import pytest
 
 from fourws_gym import kernel as K
 from fourws_gym import tires as T
-from fourws_gym.envs import core
+from fourws_gym.envs import layout
 from fourws_gym.envs import path as PTH
 from fourws_gym.fields import index
 
 # (module, prefix of its constants, the array's names, constants that are not fields)
 LAYOUTS = [
-    (core, "B_", core._B_FIELDS, {"B_STATE", "B_INFO", "B_INFO_END"}),
-    (core, "C_", core._C_FIELDS, set()),
-    (core, "REASON_", core.REASONS, set()),
+    (layout, "B_", layout.B_FIELDS, {"B_STATE", "B_INFO", "B_INFO_END", "B_RW1", "B_INDEX"}),
+    (layout, "C_", layout.C_FIELDS, {"C_INDEX"}),
+    (layout, "REASON_", layout.REASONS, set()),
     (K, "P_", K._PARAM_FIELDS, {"P_TIRE_F", "P_TIRE_R", "P_WHEEL"}),
     (K, "O_", K.OUTPUT_FIELDS, set()),
     (K, "S_", K.STATE_FIELDS, set()),
@@ -47,10 +47,10 @@ def test_every_constant_is_the_index_of_one_named_field(module, prefix, names, s
 
 def test_named_constants_point_at_their_names():
     """Spot checks of the generated constants by name (a reorder of a tuple moves them)."""
-    assert core._C_FIELDS[core.C_DRV_OMEGA] == "driver_omega"
-    assert core._C_FIELDS[core.C_DRV_ZETA] == "driver_zeta"
-    assert core._B_FIELDS[core.B_MUROAD] == "mu_road"
-    assert core.REASONS[core.REASON_BAND_EXIT] == "band_exit"
+    assert layout.C_FIELDS[layout.C_DRV_OMEGA] == "driver_omega"
+    assert layout.C_FIELDS[layout.C_DRV_ZETA] == "driver_zeta"
+    assert layout.B_FIELDS[layout.B_MUROAD] == "mu_road"
+    assert layout.REASONS[layout.REASON_BAND_EXIT] == "band_exit"
     assert K.OUTPUT_FIELDS[K.O_FY + 3] == "Fy_4"
     assert T.MF_FIELDS[T.MF_PHY1] == "PHY1"
     assert PTH.ROW_FIELDS[PTH.PMU] == "mu"

@@ -21,6 +21,7 @@ from .._cache import first_compile_notice
 from . import core
 from .config import EnvConfig
 from .course import Course
+from .layout import REWARD_NAMES, reward_doc
 from .path import N_ROWS
 from .scenario import Scenario
 
@@ -29,14 +30,15 @@ _V = {name: i for i, name in enumerate(core.INFO_FIELDS)}
 #: info key of each field of the row's info block up to the reward terms (the rest is the
 #: reward, its terms and the flags); the physics first, so that one zip builds them
 _RENAME = {"e_y": "lateral_error", "band": "band_half_width", "mu_road": "mu"}
-_N_PHYS = _V["rw_beta"]
+_N_PHYS = core.B_RW0 - core.B_INFO
 INFO_KEYS = {_RENAME.get(f, f): f for f in core.INFO_FIELDS[:_N_PHYS] if f != "lift_off"}
 _PHYS_NAMES = tuple(_RENAME.get(f, f) for f in core.INFO_FIELDS[:_N_PHYS])
-REWARD_KEYS = {"beta": "rw_beta", "drag": "rw_drag", "error": "rw_error", "rate": "rw_rate"}
-_REWARD_NAMES = tuple(REWARD_KEYS)
-_RW0 = _V["rw_beta"]
-_RW1 = _RW0 + len(REWARD_KEYS)
-assert core.INFO_FIELDS[_RW0:_RW1] == tuple(REWARD_KEYS.values())
+#: ``info["rewards"]`` key of each reward term -> its field of the info block
+#: (:data:`fourws_gym.envs.layout.REWARD_TERMS`)
+REWARD_KEYS = {name: f"rw_{name}" for name in REWARD_NAMES}
+_REWARD_NAMES = REWARD_NAMES
+_RW0 = core.B_RW0 - core.B_INFO
+_RW1 = core.B_RW1 - core.B_INFO
 #: The episode's statistics so far, in every step's info: key -> field of the info block
 EPISODE_FIELDS = {"episode_rms_beta": "rms_beta", "episode_drag_work": "drag_work",
                   "episode_max_abs_e_y": "max_abs_ey", "episode_time": "t"}  # fmt: skip
@@ -187,15 +189,17 @@ SHARED_DOC = """
 
     ## Rewards
 
-    Per step: ``-w_beta (beta/beta_0)^2 - w_drag max(0, -F_yx)/F_0
-    - w_error (e_y/error_scale)^2 - w_rate (d delta_r / max step)^2``, each term clipped at
-    ``term_clip`` (4); defaults w = (1, 0.5, 0, 0.05), beta_0 = 2 deg, F_0 = 500 N,
-    error_scale = 1.5 m. The first two terms, unclipped and averaged over the path, are the
+    Per step: the sum of the terms ``-w_<term> min(value, term_clip)`` (``term_clip``
+    default 4) of the table (``fourws_gym.envs.layout.REWARD_TERMS``):
+
+{REWARD_TABLE}
+
+    The terms marked "in J", weighted, unclipped and averaged over the path, are the
     task's cost J that controllers are compared on. A terminated episode also costs
-    ``(w_beta + w_drag + w_error + w_rate) * term_clip * (1 + n)``,
+    ``(sum of the weights) * term_clip * (1 + n)``,
     n = path length / (0.8 U dt_control): the whole path with every term at its clip, so
     that an episode that ends early returns less than any completed one.
-    ``info["rewards"]`` holds the four terms; ``info`` also holds ``beta``, ``F_yx``,
+    ``info["rewards"]`` holds the terms by name; ``info`` also holds ``beta``, ``F_yx``,
     ``lateral_error``, ``delta_f``, ``delta_r``, ``a_y``, ``s``, ``band_half_width`` and
     ``mu`` (the road's, at the car), ``lift_off`` and ``termination``.
 """
@@ -211,6 +215,7 @@ EPISODE_END_DOC = """
     ``TimeLimit`` wrapper's truncation included): ``episode_rms_beta`` (rad),
     ``episode_drag_work`` (J, the integral of max(0, -F_yx) U dt), ``episode_max_abs_e_y``
     (m) and ``episode_time`` (s)."""
+SHARED_DOC = SHARED_DOC.replace("{REWARD_TABLE}", reward_doc())
 
 
 def env_doc(description, starting_state, episode_end, arguments, version_history) -> str:

@@ -14,7 +14,7 @@ field. Each value is checked once, here, with an error naming the field and the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, make_dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +22,8 @@ import numpy as np
 from .. import kernel as K
 from ..checks import boolean, choice, direction_sign, integer, num, pair
 from ..params import VehicleParams
-from . import core
+from . import layout
+from .layout import REWARD_CONFIG_FIELDS, REWARD_NAMES, REWARD_TERMS
 
 _DEG = math.pi / 180.0
 G = 9.81
@@ -113,7 +114,7 @@ class DriverConfig(_Section):
     driver_lag: float = 0.1
 
     def check(self, control_period=0.05):
-        choice("driver", self.kind, core.DRIVERS)
+        choice("driver", self.kind, layout.DRIVERS)
         if self.k1f is not None:
             num("k1f", self.k1f, 0.0, lo_open=True)
         num("k2f", self.k2f)
@@ -150,28 +151,28 @@ class ActuatorConfig(_Section):
         return a0, a1
 
 
-@dataclass(frozen=True)
-class RewardConfig(_Section):
-    """Reward weights and scales, and the termination thresholds (MODEL.md §9)."""
+def _check_reward(self):
+    weights = [f"w_{name}" for name in REWARD_NAMES]
+    for name in weights:
+        num(name, getattr(self, name), 0.0, 1e6)  # (bounded: every reward stays finite)
+    if sum(getattr(self, name) for name in weights) <= 0:
+        raise ValueError("reward weights must not all be zero")
+    for name in (*(f for t in REWARD_TERMS for f, _ in t.fields), "term_clip"):
+        num(name, getattr(self, name), 0.0, lo_open=True)
+    num("beta_max_deg", self.beta_max_deg, 0.0, 90.0, lo_open=True, hi_open=True)
 
-    w_beta: float = 1.0
-    w_drag: float = 0.5
-    w_error: float = 0.0
-    w_rate: float = 0.05
-    beta_scale_deg: float = 2.0
-    drag_scale: float = 500.0
-    error_scale: float = 1.5
-    term_clip: float = 4.0
-    beta_max_deg: float = 20.0
 
-    def check(self):
-        for name in ("w_beta", "w_drag", "w_error", "w_rate"):
-            num(name, getattr(self, name), 0.0, 1e6)  # (bounded: every reward stays finite)
-        if self.w_beta + self.w_drag + self.w_error + self.w_rate <= 0:
-            raise ValueError("reward weights must not all be zero")
-        for name in ("beta_scale_deg", "drag_scale", "error_scale", "term_clip"):
-            num(name, getattr(self, name), 0.0, lo_open=True)
-        num("beta_max_deg", self.beta_max_deg, 0.0, 90.0, lo_open=True, hi_open=True)
+#: Reward weights and scales, and the termination thresholds (MODEL.md §9): the fields of
+#: :data:`fourws_gym.envs.layout.REWARD_CONFIG_FIELDS` (a weight ``w_<term>`` per reward
+#: term, the terms' scales, ``term_clip`` and ``beta_max_deg``), generated from the terms.
+RewardConfig = make_dataclass(
+    "RewardConfig", [(n, "float", dflt) for n, dflt in REWARD_CONFIG_FIELDS], bases=(_Section,),
+    frozen=True, namespace={"check": _check_reward, "__module__": __name__},
+)  # fmt: skip
+RewardConfig.__doc__ = (
+    "Reward weights and scales, and the termination thresholds (MODEL.md §9): "
+    + ", ".join(f"``{n}`` = {d:g}" for n, d in REWARD_CONFIG_FIELDS) + "."
+)
 
 
 @dataclass(frozen=True)
@@ -307,39 +308,36 @@ class EnvConfig:
 
     # --- derived --------------------------------------------------------------------------
     def pack(self, params: VehicleParams) -> np.ndarray:
-        """The compiled configuration vector ``C`` (core.C_* layout)."""
+        """The compiled configuration vector ``C`` (layout.C_* layout)."""
         v, d, a, r, c = self.vehicle, self.driver, self.actuator, self.reward, self.course
-        C = np.zeros(core.N_C)
-        C[core.C_MODEL] = K.MODELS[v.model]
-        C[core.C_DT] = v.dt
-        C[core.C_NSUB] = v.n_sub
-        C[core.C_MODE] = core.MODE_GAINS if a.action_mode == "gains" else core.MODE_DELTA_R
-        C[core.C_DRIVER] = core.DRIVERS.index(d.kind)
-        C[core.C_K1F] = 1.0 / params.steering_ratio if d.k1f is None else d.k1f
-        C[core.C_K2F] = d.k2f
-        C[core.C_NSTEER] = params.steering_ratio
-        C[core.C_WB] = params.L
-        C[core.C_TPREV] = d.preview_time
-        C[core.C_DRV_OMEGA], C[core.C_DRV_ZETA] = d.driver_omega, d.driver_zeta
-        C[core.C_DRV_LAG] = d.driver_lag
-        C[core.C_DFMAX] = 1.066  # MODEL.md §6 steer limit of the reference car
-        C[core.C_DRMAX] = a.delta_r_max_deg * _DEG
-        C[core.C_DRRATE] = a.delta_r_rate_deg * _DEG
-        C[core.C_K1R_LO], C[core.C_K1R_HI] = a.k1r_range
-        C[core.C_K2R_LO], C[core.C_K2R_HI] = a.k2r_range
-        C[core.C_WBETA], C[core.C_WDRAG] = r.w_beta, r.w_drag
-        C[core.C_WERR], C[core.C_WRATE] = r.w_error, r.w_rate
-        C[core.C_BSCALE] = r.beta_scale_deg * _DEG
-        C[core.C_FSCALE] = r.drag_scale
-        C[core.C_RSCALE] = a.delta_r_rate_deg * _DEG * v.control_period
-        C[core.C_CLIP] = r.term_clip
-        C[core.C_ESCALE] = r.error_scale
-        C[core.C_BANDCHK] = 1.0
-        C[core.C_BMAX] = r.beta_max_deg * _DEG
-        C[core.C_PREV1], C[core.C_PREV2] = c.preview_distances
-        C[core.C_DS] = 0.5
-        C[core.C_TMAX] = max(params.t_f, params.t_r)
-        C[core.C_MUROAD] = c.road_mu_factor
+        C = np.zeros(layout.N_C)
+        C[layout.C_MODEL] = K.MODELS[v.model]
+        C[layout.C_DT] = v.dt
+        C[layout.C_NSUB] = v.n_sub
+        C[layout.C_MODE] = layout.MODE_GAINS if a.action_mode == "gains" else layout.MODE_DELTA_R
+        C[layout.C_DRIVER] = layout.DRIVERS.index(d.kind)
+        C[layout.C_K1F] = 1.0 / params.steering_ratio if d.k1f is None else d.k1f
+        C[layout.C_K2F] = d.k2f
+        C[layout.C_NSTEER] = params.steering_ratio
+        C[layout.C_WB] = params.L
+        C[layout.C_TPREV] = d.preview_time
+        C[layout.C_DRV_OMEGA], C[layout.C_DRV_ZETA] = d.driver_omega, d.driver_zeta
+        C[layout.C_DRV_LAG] = d.driver_lag
+        C[layout.C_DFMAX] = 1.066  # MODEL.md §6 steer limit of the reference car
+        C[layout.C_DRMAX] = a.delta_r_max_deg * _DEG
+        C[layout.C_DRRATE] = a.delta_r_rate_deg * _DEG
+        C[layout.C_K1R_LO], C[layout.C_K1R_HI] = a.k1r_range
+        C[layout.C_K2R_LO], C[layout.C_K2R_HI] = a.k2r_range
+        for t in REWARD_TERMS:  # (layout.REWARD_TERMS: a weight and a scale each)
+            C[layout.C_INDEX[f"w_{t.name}"]] = getattr(r, f"w_{t.name}")
+            C[layout.C_INDEX[f"{t.name}_scale"]] = t.scale(self)
+        C[layout.C_CLIP] = r.term_clip
+        C[layout.C_BANDCHK] = 1.0
+        C[layout.C_BMAX] = r.beta_max_deg * _DEG
+        C[layout.C_PREV1], C[layout.C_PREV2] = c.preview_distances
+        C[layout.C_DS] = 0.5
+        C[layout.C_TMAX] = max(params.t_f, params.t_r)
+        C[layout.C_MUROAD] = c.road_mu_factor
         return C
 
 

@@ -19,94 +19,125 @@ from numba.core.dispatcher import Dispatcher
 from .. import aot
 from .. import kernel as K
 from ..fastmath import NO_NRT
-from ..fields import index
+from .layout import (  # noqa: F401  - the layout's names, as this module's
+    B_ACT0,
+    B_ACT1,
+    B_AY,
+    B_BAND,
+    B_BETA,
+    B_COST,
+    B_DDR,
+    B_DF,
+    B_DR,
+    B_DRAG,
+    B_DTHETA,
+    B_EPSI,
+    B_EY,
+    B_EYINT,
+    B_FBPREV,
+    B_FIELDS,
+    B_FYX,
+    B_INDEX,
+    B_INFO,
+    B_INFO_END,
+    B_K1R,
+    B_K2R,
+    B_LIFT,
+    B_MAXEY,
+    B_MU,
+    B_MUROAD,
+    B_NBRK,
+    B_NPATH,
+    B_NSTEPS,
+    B_REASON,
+    B_REWARD,
+    B_RMSB,
+    B_RW0,
+    B_RW1,
+    B_S,
+    B_SB2,
+    B_SEG,
+    B_SEND,
+    B_STATE,
+    B_T,
+    B_TERM,
+    B_THETA,
+    B_TRUNC,
+    B_U,
+    B_WBAND,
+    B_WEY,
+    C_BANDCHK,
+    C_BMAX,
+    C_CLIP,
+    C_DFMAX,
+    C_DRIVER,
+    C_DRMAX,
+    C_DRRATE,
+    C_DRV_LAG,
+    C_DRV_OMEGA,
+    C_DRV_ZETA,
+    C_DS,
+    C_DT,
+    C_K1F,
+    C_K1R_HI,
+    C_K1R_LO,
+    C_K2F,
+    C_K2R_HI,
+    C_K2R_LO,
+    C_MODE,
+    C_MODEL,
+    C_MUROAD,
+    C_NSTEER,
+    C_NSUB,
+    C_PREV1,
+    C_PREV2,
+    C_TMAX,
+    C_TPREV,
+    C_WB,
+    DRIVER_PREVIEW,
+    DRIVER_TRACKING,
+    DRIVERS,
+    INFO_FIELDS,
+    MODE_DELTA_R,
+    MODE_GAINS,
+    N_B,
+    N_C,
+    N_OBS,
+    OBS_CLIP,
+    OBS_INDEX,
+    OBS_SCALES,
+    REASON_BAND_EXIT,
+    REASON_LIFT_OFF,
+    REASON_NONE,
+    REASON_NUMERICAL,
+    REASON_SPIN_OUT,
+    REASONS,
+    REWARD_TERMS,
+    STEP_VALUES,
+    info_source,
+    reward_source,
+)
 from .path import PBAND, PKB, PMU, PSB, dkappa_ds, kappa_at, project, segment_at
 
-# --- per-car row B -------------------------------------------------------------------------
-_B_FIELDS = (
-    "V", "p", "r", "phi", "X", "Y", "psi",           # vehicle state (kernel layout)
-    # the step's info block, contiguous (one conversion per step): INFO_FIELDS
-    "beta", "F_yx", "e_y", "delta_f", "delta_r", "a_y", "s", "lift_off", "band", "mu_road",
-    "rw_beta", "rw_drag", "rw_error", "rw_rate", "reward", "terminated", "truncated", "reason",
-    "rms_beta", "drag_work", "max_abs_ey", "t",      # the episode's statistics so far
-    "act0", "act1",                                  # the action applied, in [-1, 1]
-    "theta_s", "dtheta_s", "k1r", "k2r", "ddelta_r", "seg", "e_psi",
-    "U", "mu", "n_path", "n_break", "s_end", "fb_prev", "e_y_int",
-    "sum_beta2", "worst_band", "worst_e_y", "n_steps", "sum_cost",
-)  # fmt: skip
-_B = index(_B_FIELDS)
-#: Index of each field of the row ``B`` by name.
-B_INDEX = _B
-N_B = len(_B_FIELDS)
-B_STATE = _B["V"]
-B_ACT0, B_ACT1 = _B["act0"], _B["act1"]
-B_DF, B_DR, B_THETA, B_DTHETA = _B["delta_f"], _B["delta_r"], _B["theta_s"], _B["dtheta_s"]
-B_K1R, B_K2R, B_DDR = _B["k1r"], _B["k2r"], _B["ddelta_r"]
-B_S, B_SEG, B_EY, B_EPSI, B_T = _B["s"], _B["seg"], _B["e_y"], _B["e_psi"], _B["t"]
-B_U, B_MU, B_NPATH, B_NBRK, B_SEND = _B["U"], _B["mu"], _B["n_path"], _B["n_break"], _B["s_end"]
-B_FBPREV, B_EYINT = _B["fb_prev"], _B["e_y_int"]
-B_BETA, B_FYX, B_AY, B_LIFT = _B["beta"], _B["F_yx"], _B["a_y"], _B["lift_off"]
-B_BAND, B_MUROAD = _B["band"], _B["mu_road"]
-B_RWB, B_RWF, B_RWE, B_RWD, B_REWARD = (
-    _B["rw_beta"], _B["rw_drag"], _B["rw_error"], _B["rw_rate"], _B["reward"]
-)  # fmt: skip
-B_TERM, B_TRUNC, B_REASON = _B["terminated"], _B["truncated"], _B["reason"]
-B_SB2, B_DRAG, B_MAXEY, B_NSTEPS = _B["sum_beta2"], _B["drag_work"], _B["max_abs_ey"], _B["n_steps"]
-B_COST, B_WBAND, B_WEY = _B["sum_cost"], _B["worst_band"], _B["worst_e_y"]
-B_RMSB = _B["rms_beta"]
-B_INFO, B_INFO_END = _B["beta"], _B["t"] + 1
-INFO_FIELDS = _B_FIELDS[B_INFO:B_INFO_END]
-
-#: Why an episode ended (``info["termination"]``), indexed by ``B[B_REASON]``.
-REASONS = ("", "band_exit", "spin_out", "lift_off", "numerical")
-_R = index(REASONS)
-REASON_NONE, REASON_BAND_EXIT, REASON_SPIN_OUT = _R[""], _R["band_exit"], _R["spin_out"]
-REASON_LIFT_OFF, REASON_NUMERICAL = _R["lift_off"], _R["numerical"]
 #: Lower bound on a completing car's progress along the path, as a share of U: the
 #: termination penalty counts the whole path's steps at this pace.
 PROGRESS_FLOOR = 0.8
+assert B_FIELDS[B_STATE : B_STATE + K.N_STATE] == K.STATE_FIELDS
 
-# --- configuration vector C -----------------------------------------------------------------
-_C_FIELDS = (
-    "model", "dt", "n_sub", "action_mode", "driver", "k1f", "k2f", "n_steer", "wheelbase",
-    "preview_time", "driver_omega", "driver_zeta", "driver_lag", "delta_f_max", "delta_r_max",
-    "delta_r_rate",
-    "k1r_lo", "k1r_hi", "k2r_lo", "k2r_hi",
-    "w_beta", "w_drag", "w_error", "w_rate", "beta_scale", "drag_scale", "rate_scale",
-    "term_clip", "error_scale", "band_check", "beta_max", "preview_1", "preview_2", "ds",
-    "track_max", "road_mu_factor",
-)  # fmt: skip
-_C = index(_C_FIELDS)
-N_C = len(_C_FIELDS)
-C_MODEL, C_DT, C_NSUB, C_MODE = _C["model"], _C["dt"], _C["n_sub"], _C["action_mode"]
-C_DRIVER, C_K1F, C_K2F, C_NSTEER = _C["driver"], _C["k1f"], _C["k2f"], _C["n_steer"]
-C_WB, C_TPREV, C_DRV_LAG = _C["wheelbase"], _C["preview_time"], _C["driver_lag"]
-C_DRV_OMEGA, C_DRV_ZETA = _C["driver_omega"], _C["driver_zeta"]
-C_DFMAX, C_DRMAX, C_DRRATE = _C["delta_f_max"], _C["delta_r_max"], _C["delta_r_rate"]
-C_K1R_LO, C_K1R_HI, C_K2R_LO, C_K2R_HI = _C["k1r_lo"], _C["k1r_hi"], _C["k2r_lo"], _C["k2r_hi"]
-C_WBETA, C_WDRAG, C_WERR, C_WRATE = _C["w_beta"], _C["w_drag"], _C["w_error"], _C["w_rate"]
-C_BSCALE, C_FSCALE, C_RSCALE = _C["beta_scale"], _C["drag_scale"], _C["rate_scale"]
-C_CLIP, C_ESCALE, C_BANDCHK, C_BMAX = (
-    _C["term_clip"], _C["error_scale"], _C["band_check"], _C["beta_max"]
-)  # fmt: skip
-C_PREV1, C_PREV2, C_DS = _C["preview_1"], _C["preview_2"], _C["ds"]
-C_TMAX, C_MUROAD = _C["track_max"], _C["road_mu_factor"]
 
-#: Observation layout and the scale each entry is divided by (``obs = value / scale``).
-OBS_FIELDS = (
-    "beta", "r", "V", "p", "phi", "e_y", "e_psi", "kappa", "kappa_preview_1",
-    "kappa_preview_2", "theta_s", "dtheta_s", "delta_f", "delta_r_prev", "U", "mu",
-)  # fmt: skip
-OBS_SCALES = np.array(
-    [0.05, 0.5, 2.0, 0.5, 0.1, 1.5, 0.2, 0.01, 0.01, 0.01, 1.0, 2.0, 0.1, 0.0873, 25.0, 1.0]
-)  # fmt: skip
-OBS_INDEX = {name: i for i, name in enumerate(OBS_FIELDS)}
-OBS_CLIP = 10.0
-N_OBS = len(OBS_FIELDS)
+def _generated(src: str, name: str):
+    """The function ``name`` of the source ``src`` (:mod:`.layout`'s generated code, compiled
+    as this module's: numba inlines it into its callers, whose cached code follows the
+    layout's hash, ``fourws_gym._cache``)."""
+    ns: dict = {}
+    exec(compile(src, __file__, "exec"), globals(), ns)  # noqa: S102 - from the layout's specs
+    return nb.njit(inline="always", error_model="numpy", **NO_NRT)(ns[name])
 
-MODE_GAINS, MODE_DELTA_R = 0, 1
-DRIVER_KINEMATIC, DRIVER_PREVIEW, DRIVER_TRACKING = 0, 1, 2
-DRIVERS = ("kinematic", "preview", "tracking")  # C[C_DRIVER] indexes this
+
+#: ``reward, wsum, cost = _rewards(B, C, *layout.STEP_VALUES)`` (:func:`.layout.reward_source`)
+_rewards = _generated(reward_source(), "_rewards")
+#: ``_info(B)``: the row's info block as a tuple (:func:`.layout.info_source`)
+_info = _generated(info_source(), "_info")
 
 
 @nb.njit(cache=True, error_model="numpy", **NO_NRT)
@@ -288,17 +319,9 @@ def _env_after(B, C, PATH, out, obs):
     _at_car(B, C, PATH)
     _driver(B, C, PATH, out)
     B[B_DF] = _clip(C[C_K1F] * B[B_THETA] + C[C_K2F] * B[B_DTHETA], -C[C_DFMAX], C[C_DFMAX])
-    # Reward terms, each bounded by term_clip.
+    # Reward terms (layout.REWARD_TERMS), each bounded by term_clip.
     clip = C[C_CLIP]
-    rb = min((beta / C[C_BSCALE]) ** 2, clip)
-    rf_raw = max(0.0, -fyx) / C[C_FSCALE]
-    rf = min(rf_raw, clip)
-    re = min((ey / C[C_ESCALE]) ** 2, clip)
-    rd = min((B[B_DDR] / C[C_RSCALE]) ** 2, clip)
-    wsum = C[C_WBETA] + C[C_WDRAG] + C[C_WERR] + C[C_WRATE]
-    B[B_RWB], B[B_RWF] = -C[C_WBETA] * rb, -C[C_WDRAG] * rf
-    B[B_RWE], B[B_RWD] = -C[C_WERR] * re, -C[C_WRATE] * rd
-    reward = B[B_RWB] + B[B_RWF] + B[B_RWE] + B[B_RWD]
+    reward, wsum, cost = _rewards(B, C, beta, fyx, ey, B[B_DDR], out[K.O_AY], U, x[K.S_R])
     # Termination: band exit, spin-out, wheel lift-off, numerical trouble.
     finite = math.isfinite(fyx) and math.isfinite(ey) and math.isfinite(beta)
     for i in range(K.N_STATE):
@@ -312,10 +335,11 @@ def _env_after(B, C, PATH, out, obs):
         if B[B_BAND] - abs(ey) < B[B_WBAND] - B[B_WEY]:  # the step closest to the band's edge
             B[B_WBAND], B[B_WEY] = B[B_BAND], abs(ey)  # (reset sets worst_band to +inf)
         # the task's cost J, unclipped: w_beta (beta/beta_0)^2 + w_drag max(0, -F_yx)/F_0
-        B[B_COST] += C[C_WBETA] * (beta / C[C_BSCALE]) ** 2 + C[C_WDRAG] * rf_raw
+        B[B_COST] += cost
     else:  # no NaN leaves the env: the failed step reports zeros (and "numerical")
         B[B_BETA] = B[B_FYX] = B[B_AY] = B[B_EY] = B[B_EPSI] = 0.0
-        B[B_RWB] = B[B_RWF] = B[B_RWE] = B[B_RWD] = 0.0
+        for i in range(B_RW0, B_RW1):
+            B[i] = 0.0
     reason = REASON_NONE
     if not finite:
         reason = REASON_NUMERICAL
@@ -344,11 +368,7 @@ def _env_car(model, B, C, PATH, P, W, out, obs, act0, act1, reset):
         env_observe(model, B, C, PATH, P, W, out, obs)
     else:
         env_step(model, B, C, PATH, P, W, out, obs, act0, act1)
-    return (
-        B[B_BETA], B[B_FYX], B[B_EY], B[B_DF], B[B_DR], B[B_AY], B[B_S], B[B_LIFT],
-        B[B_BAND], B[B_MUROAD], B[B_RWB], B[B_RWF], B[B_RWE], B[B_RWD], B[B_REWARD],
-        B[B_TERM], B[B_TRUNC], B[B_REASON], B[B_RMSB], B[B_DRAG], B[B_MAXEY], B[B_T],
-    )  # fmt: skip
+    return _info(B)
 
 
 @nb.njit(cache=True, error_model="numpy", **NO_NRT)

@@ -149,8 +149,7 @@ class FourWSCurveEnv(FourWSEnv):
     | actuator | ``action_mode`` | "gains" ("delta_r") |
     |  | ``k1r_range``, ``k2r_range`` | +/-1/16, +/-0.1 s |
     |  | ``delta_r_max_deg``, ``delta_r_rate_deg`` | 5, 30 |
-    | reward | ``w_beta``, ``w_drag``, ``w_error``, ``w_rate`` | 1, 0.5, 0, 0.05 |
-    |  | ``beta_scale_deg``, ``drag_scale``, ``error_scale`` | 2, 500 N, 1.5 m |
+    | reward | ``w_<term>`` and the scales of the Rewards table | (the table) |
     |  | ``term_clip``, ``beta_max_deg`` | 4, 20 |
     | randomization | ``randomize``, ``randomize_direction`` | False, True |
     |  | ``speed_range``, ``radius_range`` | (15, 35) m/s, (60, 250) m |
