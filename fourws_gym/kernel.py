@@ -79,7 +79,7 @@ _PARAM_FIELDS = (
     "n_newton",
     "inv_Iz",      # 1 / I_z
     "inv_mh",      # 1 / (m_s h_ra)
-    "n_wheel",     # 4: the wheel loop's trip count, read at run time (see _wheel_sums)
+    "n_wheel",     # 4: the wheel loop's trip count, read at run time, bound by 4 (_wheel_sums)
 )  # fmt: skip
 _P = index(_PARAM_FIELDS)
 P_M, P_MS, P_IZ, P_IXS, P_A, P_B = _P["m"], _P["m_s"], _P["I_z"], _P["I_xs"], _P["a"], _P["b"]
@@ -190,15 +190,23 @@ def _axle_add(P, j, F, g, ff, fr, xf, xr, gf, gr, yf, yr):
 def _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu):
     """Axle sums (:func:`_axle_add`) over the four wheels of :func:`_wheel`. A loop over
     the wheels with only reductions (no stores), which the compiler turns into 4-lane SIMD.
-    Its trip count is read from ``P`` (always 4): a constant count lets LLVM unroll the loop
-    before it inlines the wheel (a ``forceinline`` call), and the unrolled copies then stay
-    scalar.
+    Its trip count is ``min(P[n_wheel], 4)`` (always 4), known to LLVM as at most 4 but not
+    as a constant:
+
+    - a constant count lets LLVM unroll the loop before it inlines the wheel (a
+      ``forceinline`` call), and the unrolled copies then stay scalar;
+    - an unbounded run-time count lets the loop vectoriser pick the CPU's widest vectors:
+      with AVX-512 on AMD Zen 4/5 (where LLVM does not prefer 256-bit vectors) 8 lanes, a
+      vector loop for 8 or more wheels: four wheels take its scalar remainder, at 2.5-3x
+      the time of the whole env step;
+    - the bound caps the vector width at the 4 wheels (LLVM clamps it to the largest trip
+      count): one pass of the 4-lane loop on every CPU with AVX.
 
     The small functions of the hot path are inlined by LLVM (``forceinline``), not by
     numba (``inline="always"``): numba re-runs its front end on every inlined body at every
     level of nesting, which cost 50 of the 88 s of a cold start."""
     ff = fr = xf = xr = gf = gr = yf = yr = 0.0
-    for j in range(int(P[P_NWHEEL])):
+    for j in range(min(int(P[P_NWHEEL]), 4)):
         F, g = _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu)[2:]
         ff, fr, xf, xr, gf, gr, yf, yr = _axle_add(P, j, F, g, ff, fr, xf, xr, gf, gr, yf, yr)
     return ff, fr, xf, xr, gf, gr, yf, yr

@@ -140,6 +140,25 @@ def test_two_threads_equal_one_and_runs_are_deterministic():
         np.testing.assert_array_equal(x, z)
 
 
+def test_the_single_cars_wheel_loop_is_one_pass_of_at_most_four_lanes():
+    """The single-car step's loop over the four wheels (kernel._wheel_sums) compiles to
+    SIMD vectors of at most 4 doubles on every CPU: a wider vector (8 lanes with AVX-512
+    on AMD) has its vector loop for 8 or more wheels, and the four wheels take its scalar
+    remainder. (The optimised LLVM IR of a function that holds the loop alone.)"""
+    import re
+
+    import numba as nb
+
+    @nb.njit(cache=False, error_model="numpy")
+    def sums(P, V, r):
+        return K._wheel_sums(P, None, V, r, 20.0, 0.05, 0.01, 2.0, 300.0, 250.0, 1.0)
+
+    P = K.pack_params(VehicleParams.reference())
+    sums(P, 0.1, 0.2)
+    lanes = {int(n) for n in re.findall(r"<(\d+) x double>", sums.inspect_llvm(sums.signatures[0]))}
+    assert lanes and max(lanes) <= 4, lanes
+
+
 def test_simd_step_shapes_and_dtypes():
     n = 5
     env = _vec("FourWS-CurveRandom-v0", n, num_threads=2)
