@@ -9,18 +9,50 @@ The vector env (``FourWS-CurveRandom-v0``, resets included) is timed per car-ste
 N in four forms, in alternating rounds of the same process: the SIMD blocks on one thread
 and on two, the car-by-car step (``simd=False``) and ``CartPoleVectorEnv`` at the same N;
 each form's best round, and the ratios of the bests.
+
+The run starts with the CPU's model name (``lscpu``) and which compiled entries are in use
+(:func:`fourws_gym.aot.status`), and ends with the figures against their targets:
+``env.step`` at most 1.5x CartPole-v1 (AMD) / 1.2x (Intel), the car-by-car step at most
+2.5x the SIMD step per car at N = 1024, two threads at least 1.8x one at N = 1024.
+On a shared machine the ratios (the two sides timed in alternating rounds of one process)
+are the figures to read.
 """
 
 from __future__ import annotations
 
 import argparse
+import platform
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numba as nb
 import numpy as np
 
-import fourws_gym  # noqa: F401
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's package
+
+import fourws_gym  # noqa: E402, F401
+from fourws_gym import aot  # noqa: E402
+
+#: Targets (issue 23): env.step / CartPole-v1 on AMD and on Intel CPUs, car by car / SIMD
+#: per car-step at N = 1024, one thread / two at N = 1024.
+TARGET_STEP = {"AMD": 1.5, "Intel": 1.2}
+TARGET_CARS, TARGET_THREADS, TARGET_N = 2.5, 1.8, 1024
+
+
+def cpu_model() -> str:
+    """The CPU's model name as ``lscpu`` reports it (``platform.processor()`` without it)."""
+    try:
+        text = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return platform.processor() or "unknown CPU"
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() == "Model name":
+            return value.strip()
+    return platform.processor() or "unknown CPU"
 
 
 def run_steps(env, actions):
@@ -93,12 +125,32 @@ def main():
     ap.add_argument("--skip-single", action="store_true", help="the vector envs only")
     args = ap.parse_args()
     nb.set_num_threads(1)  # (the two-thread form sets its own count for its steps)
-    if not args.skip_single:
-        single(args)
-    vector(args)
+    cpu = cpu_model()
+    print(f"CPU: {cpu}; {aot.status()}")
+    print()
+    ratio = single(args) if not args.skip_single else None
+    ratios = vector(args)
+    print()
+    print("targets")
+    kind = "AMD" if "AMD" in cpu else "Intel" if "Intel" in cpu else None
+    if ratio is not None and kind is not None:
+        limit = TARGET_STEP[kind]
+        print(f"  env.step / CartPole-v1: {ratio:.2f}x, target <= {limit}x on {kind}: "
+              f"{_met(ratio <= limit)}")  # fmt: skip
+    if TARGET_N in ratios:
+        cars, threads = ratios[TARGET_N]
+        print(f"  car by car / SIMD at N = {TARGET_N}: {cars:.2f}x, target <= {TARGET_CARS}x: "
+              f"{_met(cars <= TARGET_CARS)}")  # fmt: skip
+        print(f"  1 / 2 threads at N = {TARGET_N}: {threads:.2f}x, target >= {TARGET_THREADS}x "
+              f"on an idle machine: {_met(threads >= TARGET_THREADS)}")  # fmt: skip
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "NOT met"
 
 
 def single(args):
+    """Print env.step of FourWS-Curve-v0 beside CartPole-v1; return the ratio of the bests."""
     rng = np.random.default_rng(0)
     cart = gym.make("CartPole-v1")
     cart_actions = [int(a) for a in rng.integers(0, 2, args.steps)]
@@ -113,9 +165,12 @@ def single(args):
     print(f"{'ratio of the bests':<40}{t_four / t_cart:>10.2f}")
     print(f"{'median of the per-round ratios':<40}{ratio:>10.2f}")
     print()
+    return t_four / t_cart
 
 
 def vector(args):
+    """Print the vector env's table; return {N: (car by car / SIMD, 1 / 2 threads)}."""
+    ratios = {}
     labels = [label for label, _ in VECTOR_FORMS] + ["CartPoleVectorEnv"]
     print(f"vector env FourWS-CurveRandom-v0, us per car-step (best of {args.vec_rounds} "
           "alternating rounds)")  # fmt: skip
@@ -128,6 +183,8 @@ def vector(args):
         cells = [f"{n}", *(f"{b[label]:.2f}" for label in labels),
                  f"{simd / cart:.1f}x", f"{cars / simd:.2f}x", f"{simd / two:.2f}x"]  # fmt: skip
         print("| " + " | ".join(cells) + " |", flush=True)
+        ratios[n] = (cars / simd, simd / two)
+    return ratios
 
 
 if __name__ == "__main__":
