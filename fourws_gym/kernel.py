@@ -221,17 +221,33 @@ def _wheel_row(P, j, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu):
     return alpha, F + mul(g, dlt), max(fz, 0.0), fz <= 0.0
 
 
+@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+def _pick(s, j, x):
+    """The four sums ``s`` with ``x`` added to sum ``j`` and -0.0 to the others: each sum,
+    started at -0.0, ends as its one wheel's value, exactly (x + -0.0 = x for every x), in
+    any order of the additions (:func:`acc`)."""
+    return (acc(s[0], x if j == 0 else -0.0), acc(s[1], x if j == 1 else -0.0),
+            acc(s[2], x if j == 2 else -0.0), acc(s[3], x if j == 3 else -0.0))  # fmt: skip
+
+
 @nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
 def _wheel_outputs(P, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu, out):
-    """Per-wheel outputs at the resolved a_y (once per env step: not inlined)."""
+    """Per-wheel outputs at the resolved a_y (once per env step: not inlined). The wheel
+    loop of :func:`_wheel_sums` (4 SIMD lanes), with only reductions: each output a sum
+    that picks its wheel's value (:func:`_pick`), stored after the loop (a store in the
+    loop would need a run-time check that ``out`` is not ``P``, which LLVM does not add
+    to a loop this short)."""
     lifted = False
-    for j in range(4):
+    al = fy = fz = (-0.0, -0.0, -0.0, -0.0)
+    for j in range(min(int(P[P_NWHEEL]), 4)):
         alpha, Fy, Fz, lift = _wheel_row(P, j, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr,
                                          mu)  # fmt: skip
-        lifted = lifted or lift
-        out[O_ALPHA + j] = alpha
-        out[O_FY + j] = Fy
-        out[O_FZ + j] = Fz
+        lifted |= lift
+        al, fy, fz = _pick(al, j, alpha), _pick(fy, j, Fy), _pick(fz, j, Fz)
+    for j in range(4):
+        out[O_ALPHA + j] = al[j]
+        out[O_FY + j] = fy[j]
+        out[O_FZ + j] = fz[j]
     return lifted
 
 
