@@ -140,23 +140,40 @@ def test_two_threads_equal_one_and_runs_are_deterministic():
         np.testing.assert_array_equal(x, z)
 
 
-def test_the_single_cars_wheel_loop_is_one_pass_of_at_most_four_lanes():
-    """The single-car step's loop over the four wheels (kernel._wheel_sums) compiles to
-    SIMD vectors of at most 4 doubles on every CPU: a wider vector (8 lanes with AVX-512
-    on AMD) has its vector loop for 8 or more wheels, and the four wheels take its scalar
-    remainder. (The optimised LLVM IR of a function that holds the loop alone.)"""
+def test_the_single_cars_wheel_loops_are_one_pass_of_at_most_four_lanes():
+    """The single-car step's loops over the four wheels (kernel._wheel_sums, the stages';
+    kernel._wheel_outputs, the outputs at the final state) compile to SIMD vectors of at
+    most 4 doubles on every CPU: a wider vector (8 lanes with AVX-512 on AMD) has its
+    vector loop for 8 or more wheels, and the four wheels take its scalar remainder. (The
+    optimised LLVM IR of functions that hold the loops alone.)"""
     import re
 
     import numba as nb
+
+    from fourws_gym.fastmath import FM, NO_NRT
 
     @nb.njit(cache=False, error_model="numpy")
     def sums(P, V, r):
         return K._wheel_sums(P, None, V, r, 20.0, 0.05, 0.01, 2.0, 300.0, 250.0, 1.0)
 
+    # (a dispatcher of its own, with the kernel's options, whose IR is not cached)
+    outputs = nb.njit(cache=False, error_model="numpy", fastmath=FM, **NO_NRT)(
+        K._wheel_outputs.py_func
+    )
     P = K.pack_params(VehicleParams.reference())
     sums(P, 0.1, 0.2)
-    lanes = {int(n) for n in re.findall(r"<(\d+) x double>", sums.inspect_llvm(sums.signatures[0]))}
-    assert lanes and max(lanes) <= 4, lanes
+    out = np.zeros(K.N_OUT)
+    outputs(P, None, 0.1, 0.2, 20.0, 0.05, 0.01, 2.0, 2.1, 0.1, 300.0, 250.0, 1.0, out)
+    for fn in (sums, outputs):
+        ir = fn.inspect_llvm(fn.signatures[0])
+        lanes = {int(n) for n in re.findall(r"<(\d+) x double>", ir)}
+        assert lanes and max(lanes) <= 4, (fn, lanes)
+    want = np.zeros(K.N_OUT)  # the outputs, wheel by wheel (kernel._wheel_row)
+    for j in range(4):
+        alpha, Fy, Fz, _ = K._wheel_row(P, j, None, 0.1, 0.2, 20.0, 0.05, 0.01, 2.0, 2.1, 0.1,
+                                        300.0, 250.0, 1.0)  # fmt: skip
+        want[K.O_ALPHA + j], want[K.O_FY + j], want[K.O_FZ + j] = alpha, Fy, Fz
+    np.testing.assert_array_equal(out, want)
 
 
 def test_simd_step_shapes_and_dtypes():
