@@ -19,6 +19,11 @@ import os
 import subprocess
 import sys
 import tempfile
+from pathlib import Path
+
+#: This checkout: the children import its package (``python -c`` puts the cwd first).
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 
 CHILD = r"""
 import json, time
@@ -50,7 +55,7 @@ def measure(cache_dir: str, aot: bool = True) -> dict:
     numba alone (``FOURWS_AOT=0``)."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir, FOURWS_AOT="1" if aot else "0")
     out = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True,
-                         text=True, check=True)  # fmt: skip
+                         text=True, check=True, cwd=ROOT)  # fmt: skip
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
