@@ -1,7 +1,8 @@
 """env.step of FourWS-Curve-v0 beside CartPole-v1 for several checkouts of the project, in
 alternating processes on the same machine.
 
-Run: ``python benchmarks/bench_versions.py CHECKOUT[=CACHE_DIR] ... [--rounds 5]``, e.g.
+Run: ``python benchmarks/bench_versions.py CHECKOUT[=CACHE_DIR] ... [--rounds 5]
+[--make '{"driver": "kinematic"}']``, e.g.
 ``git worktree add /tmp/old 17db02d`` and then
 ``python benchmarks/bench_versions.py /tmp/old=/tmp/old_cache .`` (a checkout of another
 commit wants a numba cache of its own: ``NUMBA_CACHE_DIR``; its first run compiles).
@@ -43,9 +44,9 @@ def run(env, actions):
             env.reset()
     return (time.perf_counter() - t0) / len(actions)
 
-steps, rounds = int(sys.argv[2]), int(sys.argv[3])
+steps, rounds, kwargs = int(sys.argv[2]), int(sys.argv[3]), json.loads(sys.argv[4])
 rng = np.random.default_rng(0)
-cart, four = gym.make("CartPole-v1"), gym.make("FourWS-Curve-v0")
+cart, four = gym.make("CartPole-v1"), gym.make("FourWS-Curve-v0", **kwargs)
 cart_actions = [int(a) for a in rng.integers(0, 2, steps)]
 four_actions = list(rng.uniform(-1, 1, (steps, 2)).astype(np.float32))
 cart.reset(seed=0)
@@ -62,13 +63,14 @@ print(json.dumps({"package": fourws_gym.__file__, "cart": best_c * 1e6, "four": 
 """
 
 
-def measure(checkout: Path, cache: str | None, steps: int, rounds: int) -> dict:
-    """One process's figures for ``checkout`` (numba's cache in ``cache`` where given)."""
+def measure(checkout: Path, cache: str | None, steps: int, rounds: int, kwargs: str) -> dict:
+    """One process's figures for ``checkout`` (numba's cache in ``cache`` where given;
+    ``kwargs`` the JSON of ``gym.make``'s keyword arguments)."""
     env = dict(os.environ)
     if cache:
         env["NUMBA_CACHE_DIR"] = cache
     out = subprocess.run(
-        [sys.executable, "-c", CHILD, str(checkout), str(steps), str(rounds)],
+        [sys.executable, "-c", CHILD, str(checkout), str(steps), str(rounds), kwargs],
         capture_output=True, text=True, env=env, cwd=checkout, check=True,
     )  # fmt: skip
     result = json.loads(out.stdout.strip().splitlines()[-1])
@@ -84,6 +86,8 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5, help="processes per checkout")
     ap.add_argument("--steps", type=int, default=2000, help="steps per round of a process")
     ap.add_argument("--inner", type=int, default=7, help="alternating rounds in a process")
+    ap.add_argument("--make", default="{}", help='gym.make\'s keyword arguments, JSON: '
+                    '\'{"driver": "kinematic"}\'')  # fmt: skip
     args = ap.parse_args()
     specs = []
     for spec in args.checkouts:
@@ -92,11 +96,12 @@ def main() -> int:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_env import cpu_model
 
-    print(f"CPU: {cpu_model()}; FOURWS_AOT={os.environ.get('FOURWS_AOT', '1')}")
+    print(f"CPU: {cpu_model()}; FOURWS_AOT={os.environ.get('FOURWS_AOT', '1')}; "
+          f"FourWS-Curve-v0 with {json.loads(args.make)}")  # fmt: skip
     runs: dict = {spec: [] for spec in specs}
     for _ in range(args.rounds):
         for spec in specs:
-            runs[spec].append(measure(*spec, args.steps, args.inner))
+            runs[spec].append(measure(*spec, args.steps, args.inner, args.make))
     print(f"{'checkout':<40}{'FourWS us':>10}{'CartPole us':>12}{'ratio':>8}")
     for (path, _), rs in runs.items():
         four = min(r["four"] for r in rs)
