@@ -103,7 +103,10 @@ RUN_OUTPUTS = ("run.json", "final_model.zip", "final_model_sbx.zip", "best_model
                "best_model.json", "vecnormalize.pkl", "evaluations.npz",
                ".evaluations.partial.npz", "checkpoints", "checkpoint_*", "tb",
                atomic.TEMP_GLOB)  # fmt: skip
-ENV_IDS = ("FourWS-CurveRandom-v0", "FourWS-Curve-v0")
+#: Every registered id (``fourws_gym.envs.ENVS``, tied by a test), the random ones first;
+#: each has an entry in the shipped hyperparameter files.
+ENV_IDS = ("FourWS-CurveRandom-v0", "FourWS-Curve-v0", "FourWS-CurveSplitMuRandom-v0",
+           "FourWS-CurveSplitMu-v0", "FourWS-LaneChangeRandom-v0", "FourWS-LaneChange-v0")
 #: Hyperparameter keys read by this script itself (the rest go to the algorithm).
 RUN_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "vec_env")
 #: The top-level section of a hyperparameter file with this script's own settings per env id,
@@ -644,7 +647,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--algo", choices=ALGOS, help="required unless --record-nominal")
     p.add_argument("--env", default="FourWS-CurveRandom-v0", choices=ENV_IDS,
-                   help=f"{' or '.join(ENV_IDS)} (also as fourws_gym:<id>)", metavar="ENV_ID",
+                   help=f"one of {', '.join(ENV_IDS)} (also as fourws_gym:<id>)", metavar="ENV_ID",
                    type=_base_env_id)  # fmt: skip
     p.add_argument("--seed", type=int_at_least(0, TRAIN_SEED_STRIDE), default=0,
                    help=f"0 <= seed < {TRAIN_SEED_STRIDE}")  # fmt: skip

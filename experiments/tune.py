@@ -376,8 +376,8 @@ def write_trials_csv(path: Path, study) -> None:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", choices=T.ALGOS, required=True)
     p.add_argument("--env", default="FourWS-CurveRandom-v0", choices=T.ENV_IDS,
-                   help=f"{' or '.join(T.ENV_IDS)} (also as fourws_gym:<id>)", metavar="ENV_ID",
-                   type=T._base_env_id)  # fmt: skip
+                   help=f"one of {', '.join(T.ENV_IDS)} (also as fourws_gym:<id>)",
+                   metavar="ENV_ID", type=T._base_env_id)  # fmt: skip
     p.add_argument(
         "--trials",
         type=positive_int,

@@ -3,7 +3,7 @@
 #       -conf experiments/hyperparams/ppo.yml
 # `fourws train` reads the same entries, plus its own settings from the section `fourws`
 # (per env id; the Zoo reads only its env's entry): vec_env (native | dummy | subproc).
-FourWS-CurveRandom-v0:
+FourWS-CurveRandom-v0: &curve_random
   n_envs: 16
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
@@ -20,7 +20,7 @@ FourWS-CurveRandom-v0:
   learning_rate: lin_3e-4
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
 
-FourWS-Curve-v0:
+FourWS-Curve-v0: &curve_nominal
   n_envs: 16
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
@@ -31,6 +31,24 @@ FourWS-Curve-v0:
   learning_rate: !!float 3e-4
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
 
+# The other families (split-mu curve, ISO 3888-1 lane change) reuse the curve's entries: no
+# tuning of their own is known yet (`fourws tune --env <id>` searches them).
+FourWS-CurveSplitMuRandom-v0:
+  <<: *curve_random
+
+FourWS-CurveSplitMu-v0:
+  <<: *curve_nominal
+
+FourWS-LaneChangeRandom-v0:
+  <<: *curve_random
+
+FourWS-LaneChange-v0:
+  <<: *curve_nominal
+
 fourws:
   FourWS-CurveRandom-v0:
+    vec_env: native
+  FourWS-CurveSplitMuRandom-v0:
+    vec_env: native
+  FourWS-LaneChangeRandom-v0:
     vec_env: native

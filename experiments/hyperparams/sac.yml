@@ -14,7 +14,7 @@
 # earlier SB3 agents. Validation J (the study's metric, 20 validation scenarios, all completed,
 # 3 seeds): 0.174 +/- 0.037 vs 0.197 +/- 0.025 on SB3. Past learning_starts SB3 spends ~90 %
 # of the time in the updates (train()), SBX ~63 %.
-FourWS-CurveRandom-v0:
+FourWS-CurveRandom-v0: &curve_random
   n_envs: 8
   n_timesteps: !!float 2e5
   policy: 'MlpPolicy'
@@ -30,7 +30,7 @@ FourWS-CurveRandom-v0:
   ent_coef: 'auto'
   policy_kwargs: "dict(net_arch=[64, 64])"
 
-FourWS-Curve-v0:
+FourWS-Curve-v0: &curve_nominal
   n_envs: 8
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
@@ -40,6 +40,24 @@ FourWS-Curve-v0:
   gradient_steps: 4
   policy_kwargs: "dict(net_arch=[64, 64])"
 
+# The other families (split-mu curve, ISO 3888-1 lane change) reuse the curve's entries: no
+# tuning of their own is known yet (`fourws tune --env <id>` searches them).
+FourWS-CurveSplitMuRandom-v0:
+  <<: *curve_random
+
+FourWS-CurveSplitMu-v0:
+  <<: *curve_nominal
+
+FourWS-LaneChangeRandom-v0:
+  <<: *curve_random
+
+FourWS-LaneChange-v0:
+  <<: *curve_nominal
+
 fourws:
   FourWS-CurveRandom-v0:
+    vec_env: native
+  FourWS-CurveSplitMuRandom-v0:
+    vec_env: native
+  FourWS-LaneChangeRandom-v0:
     vec_env: native
