@@ -208,9 +208,14 @@ class BoxOraclePolicy(RearSteerPolicy):
         self.plant = plant
         self.tuning_kwargs = kw = _oracle_tuning_kwargs(self.config, plant)
         self.env_id = _env_id(self._env)
-        self._key = repr((self.env_id, sorted(kw.items())))
+        #: the cache key of the tuning configuration (env id and tuning arguments)
+        self.config_key = repr((self.env_id, sorted(kw.items())))
         self._rollout = None
-        _load_shipped_oracle()
+        load_shipped_oracle()
+
+    def cache_key(self, scenario: dict) -> tuple:
+        """The oracle cache's key of ``scenario``'s gains (:func:`oracle_cache_get`)."""
+        return (self.config_key, scenario_key(scenario), self.seed)
 
     def for_env(self, env) -> BoxOraclePolicy:
         """The same oracle (tuning configuration, seed, cache) for another env."""
@@ -221,7 +226,7 @@ class BoxOraclePolicy(RearSteerPolicy):
         tunes again whatever the cache holds)."""
         from .tuning import CurveRollout, tune_constant
 
-        key = (self._key, _scenario_key(scenario), self.seed)
+        key = self.cache_key(scenario)
         if retune or key not in _ORACLE_CACHE:
             if self._rollout is None:
                 self._rollout = CurveRollout(env_id=self.env_id, **self.tuning_kwargs)
@@ -232,17 +237,19 @@ class BoxOraclePolicy(RearSteerPolicy):
         return _ORACLE_CACHE[key]
 
     def tune_many(self, scenarios: list[dict], workers: int | None = None,
-                  mapper=None) -> list[tuple]:  # fmt: skip
+                  mapper=None, strict: bool = True) -> list[tuple | None]:  # fmt: skip
         """:meth:`gains_for` (re-tuned) of every scenario, over ``workers`` processes
         (default: the CPU count; 1: this process). The results equal the serial ones: each
         tuning is deterministic given its scenario, seed and configuration. ``mapper(fn,
         jobs)``, if given, maps the module-level ``fn`` over the jobs instead of this
-        method's process pool (``fourws evaluate`` passes its Ray or process backend)."""
+        method's process pool (``fourws evaluate`` passes its Ray or process backend).
+        ``strict=False``: a scenario without in-band gains gives None (nothing cached)
+        instead of the RuntimeError."""
         workers = os.cpu_count() or 1 if workers is None else workers
-        if workers <= 1 or len(scenarios) <= 1:
-            return [self.gains_for(sc, retune=True) for sc in scenarios]
-        jobs = [(self.env_id, self.tuning_kwargs, sc, self.seed) for sc in scenarios]
-        if mapper is not None:
+        jobs = [(self.env_id, self.tuning_kwargs, sc, self.seed, strict) for sc in scenarios]
+        if (workers <= 1 or len(scenarios) <= 1) and mapper is None:
+            out = [_tune_one(job) for job in jobs]
+        elif mapper is not None:
             out = list(mapper(_tune_one, jobs))
         else:
             import multiprocessing
@@ -252,7 +259,8 @@ class BoxOraclePolicy(RearSteerPolicy):
             with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as pool:
                 out = list(pool.map(_tune_one, jobs))
         for sc, g in zip(scenarios, out, strict=True):
-            _ORACLE_CACHE[(self._key, _scenario_key(sc), self.seed)] = g
+            if g is not None:
+                _ORACLE_CACHE[self.cache_key(sc)] = g
         return out
 
     def episode_gains(self) -> tuple[float, float]:
@@ -268,22 +276,40 @@ class BoxOraclePolicy(RearSteerPolicy):
 _ROLLOUTS: dict[str, object] = {}  # a worker process's tuning rollouts, by configuration
 
 
-def _tune_one(job) -> tuple[float, float]:
-    """One oracle tuning in a worker process (:meth:`BoxOraclePolicy.tune_many`)."""
+def _tune_one(job) -> tuple[float, float] | None:
+    """One oracle tuning in a worker process (:meth:`BoxOraclePolicy.tune_many`): the gains,
+    or (not ``strict``) None where no gains keep the band."""
     from .tuning import CurveRollout, tune_constant
 
-    env_id, kwargs, scenario, seed = job
+    env_id, kwargs, scenario, seed, *rest = job
+    strict = rest[0] if rest else True
     key = repr((env_id, sorted(kwargs.items())))
     if key not in _ROLLOUTS:
         _ROLLOUTS[key] = CurveRollout(env_id=env_id, **kwargs)
     r = tune_constant(scenario, seed=seed, rollout=_ROLLOUTS[key])
+    if not r["success"] and not strict:
+        return None
     if not r["success"]:
         raise RuntimeError(f"box-oracle: no in-band gains for scenario {scenario}")
     return (r["gains"]["k1r"], r["gains"]["k2r"])
 
 
-def _scenario_key(scenario: dict) -> tuple:
+def scenario_key(scenario: dict) -> tuple:
+    """A scenario as the oracle cache keys it (sorted (name, float value) pairs)."""
     return tuple((k, float(v)) for k, v in sorted(scenario.items()))
+
+
+
+def oracle_cache_get(key: tuple) -> tuple[float, float] | None:
+    """The oracle gains cached under ``key`` (:meth:`BoxOraclePolicy.cache_key`), or None."""
+    return _ORACLE_CACHE.get(key)
+
+
+def oracle_cache_put(items) -> None:
+    """Cache the oracle gains of ``items``: (key, (k1r, k2r)) pairs (gains tuned elsewhere,
+    e.g. in the worker processes of an evaluation)."""
+    for key, gains in items:
+        _ORACLE_CACHE[key] = (float(gains[0]), float(gains[1]))
 
 
 def _env_id(env) -> str:
@@ -328,14 +354,16 @@ def default_oracle_key() -> str:
     return repr(("FourWS-Curve-v0", sorted(_oracle_tuning_kwargs(cfg).items())))
 
 
-def _load_shipped_oracle() -> None:
-    """Seed the cache with the shipped oracle gains (tuned for the default configuration)."""
+def load_shipped_oracle() -> None:
+    """Seed the cache with the shipped oracle gains (tuned for the default configuration);
+    once per process."""
     path = _pretrained_file(ORACLE_FILE)
-    if getattr(_load_shipped_oracle, "done", False) or not path.exists():
+    if getattr(load_shipped_oracle, "done", False) or not path.exists():
         return
     data = json.loads(path.read_text())
     key = default_oracle_key()
     for entry in data["scenarios"]:
-        sk = _scenario_key(entry["scenario"])
+        sk = scenario_key(entry["scenario"])
         _ORACLE_CACHE.setdefault((key, sk, int(data["seed"])), (entry["k1r"], entry["k2r"]))
-    _load_shipped_oracle.done = True
+    load_shipped_oracle.done = True
+

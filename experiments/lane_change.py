@@ -1,27 +1,30 @@
-"""The classical controllers on the ISO 3888-1 lane change (``fourws lanechange``).
+"""The ISO 3888-1 lane change (``fourws lanechange``): the study's lane-change family, a
+preset of ``fourws compare --scenario lanechange`` (:mod:`experiments.study`).
 
-Every classical controller drives, deterministically, the nominal lane change
-(``FourWS-LaneChange-v0``: 80 km/h, mu = 1, to the left) and ``--n-test`` (30) held-out
-scenarios of ``FourWS-LaneChangeRandom-v0`` (scenario i from seed ``TEST_SEED + i``):
+Every controller of the family (:data:`experiments.study.family.FAMILIES` ``["lanechange"]``)
+drives, deterministically, the nominal lane change (``FourWS-LaneChange-v0``: 80 km/h,
+mu = 1, to the left), ``--n-test`` (30) held-out scenarios of
+``FourWS-LaneChangeRandom-v0`` (scenario i from seed ``TEST_SEED + i``) and that test set on
+the perturbed plants:
 
-- ``2ws``, ``zero-sideslip`` (eq 9 at the observed U), ``box`` and ``box-scheduled`` as
-  shipped: tuned on the curve, never on a lane change;
+- ``2ws``, ``zero-sideslip`` (eq 9 at the observed U), ``box``, ``box-scheduled`` and the
+  shipped ``ppo`` / ``sac`` agents as shipped: tuned or trained on the curve, never on a lane
+  change;
 - ``box-lane``: constant gains tuned here by the same Box-Complex method and budget as
   ``box`` (600 runs, J with band-keeping as the constraint), on the nominal lane change;
 - ``box-oracle``: constant gains re-tuned on each scenario itself (privileged).
 
-The protocol is the curve's (:mod:`experiments.evaluate`): completion first, then J, RMS
-beta and drag work over the scenarios every controller completes, and J paired against
-``box-oracle``. Writes ``summary.md`` and, with ``--frame``, a rendered frame of the
-2WS car in lane 3; ``--docs docs`` also writes the table into ``docs/RESULTS.md`` and the
-frame to ``docs/lane_change_frame.png``.
+The protocol is the study's: completion first, each controller's own metrics over the
+scenarios it completes, J paired against ``box-scheduled`` and ``box-oracle``. Writes
+``summary.md`` (and the study's other files) into ``--out`` and, with ``--frame``, a
+rendered frame of the 2WS car in lane 3; ``--docs docs`` also writes the document into
+``docs/RESULTS.md`` and the frame to ``docs/lane_change_frame.png``.
 """
 
 from __future__ import annotations
 
 import argparse
 import io
-import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -29,59 +32,26 @@ import numpy as np
 
 from experiments import atomic
 from experiments import evaluate as E
-from experiments.checks import nonnegative_int, output_dir
+from experiments.checks import nonnegative_int, positive_int
+from experiments.study.family import FAMILIES, TEST_SEED
+from experiments.study.protocol import tune_on_nominal
 
-NOMINAL = "FourWS-LaneChange-v0"
-RANDOM = "FourWS-LaneChangeRandom-v0"
-N_TEST = 30
-CONTROLLERS = ("2ws", "zero-sideslip", "box", "box-scheduled", "box-lane", "box-oracle")
+LANE = FAMILIES["lanechange"]
+NOMINAL = LANE.nominal_env
+RANDOM = LANE.random_env
+N_TEST = LANE.n_test
+CONTROLLERS = LANE.controllers
 
 
-def test_scenarios(n: int = N_TEST, seed: int = E.TEST_SEED) -> list[dict]:
+def test_scenarios(n: int = N_TEST, seed: int = TEST_SEED) -> list[dict]:
     """Scenario i from ``FourWS-LaneChangeRandom-v0.reset(seed=seed + i)``."""
-    env = gym.make(RANDOM).unwrapped
-    out = []
-    for i in range(n):
-        env.reset(seed=seed + i)
-        out.append(env.scenario)
-    return out
+    return LANE.test_scenarios(n, seed)
 
 
 def tune_lane(seed: int = 0) -> dict:
     """``box-lane``: constant (k1r, k2r) tuned on the nominal lane change (the same method
     and budget as ``box`` on the curve)."""
-    from agents.tuning import CurveRollout, tune_constant
-
-    roll = CurveRollout(env_id=NOMINAL)
-    r = tune_constant(None, seed=seed, rollout=roll)
-    if not r["success"]:
-        raise RuntimeError(f"box-lane: no in-band constant gains: {r['message']}")
-    return r
-
-
-def evaluate_lane(n_test: int = N_TEST, test_seed: int = E.TEST_SEED, log=print):
-    from agents.baselines import BoxTunedPolicy
-
-    scenarios = test_scenarios(n_test, test_seed)
-    lane = tune_lane()
-    log(f"  box-lane gains k1r {lane['gains']['k1r']:+.4f}, k2r {lane['gains']['k2r']:+.4f} "
-        f"(J {lane['cost']:.4f} on the nominal lane change, {lane['nfev']} runs)")  # fmt: skip
-    episodes = []
-    for name in CONTROLLERS:
-        t0 = time.perf_counter()
-        agent = E.Agent(name, "box" if name == "box-lane" else name)
-        for set_, env_id, scs in (
-            ("lane:nominal", NOMINAL, [None]),
-            ("lane:test", RANDOM, scenarios),
-        ):
-            policy = None
-            if name == "box-lane":
-                policy = BoxTunedPolicy(gym.make(env_id), gains=tuple(lane["gains"].values()))
-            runs = E.run_episodes(agent, scs, env_id, policy)
-            for i, (m, _) in enumerate(runs):
-                episodes.append(E.Episode(name, name, None, set_, i, scs[i] or {}, m, {}))
-        log(f"  {name:<14} {time.perf_counter() - t0:6.1f} s")
-    return E.summarize(episodes), lane
+    return tune_on_nominal(LANE, seed)
 
 
 def render_frame(path: Path, at_s: float = 75.0) -> Path:
@@ -109,26 +79,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="held-out randomised lane changes (seeds 2,000,000 + i)")  # fmt: skip
     p.add_argument("--out", default="results/lane_change", help="output folder")
     p.add_argument("--frame", default=None, help="also write a rendered frame (PNG) here")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="worker processes (default: the CPU count)")  # fmt: skip
     p.add_argument("--docs", default=None, metavar="DIR",
-                   help="also write the table into DIR/RESULTS.md and the frame to "
+                   help="also write the document into DIR/RESULTS.md and the frame to "
                    "DIR/lane_change_frame.png (the project's docs/: --docs docs)")  # fmt: skip
 
 
 def run(args) -> int:
-    out = output_dir(args.out)
-    docs = output_dir(args.docs, "--docs") if args.docs else None
-    rows, _ = evaluate_lane(args.n_test)
-    table = E.markdown_table(rows)
-    print(table)
-    atomic.write_text(out / "summary.md", table)
-    print(f"wrote {out / 'summary.md'}")
+    """``fourws compare --scenario lanechange`` with this command's ``--docs`` section."""
+    args.scenario = "lanechange"
+    args.backend = getattr(args, "backend", "auto")
+    rc = E.run_compare(args, command="fourws lanechange")
     if args.frame:
         print(f"wrote {render_frame(Path(args.frame))}")
-    if docs is not None:
-        title = "The ISO 3888-1 lane change: the classical controllers"
-        print(f"wrote {E.write_docs(docs, 'fourws lanechange', title, table)}, "
-              f"{render_frame(docs / 'lane_change_frame.png')}")  # fmt: skip
-    return 0
+    if args.docs:
+        print(f"wrote {render_frame(Path(args.docs) / 'lane_change_frame.png')}")
+    return rc
 
 
 def main(argv=None) -> int:

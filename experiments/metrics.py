@@ -16,6 +16,8 @@ and "share of time" = share of samples. (The env's own ``episode_rms_beta`` and
 - ``max_abs_e_y`` = max |e_y| (m); ``band_exit`` = the episode ended with ``"band_exit"``;
   ``completed`` = the car reached the end of the path (no termination)
 - ``return`` = sum of the rewards; ``length`` = number of steps; ``time`` = length * dt (s)
+- ``rear_rate_rms`` (when the rear steer angle is given) = sqrt(mean((delta_r_k -
+  delta_r_{k-1})^2)) (rad per control step): the rear steer's chatter (:func:`step_rate_rms`)
 """
 
 from __future__ import annotations
@@ -52,7 +54,11 @@ UNITS = {
     "max_abs_e_y": "max_abs_e_y_m",
     "time": "time_s",
     "length": "length_steps",
+    "rear_rate_rms": "rear_rate_rms_rad",
 }
+#: The metric of the rear steer angle's per-step change (:func:`episode_metrics`'s
+#: ``delta_r``).
+RATE_METRIC = "rear_rate_rms"
 
 
 def _arr(x) -> np.ndarray:
@@ -64,6 +70,13 @@ def rms(x) -> float:
     """Root mean square of the samples (0 for none)."""
     a = _arr(x)
     return float(np.sqrt(np.mean(a * a))) if a.size else 0.0
+
+
+def step_rate_rms(x) -> float:
+    """RMS of the per-step change of the samples, sqrt(mean((x_k - x_{k-1})^2)) (0 for
+    fewer than two samples)."""
+    a = _arr(x)
+    return rms(np.diff(a)) if a.size > 1 else 0.0
 
 
 def max_abs(x) -> float:
@@ -123,13 +136,17 @@ def episode_metrics(
     termination: str = "",
     weights: Mapping[str, float] | None = None,
     completed: bool | None = None,
+    delta_r=None,
 ) -> dict[str, float]:
     """Every metric of one episode from its per-step arrays (see the module docstring).
     ``weights`` are those of :func:`cost_weights` (the env's defaults when omitted);
-    ``completed`` defaults to "no termination"."""
+    ``completed`` defaults to "no termination"; ``delta_r`` (the rear steer angle, rad, one
+    value per step) adds :data:`RATE_METRIC`."""
     n = _arr(beta).size
     if not (_arr(F_yx).size == _arr(lateral_error).size == _arr(rewards).size == n):
         raise ValueError("beta, F_yx, lateral_error and rewards must have one value per step")
+    if delta_r is not None and _arr(delta_r).size != n:
+        raise ValueError("delta_r must have one value per step")
     if not dt > 0:
         raise ValueError(f"dt must be > 0, got {dt!r}")
     if weights is None:
@@ -150,6 +167,7 @@ def episode_metrics(
         "return": float(np.sum(_arr(rewards))),
         "length": int(n),
         "time": float(n * dt),
+        **({} if delta_r is None else {RATE_METRIC: step_rate_rms(delta_r)}),
     }
 
 

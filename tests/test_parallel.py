@@ -19,7 +19,7 @@ from experiments import parallel
 def _fresh_oracle_cache(monkeypatch):
     """An empty box-oracle cache (the shipped table is loaded again on first use)."""
     monkeypatch.setattr(baselines, "_ORACLE_CACHE", {})
-    monkeypatch.setattr(baselines._load_shipped_oracle, "done", False, raising=False)
+    monkeypatch.setattr(baselines.load_shipped_oracle, "done", False, raising=False)
 
 
 def _files(tmp_path, name, **kw):
@@ -43,12 +43,12 @@ def test_two_workers_give_the_files_of_one(tmp_path, monkeypatch):
     # (equal to the serial tunings: test_task.py) and are now in this process's cache
     import gymnasium as gym
 
-    nominal = baselines.BoxOraclePolicy(gym.make(E.NOMINAL_ENV))._key
+    nominal = baselines.BoxOraclePolicy(gym.make(E.NOMINAL_ENV)).config_key
     for k, sc in (
         (nominal, E.nominal_scenario()),
         (baselines.default_oracle_key(), E.test_scenarios(1, E.TEST_SEED + 50)[0]),
     ):
-        assert (k, baselines._scenario_key(sc), 0) in baselines._ORACLE_CACHE
+        assert (k, baselines.scenario_key(sc), 0) in baselines._ORACLE_CACHE
     one = _files(tmp_path, "one", workers=1, **kw)
     assert two == one
     rows = one["episodes.csv"].decode().splitlines()

@@ -352,7 +352,9 @@ def test_figures_mark_an_episode_that_ended_early(tmp_path, monkeypatch):
         trace={k: v[:half] for k, v in cut.trace.items()},
     )
     seen = []
-    save = E._save
+    from experiments.study import figures as F
+
+    save = F.save_figure
 
     def record(fig, path):
         legends = [ax.get_legend() for ax in fig.axes]
@@ -363,7 +365,7 @@ def test_figures_mark_an_episode_that_ended_early(tmp_path, monkeypatch):
         seen.append((path.name, texts, styles, crosses))
         return save(fig, path)
 
-    monkeypatch.setattr(E, "_save", record)
+    monkeypatch.setattr(F, "save_figure", record)
     paths = E.make_figures(episodes, E.summarize(episodes), tmp_path)
     assert all(p.exists() for p in paths)
     per_episode = {name: (texts, styles, crosses) for name, texts, styles, crosses in seen

@@ -2,6 +2,7 @@
 family registry, ``fourws compare --scenario``, the rear-steer rate column and the strata."""
 
 import json
+import math
 
 import pytest
 
@@ -42,3 +43,185 @@ def test_train_refuses_an_unregistered_id(capsys):
         main(["train", "--algo", "ppo", "--env", "FourWS-Nope-v0"])
     assert e.value.code == 2
     assert "invalid choice: 'FourWS-Nope-v0'" in capsys.readouterr().err
+
+
+# --- the family registry ---------------------------------------------------------------------
+def test_every_family_names_registered_ids_and_its_scenarios_keys():
+    import gymnasium as gym
+
+    from experiments.study.family import FAMILIES
+
+    assert set(FAMILIES) == {"curve", "splitmu", "lanechange"}
+    for name, fam in FAMILIES.items():
+        assert fam.name == name
+        for env_id in (fam.nominal_env, fam.random_env):
+            assert env_id in T.ENV_IDS
+        nominal = fam.nominal_scenario()
+        assert set(nominal) == set(fam.scenario_keys) == set(fam.test_scenarios(1)[0])
+        assert gym.make(fam.random_env).unwrapped.scenario_of(2_000_003) == fam.test_scenarios(
+            4)[3]  # fmt: skip
+        assert fam.nominal_title and fam.controllers
+
+
+def test_family_lookup_names_the_valid_ones():
+    from experiments.study.family import family
+
+    assert family("lanechange").random_env == "FourWS-LaneChangeRandom-v0"
+    with pytest.raises(ValueError, match="unknown scenario family 'slalom'; valid: curve, "
+                                         "splitmu, lanechange"):  # fmt: skip
+        family("slalom")
+
+
+def test_the_band_of_the_figures_comes_from_the_course():
+    import numpy as np
+
+    from experiments.study.family import FAMILIES
+
+    curve = FAMILIES["curve"].course()
+    assert np.all(np.asarray(curve.band_at(np.linspace(0, curve.length, 50))) == 1.5)
+    lane = FAMILIES["lanechange"].course()
+    widths = set(np.round(np.asarray(lane.band_at(np.linspace(0, lane.length, 400))), 6))
+    assert len(widths) > 1  # the lanes' own half-widths, not one constant
+
+
+# --- strata ----------------------------------------------------------------------------------
+def test_demand_is_u2_kappa_over_mu_g():
+    from experiments.study.family import STRATUM_LIMIT, demand, stratum
+    from fourws_gym.envs.config import G
+
+    sc = {"speed": 20.0, "radius": 100.0, "mu": 0.8, "direction": 1}
+    assert demand("FourWS-CurveRandom-v0", sc) == pytest.approx(400.0 / 100.0 / (0.8 * G))
+    assert stratum("FourWS-CurveRandom-v0", sc) == "below"
+    fast = {**sc, "speed": math.sqrt(1.01 * STRATUM_LIMIT * 0.8 * G * 100.0)}
+    assert stratum("FourWS-CurveRandom-v0", fast) == "above"
+
+
+def test_todays_test_sets_lie_below_the_limit():
+    from experiments.study.family import FAMILIES, stratum
+
+    for fam in FAMILIES.values():
+        assert {stratum(fam.random_env, sc) for sc in fam.test_scenarios(20)} == {"below"}
+
+
+def test_stratified_draw_puts_a_third_above_the_limit():
+    import gymnasium as gym
+
+    from experiments.study.family import demand, stratified_scenarios
+
+    kw = {"max_lateral_acc": 0.9}
+    for env_id in ("FourWS-CurveRandom-v0", "FourWS-LaneChangeRandom-v0"):
+        drawn = stratified_scenarios(env_id, 9, seed=2_000_000, env_kwargs=kw)
+        seeds = [s for s, _ in drawn]
+        assert seeds == sorted(set(seeds)) and seeds[0] >= 2_000_000
+        d = [demand(env_id, sc) for _, sc in drawn]
+        assert sum(x > 0.75 for x in d) == 3 and sum(x <= 0.75 for x in d) == 6
+        assert max(d) <= 0.9 + 1e-12
+        env = gym.make(env_id, **kw).unwrapped
+        assert all(env.scenario_of(s) == sc for s, sc in drawn)  # what reset(seed=s) drives
+    with pytest.raises(ValueError, match=r"0 of the 3 scenarios demand > 0.75 μg in 500 draws"):
+        stratified_scenarios("FourWS-CurveRandom-v0", 9, max_draws=500)  # stops at 0.75 μg
+
+
+def test_an_empty_stratum_reads_no_scenarios():
+    from experiments.study.protocol import Episode
+    from experiments.study.report import strata_table
+
+    m = {"cost": 0.1, "rms_beta": 0.01, "drag_work": 1.0, "max_abs_beta": 0.01,
+         "max_abs_e_y": 0.1, "completed": True, "termination": ""}  # fmt: skip
+    eps = [Episode(c, c, None, "test", i, {}, m, stratum="below")
+           for c in ("box", "box-oracle") for i in range(2)]  # fmt: skip
+    text = strata_table(eps)
+    assert "**Held-out test set, demand > 0.75 μg**: no scenarios." in text
+    assert "**Held-out test set, demand ≤ 0.75 μg** (2 scenarios;" in text
+
+
+# --- the rear-steer rate ---------------------------------------------------------------------
+def test_rear_rate_rms_is_the_rms_of_the_per_step_change():
+    import numpy as np
+
+    from experiments import metrics as M
+
+    assert M.step_rate_rms([0.0, 0.1, 0.3]) == pytest.approx(math.sqrt((0.1**2 + 0.2**2) / 2))
+    assert M.step_rate_rms([0.2]) == 0.0 and M.step_rate_rms(np.full(9, 0.3)) == 0.0
+    z = np.zeros(3)
+    m = M.episode_metrics(z, z, z, z, 20.0, 0.05, delta_r=[0.0, 0.01, -0.01])
+    assert m[M.RATE_METRIC] == pytest.approx(math.sqrt((0.01**2 + 0.02**2) / 2))
+    assert M.RATE_METRIC not in M.episode_metrics(z, z, z, z, 20.0, 0.05)
+    with pytest.raises(ValueError, match="delta_r must have one value per step"):
+        M.episode_metrics(z, z, z, z, 20.0, 0.05, delta_r=[0.0])
+
+
+def test_every_episode_reports_its_rear_rate_from_its_own_trace():
+    from experiments import metrics as M
+    from experiments.study import protocol as P
+
+    agents = P.expand_controllers(["2ws", "zero-sideslip"])
+    scs = [None, {"speed": 22.0, "radius": 90.0, "mu": 0.9, "direction": -1}]
+    for agent in agents:
+        for m, tr in P.run_episodes(agent, scs, "FourWS-CurveRandom-v0", traces=True):
+            assert m[M.RATE_METRIC] == pytest.approx(M.step_rate_rms(tr["delta_r"]), rel=1e-12)
+            if agent.name == "2ws":
+                assert m[M.RATE_METRIC] == 0.0  # the rear wheels never steer
+            else:
+                assert m[M.RATE_METRIC] > 0.0
+
+
+# --- compare --scenario ----------------------------------------------------------------------
+def test_compare_one_family_writes_one_document_without_tables_of_dashes(tmp_path):
+    import csv
+
+    from experiments.cli import main
+
+    out = tmp_path / "lc"
+    assert main(["compare", "--scenario", "lanechange", "--n-test", "2", "--no-figures",
+                 "--workers", "1", "--out", str(out)]) == 0  # fmt: skip
+    text = (out / "summary.md").read_text()
+    assert text.startswith("**The ISO 3888-1 lane change, μ told.** On the 2 held-out test "
+                           "scenarios the controllers complete: ")  # fmt: skip
+    for title in ("Nominal ISO 3888-1 lane change (80 km/h, μ 1)", "Held-out test set",
+                  "Test set on a plant nobody was tuned or trained on: mass and yaw inertia"):
+        assert f"**{title}" in text
+    assert "δr rate RMS (deg/step)" in text and "| box-lane |" in text
+    for line in text.splitlines():  # every row of a controller that completes has numbers
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if line.startswith("| ") and cells[0] != "controller" and not cells[2].startswith("0 "):
+            assert cells[3] != "–", line
+    rows = list(csv.DictReader((out / "summary.csv").open()))
+    assert {r["family"] for r in rows} == {"lanechange"}
+    assert {r["set"] for r in rows} == {"nominal", "test", "plant:calspan", "plant:heavy",
+                                        "plant:low-mu"}  # fmt: skip
+    assert (out / "test_scenarios_lanechange.csv").is_file()
+    eps = list(csv.DictReader((out / "episodes.csv").open()))
+    assert {e["stratum"] for e in eps} == {"below"} and "radius_m" not in eps[0]
+    assert all(float(e["rear_rate_rms_rad"]) >= 0.0 for e in eps)
+
+
+def test_compare_refuses_an_unknown_family(capsys):
+    from experiments.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["compare", "--scenario", "slalom"])
+    assert e.value.code == 2
+    assert "invalid choice: 'slalom'" in capsys.readouterr().err
+
+
+# --- the oracle-cache API ----------------------------------------------------------------------
+def test_oracle_cache_api_and_a_scenario_without_in_band_gains(monkeypatch):
+    import gymnasium as gym
+
+    from agents import baselines
+
+    monkeypatch.setattr(baselines, "_ORACLE_CACHE", {})
+    env = gym.make("FourWS-CurveSplitMuRandom-v0")
+    oracle = baselines.BoxOraclePolicy(env)
+    # U^2/R on the mu x 0.5 patch: 31.66^2 / 204.6 / (0.5 * 0.786 g) = 1.27 mu g
+    bad = env.unwrapped.scenario_of(2_000_001)
+    key = oracle.cache_key(bad)
+    assert key == (oracle.config_key, baselines.scenario_key(bad), 0)
+    assert baselines.oracle_cache_get(key) is None
+    assert oracle.tune_many([bad], workers=1, strict=False) == [None]
+    assert baselines.oracle_cache_get(key) is None  # nothing cached for it
+    with pytest.raises(RuntimeError, match="box-oracle: no in-band gains for scenario"):
+        oracle.tune_many([bad], workers=1)
+    baselines.oracle_cache_put([(key, (0.01, -0.02))])
+    assert baselines.oracle_cache_get(key) == (0.01, -0.02) == oracle.gains_for(bad)

@@ -211,12 +211,12 @@ def test_oracle_beats_the_nominal_gains_on_its_own_scenario(roll, scenarios):
 
 def test_shipped_oracle_gains_are_the_tuned_ones(roll):
     """The shipped oracle table (the test set's per-scenario gains) re-tunes exactly."""
-    from agents.baselines import _ORACLE_CACHE, _scenario_key, default_oracle_key
+    from agents.baselines import _ORACLE_CACHE, default_oracle_key, scenario_key
 
     env = gym.make("FourWS-CurveRandom-v0")
     BoxOraclePolicy(env)  # loads the table
     sc = E.test_scenarios(1)[0]
-    key = (default_oracle_key(), _scenario_key(sc), 0)
+    key = (default_oracle_key(), scenario_key(sc), 0)
     assert key in _ORACLE_CACHE
     r = tune_constant(sc, seed=0, rollout=roll)
     assert _ORACLE_CACHE[key] == pytest.approx((r["gains"]["k1r"], r["gains"]["k2r"]), rel=1e-9)
@@ -227,10 +227,10 @@ def test_the_evaluation_reads_the_shipped_oracle_table():
     reference plant), looks its gains up under the key the shipped table is loaded with."""
     from agents.baselines import default_oracle_key
 
-    assert BoxOraclePolicy(gym.make("FourWS-CurveRandom-v0"))._key == default_oracle_key()
+    assert BoxOraclePolicy(gym.make("FourWS-CurveRandom-v0")).config_key == default_oracle_key()
     for name in E.PLANT_LABELS:
         env = gym.make("FourWS-CurveRandom-v0", **E.plant_kwargs(name))
-        assert BoxOraclePolicy(env, plant={})._key == default_oracle_key(), name
+        assert BoxOraclePolicy(env, plant={}).config_key == default_oracle_key(), name
 
 
 def test_scheduled_law_uses_only_observed_speed_and_mu():
@@ -299,11 +299,15 @@ def test_protocol_pairs_metrics_over_the_scenarios_all_complete():
         np.std([0.27, 0.24], ddof=1)
     )
     assert rows["box-scheduled"]["cost"] == pytest.approx(0.3)  # not 0.4: scenario 2 is out
+    # its own J, over the scenarios each seed completes: seed 0 0.36 (3), seed 1 0.24 (2)
+    assert ppo["own_cost"] == pytest.approx(0.30)
+    assert rows["box-scheduled"]["own_cost"] == pytest.approx(0.4)
     # vs box-scheduled paired per seed: seed 0 over {0,1,2}: 1.08/1.2 - 1; seed 1 over {0,1}
     d0, d1 = 1.08 / 1.2 - 1, 0.48 / 0.6 - 1
     assert ppo["dJ_vs_box-scheduled"] == pytest.approx(np.mean([d0, d1]))
     text = E.markdown_table(E.summarize(eps))
-    assert "metrics over the 2 that every controller completes" in text
+    assert "ΔJ paired; 2 that every controller completes" in text
+    assert "| ppo | 2 | 2.5 ± 0.707 / 3 |" in text  # own J: seed 0 over 3, seed 1 over 2
     report = E.target_report(E.summarize(eps))
     assert "criterion: at least 10 % below" in report and "issue" not in report
 
