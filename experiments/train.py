@@ -57,425 +57,68 @@ optional extra ``pip install -e ".[rllib]"``): the same YAML, seeds, validation 
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import math
 import os
-import platform
 import re
-import shlex
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from experiments import atomic
 from experiments.checks import (
     guarded,
     int_at_least,
-    output_dir,
     positive_int,
     read_text,
     usage_error,
 )
+from experiments.runs import (  # noqa: F401  (re-exported: train's own API)
+    ALGOS,
+    BACKENDS,
+    CLI_SET,
+    COUNTS,
+    ENV_IDS,
+    HYPERPARAMS_DIR,
+    MAKE_KEYS,
+    NORMALIZE_KEYS,
+    PRETRAINED_DIR,
+    PROJECT_KEYS,
+    PROJECT_SECTION,
+    REALS,
+    REWARD_KEYS,
+    RUN_KEYS,
+    RUN_OUTPUTS,
+    TRAIN_SEED_STRIDE,
+    VALIDATION_SEED,
+    algo_class,
+    algo_keys,
+    base_env_id,
+    cfg_names,
+    check_env_kwargs,
+    check_hyperparam_keys,
+    command_line,
+    eval_env_kwargs,
+    eval_string,
+    git_commit,
+    jsonable,
+    linear_schedule,
+    load_hyperparams,
+    make_vec_env,
+    parse_pairs,
+    parse_value,
+    process_hyperparams,
+    run_folder,
+    versions,
+    zoo_file_text,
+)
 
-HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
-PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "agents" / "pretrained"
-#: Validation scenarios (EvalCallback) are seeded VALIDATION_SEED + i; training cars are
-#: seeded seed * 1000 + i (seed < 1000); the held-out test set uses another range
-#: (``experiments.evaluate.TEST_SEED``). The three never overlap.
-VALIDATION_SEED = 1_000_000
-TRAIN_SEED_STRIDE = 1000
-#: Env arguments that shape the reward only: the eval env leaves them at their defaults.
-REWARD_KEYS = ("w_beta", "w_drag", "w_error", "w_rate", "beta_scale_deg", "drag_scale", "term_clip")
-ALGOS = ("ppo", "sac")
-BACKENDS = ("sb3", "sbx", "rllib")
 #: The name of a shipped agent: ``<algo>_seed<seed>`` of the run it comes from, the form
 #: that ``agents.load_policy`` and ``fourws evaluate --controllers`` resolve.
 _SHIP_NAME = re.compile(r"(ppo|sac)_seed(\d+)")
-#: What a run writes into ``--out`` (glob patterns): a folder holding any of them is a
-#: finished run (with ``run.json``) or a partial one, which ``train`` refuses to mix with a
-#: new run unless ``--overwrite`` clears them first.
-RUN_OUTPUTS = ("run.json", "final_model.zip", "final_model_sbx.zip", "best_model.zip",
-               "best_model.json", "vecnormalize.pkl", "evaluations.npz",
-               ".evaluations.partial.npz", "checkpoints", "checkpoint_*", "tb",
-               atomic.TEMP_GLOB)  # fmt: skip
-#: Every registered id (``fourws_gym.envs.ENVS``, tied by a test), the random ones first;
-#: each has an entry in the shipped hyperparameter files.
-ENV_IDS = ("FourWS-CurveRandom-v0", "FourWS-Curve-v0", "FourWS-CurveSplitMuRandom-v0",
-           "FourWS-CurveSplitMu-v0", "FourWS-LaneChangeRandom-v0", "FourWS-LaneChange-v0")
-#: Hyperparameter keys read by this script itself (the rest go to the algorithm).
-RUN_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "vec_env")
-#: The top-level section of a hyperparameter file with this script's own settings per env id,
-#: which the RL Zoo ignores (it reads only the env id's entry), and the keys it may hold.
-PROJECT_SECTION = "fourws"
-PROJECT_KEYS = ("vec_env",)
-#: The VecNormalize arguments ``normalize`` may set (its gamma is the algorithm's).
-NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "epsilon")
-#: Constructor arguments the command line sets itself.
-CLI_SET = {"env": "--env", "seed": "--seed", "device": "cpu", "verbose": "0",
-           "tensorboard_log": "--no-tensorboard / --out"}  # fmt: skip
-#: Arguments of the training env that are not fields of the env's configuration.
-MAKE_KEYS = ("max_episode_steps",)
-
-
-# --- hyperparameters --------------------------------------------------------------------------
-def _parse_value(text: str) -> Any:
-    return yaml.safe_load(text)
-
-
-def _parse_pairs(pairs: list[str] | None, what: str) -> dict[str, Any]:
-    out = {}
-    for p in pairs or []:
-        k, eq, v = p.partition("=")
-        if not eq or not k.strip():
-            usage_error(f"{what}: expected key=value, got {p!r}")
-        try:
-            out[k.strip()] = _parse_value(v)
-        except yaml.YAMLError as e:
-            usage_error(f"{what} {p!r}: the value is not valid YAML ({getattr(e, 'problem', e)})")
-    return out
-
-
-def algo_class(algo: str, backend: str = "sb3"):
-    """The algorithm's class: SB3's ``PPO`` / ``SAC``, or SBX's ``SAC`` (``backend="sbx"``,
-    :mod:`experiments.backend_sbx`); a usage error when SBX is asked for and missing."""
-    if backend == "sbx":
-        from experiments.backend_sbx import sbx_sac
-
-        if algo != "sac":
-            usage_error(f"--backend sbx: SAC only (got --algo {algo})")
-        try:
-            return sbx_sac()
-        except ImportError as e:
-            usage_error(str(e))
-    from stable_baselines3 import PPO, SAC
-
-    return {"ppo": PPO, "sac": SAC}[algo]
-
-
-def algo_keys(algo: str, backend: str = "sb3") -> list[str]:
-    """The hyperparameter keys valid for ``algo``: this script's own (:data:`RUN_KEYS`) and
-    the algorithm's constructor arguments, less those the command line sets."""
-    sig = inspect.signature(algo_class(algo, backend).__init__)
-    own = [k for k in sig.parameters if k not in ("self", "_init_setup_model", "policy", *CLI_SET)]
-    return sorted({*RUN_KEYS, *own})
-
-
-def check_hyperparam_keys(
-    algo: str, hp: dict[str, Any], where: str, backend: str = "sb3"
-) -> None:
-    """Usage error for a key of ``hp`` that ``algo`` does not take (``where``: its source)."""
-    valid = algo_keys(algo, backend)
-    for key in hp:
-        if key in CLI_SET:
-            usage_error(f"{where}: {key} is set by the command line ({CLI_SET[key]}), not here")
-        if key not in valid:
-            usage_error(
-                f"{where}: unknown hyperparameter {key!r} for {algo}; valid: {', '.join(valid)}"
-            )
-
-
-def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any], where: str) -> None:
-    """Usage error unless the env accepts ``env_kwargs``: they are validated by building the
-    env's configuration (:func:`fourws_gym.envs.base.make_config`) with the registered id's
-    own arguments."""
-    import gymnasium as gym
-    from gymnasium.envs.registration import load_env_creator
-
-    from fourws_gym.envs.base import make_config
-
-    spec = gym.spec(_base_env_id(env_id))
-    env_class = load_env_creator(spec.entry_point)
-    kw = {k: v for k, v in env_kwargs.items() if k not in MAKE_KEYS}
-    base = {k: v for k, v in spec.kwargs.items() if k != "scenario"}
-    try:
-        make_config(env_class.scenario_class, None, {**base, **kw})
-    except (TypeError, ValueError) as e:
-        msg = f"{where}: {e}"
-        if "unknown env argument" in str(e):
-            msg += (
-                f"; valid (documented in {env_class.__module__}.{env_class.__name__}'s "
-                f"docstring): {', '.join([*cfg_names(env_class), *MAKE_KEYS])}"
-            )
-        usage_error(msg)
-
-
-def cfg_names(env_class) -> list[str]:
-    """The flat argument names of ``env_class``'s configuration."""
-    from fourws_gym.envs.base import make_config
-
-    return list(make_config(env_class.scenario_class, None, {}).flat())
-
-
-def _base_env_id(env_id: str) -> str:
-    return env_id.split(":", 1)[-1]
-
-
-def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> dict[str, Any]:
-    """The Zoo-format hyperparameters of ``algo`` for ``env_id`` (a copy)."""
-    flag = "--hyperparams-file"
-    path = Path(path) if path else HYPERPARAMS_DIR / f"{algo}.yml"
-    try:
-        data = yaml.safe_load(read_text(path, flag))
-    except yaml.YAMLError as e:
-        usage_error(f"{flag} {path}: not valid YAML ({getattr(e, 'problem', e)})")
-    key = _base_env_id(env_id)
-    if not isinstance(data, dict) or not isinstance(data.get(key), dict):
-        has = ", ".join(map(str, data)) if isinstance(data, dict) else "no env ids"
-        usage_error(f"{flag} {path}: no mapping of hyperparameters for {key!r} (has {has})")
-    hp = dict(data[key])
-    section = data.get(PROJECT_SECTION) or {}
-    if not isinstance(section, dict):
-        usage_error(f"{flag} {path}: {PROJECT_SECTION} must be a mapping of env ids to "
-                    f"settings ({', '.join(PROJECT_KEYS)}), got {section!r}")  # fmt: skip
-    own = section.get(key)
-    where = f"{flag} {path}: {PROJECT_SECTION}.{key}"
-    if own is None:
-        return hp
-    if not isinstance(own, dict):
-        usage_error(f"{where}: must be a mapping of {', '.join(PROJECT_KEYS)}")
-    for k in own:
-        if k not in PROJECT_KEYS:
-            usage_error(f"{where}: unknown setting {k!r}; valid: {', '.join(PROJECT_KEYS)}")
-        if k in hp:
-            usage_error(f"{where}: {k} is also set in the entry {key!r}; set it once")
-    return {**hp, **own}
-
-
-def zoo_file_text(env_id: str, hp: dict[str, Any], header: str = "") -> str:
-    """A hyperparameter file in the RL Zoo's format for ``env_id`` holding ``hp`` (raw
-    values as :func:`load_hyperparams` returns them): this script's own settings
-    (:data:`PROJECT_KEYS`) go to :data:`PROJECT_SECTION`, so plain RL Zoo runs the entry."""
-    key = _base_env_id(env_id)
-    entry = {k: v for k, v in hp.items() if k not in PROJECT_KEYS}
-    own = {k: v for k, v in hp.items() if k in PROJECT_KEYS}
-    data: dict[str, Any] = {key: entry}
-    if own:
-        data[PROJECT_SECTION] = {key: own}
-    comment = "".join(f"# {line}\n".replace("# \n", "#\n") for line in header.splitlines())
-    return comment + yaml.safe_dump(data, sort_keys=False, default_flow_style=False, width=1000)
-
-
-def linear_schedule(initial: float):
-    def schedule(progress_remaining: float) -> float:
-        return progress_remaining * initial
-
-    schedule.__qualname__ = f"linear_schedule({initial})"
-    return schedule
-
-
-def _eval_string(text: str) -> Any:
-    import torch.nn as nn
-
-    return eval(text, {"__builtins__": {}}, {"dict": dict, "nn": nn, "list": list})  # noqa: S307
-
-
-def _count(key: str, v: Any, minimum: int) -> int:
-    """An integer hyperparameter (``1e6`` and ``"1e6"`` allowed) >= ``minimum``."""
-    try:
-        x = float(v) if not isinstance(v, bool) else math.nan
-    except (TypeError, ValueError):
-        x = math.nan
-    if not (math.isfinite(x) and x == int(x) and x >= minimum):
-        rule = "> 0" if minimum == 1 else f">= {minimum}"
-        raise ValueError(f"must be an integer {rule}, got {v!r}")
-    return int(x)
-
-
-def _converted(key: str, fn, value):
-    """``fn(value)``; ValueError naming the hyperparameter when the value does not fit."""
-    try:
-        return fn(value)
-    except (TypeError, ValueError, SyntaxError, NameError, AttributeError, KeyError) as e:
-        raise ValueError(f"hyperparameter {key}={value!r}: {e}") from None
-
-
-def _normalize(v: Any) -> dict[str, Any] | None:
-    norm = _eval_string(v) if isinstance(v, str) else v
-    if norm is True:
-        norm = {"norm_obs": True, "norm_reward": True}
-    if not (norm is False or norm is None or isinstance(norm, dict)):
-        raise TypeError("must be true, false or a dict(...) of VecNormalize arguments")
-    for k, x in (norm or {}).items():
-        if k not in NORMALIZE_KEYS:
-            raise ValueError(f"{k!r} is not a VecNormalize argument here; valid: "
-                             f"{', '.join(NORMALIZE_KEYS)}")  # fmt: skip
-        flag = k.startswith("norm_")
-        if flag and not isinstance(x, bool):
-            raise TypeError(f"{k} must be true or false, got {x!r}")
-        if not flag and (isinstance(x, bool) or not isinstance(x, int | float)
-                         or not math.isfinite(x) or x <= 0):  # fmt: skip
-            raise ValueError(f"{k} must be a finite number > 0, got {x!r}")
-    return dict(norm) if norm else None
-
-
-def _schedule(v: Any):
-    if isinstance(v, str):
-        return linear_schedule(float(v[4:])) if v.startswith("lin_") else float(v)
-    return v
-
-
-#: Real-valued hyperparameters (``None`` allowed where the algorithm takes it).
-REALS = ("gamma", "gae_lambda", "vf_coef", "max_grad_norm", "tau", "target_kl", "clip_range_vf",
-         "ent_coef")  # fmt: skip
-
-
-def _real_or_none(key: str, v: Any, algo: str | None) -> bool:
-    if v is None:
-        return key in ("target_kl", "clip_range_vf")
-    if key == "ent_coef" and isinstance(v, str):
-        return algo != "ppo" and v.startswith("auto")
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-
-
-#: Integer hyperparameters and their least value.
-COUNTS = {"batch_size": 1, "n_steps": 1, "n_epochs": 1, "buffer_size": 1, "learning_starts": 0,
-          "gradient_steps": -1}  # fmt: skip
-
-
-def _train_freq(v: Any):
-    if isinstance(v, list | tuple) and len(v) == 2 and v[1] in ("step", "episode"):
-        return (_count("train_freq", v[0], 1), v[1])
-    if isinstance(v, list | tuple):
-        raise ValueError(f"must be an integer or [n, 'step' | 'episode'], got {v!r}")
-    return _count("train_freq", v, 1)
-
-
-def process_hyperparams(
-    hp: dict[str, Any], algo: str | None = None
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Split Zoo hyperparameters into (algorithm kwargs, run settings); ValueError naming
-    the key for a value that does not fit (``algo`` refines the check of ``ent_coef``)."""
-    hp = dict(hp)
-    run = {
-        "n_timesteps": _converted(
-            "n_timesteps", lambda v: _count("n_timesteps", v, 1), hp.pop("n_timesteps", 100_000)
-        ),
-        "policy": hp.pop("policy", "MlpPolicy"),
-        "n_envs": _converted("n_envs", lambda v: _count("n_envs", v, 1), hp.pop("n_envs", 1)),
-        "normalize": hp.pop("normalize", False),
-        "env_kwargs": _converted("env_kwargs", lambda v: dict(v or {}), hp.pop("env_kwargs", None)),
-        "vec_env": hp.pop("vec_env", "native"),
-    }
-    if run["vec_env"] not in ("native", "dummy", "subproc"):
-        raise ValueError(f"hyperparameter vec_env={run['vec_env']!r}: must be native, dummy or "
-                         "subproc")  # fmt: skip
-    for key in REALS:
-        v = hp.get(key)
-        if key in hp and not _real_or_none(key, v, algo):
-            auto = key == "ent_coef" and algo != "ppo"
-            raise ValueError(f"hyperparameter {key}={v!r}: must be a real number"
-                             + (" or 'auto[_<initial>]'" if auto else ""))  # fmt: skip
-    run["normalize_kwargs"] = _converted("normalize", _normalize, run["normalize"])
-    if "policy_kwargs" in hp and isinstance(hp["policy_kwargs"], str):
-        hp["policy_kwargs"] = _converted("policy_kwargs", _eval_string, hp["policy_kwargs"])
-    for key in ("learning_rate", "clip_range"):
-        if key in hp:
-            hp[key] = _converted(key, _schedule, hp[key])
-    if "train_freq" in hp:
-        hp["train_freq"] = _converted("train_freq", _train_freq, hp["train_freq"])
-    for key, least in COUNTS.items():
-        if key in hp:
-            hp[key] = _converted(key, lambda v, k=key, m=least: _count(k, v, m), hp[key])
-    return hp, run
-
-
-# --- environments ----------------------------------------------------------------------------
-def eval_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """The training env's arguments less the reward shaping (evaluation uses the default)."""
-    return {k: v for k, v in env_kwargs.items() if k not in REWARD_KEYS}
-
-
-def make_vec_env(
-    env_id: str, n_envs: int, seed: int, kind: str = "native", env_kwargs: dict | None = None
-):
-    """An SB3 VecEnv of ``n_envs`` cars, car i seeded ``seed + i`` at the first reset."""
-    env_kwargs = dict(env_kwargs or {})
-    if kind == "native":
-        from fourws_gym.sb3 import NativeVecEnv
-
-        return NativeVecEnv(env_id, n_envs=n_envs, seed=seed, **env_kwargs)
-    import gymnasium as gym
-    from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-    module_id = env_id if ":" in env_id else f"fourws_gym:{env_id}"
-
-    def make():
-        return Monitor(gym.make(module_id, **env_kwargs))
-
-    if kind == "dummy":
-        venv = DummyVecEnv([make] * n_envs)
-    elif kind == "subproc":
-        venv = SubprocVecEnv([make] * n_envs, start_method="forkserver")
-    else:
-        raise ValueError(f"vec_env must be native, dummy or subproc, got {kind!r}")
-    venv.seed(seed)
-    return venv
-
-
-def _command_line() -> str:
-    """The command as typed: ``python -m experiments.train ...`` or ``fourws train ...``."""
-    prog = Path(sys.argv[0]).name
-    if prog in ("train.py", "__main__.py"):
-        prog = "python -m experiments.train"
-    return " ".join([prog, *(shlex.quote(a) for a in sys.argv[1:])])
-
-
-def _git_commit() -> str | None:
-    """HEAD of the checkout (read only; None outside git). The working tree may differ."""
-    import subprocess
-
-    try:
-        r = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            cwd=Path(__file__).resolve().parent,
-            timeout=10,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return r.stdout.strip() or None
-
-
-def _versions(backend: str = "sb3") -> dict[str, str]:
-    import gymnasium
-    import stable_baselines3
-    import torch
-
-    import fourws_gym
-
-    out = {
-        "python": platform.python_version(),
-        "stable_baselines3": stable_baselines3.__version__,
-        "torch": torch.__version__,
-        "gymnasium": gymnasium.__version__,
-        "numpy": np.__version__,
-        "fourws_gym": fourws_gym.__version__,
-    }
-    if backend == "sbx":
-        from experiments.backend_sbx import versions
-
-        out.update(versions())
-    return out
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, bool | int | float | str) or v is None:
-        return v
-    if isinstance(v, np.generic):
-        return v.item()
-    return repr(v) if not callable(v) else getattr(v, "__qualname__", repr(v))
 
 
 def obs_statistics(venv) -> dict[str, Any] | None:
@@ -583,7 +226,7 @@ def resolve_hyperparams(args: argparse.Namespace, timesteps: int | None = None) 
     raw = load_hyperparams(args.algo, args.env, args.hyperparams_file)
     where = str(args.hyperparams_file or f"{args.algo}.yml")
     check_hyperparam_keys(args.algo, raw, where, backend)
-    overrides = _parse_pairs(args.hyperparams, "--hyperparams")
+    overrides = parse_pairs(args.hyperparams, "--hyperparams")
     check_hyperparam_keys(args.algo, overrides, "--hyperparams", backend)
     raw.update(overrides)
     if timesteps is not None:
@@ -602,7 +245,7 @@ def prepare(args: argparse.Namespace, raw: dict[str, Any]) -> tuple[dict[str, An
     except ValueError as e:
         usage_error(str(e))
     check_env_kwargs(args.env, run["env_kwargs"], "env_kwargs of the hyperparameters")
-    run["env_kwargs"].update(_parse_pairs(args.env_kwargs, "--env-kwargs"))
+    run["env_kwargs"].update(parse_pairs(args.env_kwargs, "--env-kwargs"))
     check_env_kwargs(args.env, run["env_kwargs"], "--env-kwargs")
     return algo_kwargs, run
 
@@ -648,7 +291,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", choices=ALGOS, help="required unless --record-nominal")
     p.add_argument("--env", default="FourWS-CurveRandom-v0", choices=ENV_IDS,
                    help=f"one of {', '.join(ENV_IDS)} (also as fourws_gym:<id>)", metavar="ENV_ID",
-                   type=_base_env_id)  # fmt: skip
+                   type=base_env_id)  # fmt: skip
     p.add_argument("--seed", type=int_at_least(0, TRAIN_SEED_STRIDE), default=0,
                    help=f"0 <= seed < {TRAIN_SEED_STRIDE}")  # fmt: skip
     p.add_argument(
@@ -713,35 +356,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     train_rllib.add_arguments(p)
 
 
-def run_folder(path: str | Path, overwrite: bool = False,
-               outputs: tuple[str, ...] = RUN_OUTPUTS) -> Path:  # fmt: skip
-    """The run folder ``--out``, created now: usage error when it holds a run's outputs
-    (``outputs``, glob patterns: a finished run, or the partial one of a killed run) unless
-    ``overwrite``, which removes them first (nothing else in the folder is touched)."""
-    import shutil
-
-    out = output_dir(path)
-    found = sorted({p.name for pat in outputs for p in out.glob(pat)})
-    if found and not overwrite:
-        what = ("a finished run" if "run.json" in found
-                else "a partial run (no run.json: it was killed or failed)")  # fmt: skip
-        usage_error(f"--out {out}: holds {what}: {', '.join(found)}; pass --overwrite to "
-                    "replace it, or choose another --out")  # fmt: skip
-    for name in found:
-        p = out / name
-        if p.is_dir() and not p.is_symlink():
-            shutil.rmtree(p)
-        else:
-            p.unlink(missing_ok=True)
-    return out
-
 
 def _run_meta(args: argparse.Namespace, run: dict[str, Any], out: Path) -> dict[str, Any]:
     """The record kept beside each model a run saves before its end (checkpoints,
     ``best_model.zip``): what ``agents.load_policy`` needs to drive it."""
     ekw = eval_env_kwargs(run["env_kwargs"])
     return {"algo": args.algo, "backend": getattr(args, "backend", "sb3"),
-            "env_id": _base_env_id(args.env), "seed": args.seed, "run": str(out),
+            "env_id": base_env_id(args.env), "seed": args.seed, "run": str(out),
             "normalize": run["normalize_kwargs"], "eval_env_kwargs": ekw,
             "action_mode": ekw.get("action_mode", "gains")}  # fmt: skip
 
@@ -816,11 +437,11 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     eval_env.close()
     evals = np.load(out / "evaluations.npz") if (out / "evaluations.npz").exists() else None
     record = {
-        "command": _command_line(),
+        "command": command_line(),
         "cwd_relative_out": str(out),
         "algo": args.algo,
         "backend": backend,
-        "env_id": _base_env_id(args.env),
+        "env_id": base_env_id(args.env),
         "seed": args.seed,
         "train_env_seed": args.seed * TRAIN_SEED_STRIDE,
         "n_timesteps": trained,
@@ -831,10 +452,10 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         "normalize": run["normalize_kwargs"],
         "env_kwargs": run["env_kwargs"],
         "eval_env_kwargs": ekw,
-        "hyperparams": _jsonable(raw),
-        "algo_kwargs": _jsonable(algo_kwargs),
-        "versions": _versions(backend),
-        "git_commit": _git_commit(),
+        "hyperparams": jsonable(raw),
+        "algo_kwargs": jsonable(algo_kwargs),
+        "versions": versions(backend),
+        "git_commit": git_commit(),
         "cpu": {"torch_threads": torch.get_num_threads(), "os_cpu_count": os.cpu_count()},
         "wall_time_s": round(wall, 2),
         "steps_per_s": round(trained / wall, 1),
@@ -999,7 +620,7 @@ def ship(run_dir: Path, name: str, record: dict[str, Any], overwrite: bool = Fal
     dst = PRETRAINED_DIR / f"{name}.zip"
     meta = {k: record[k] for k in SHIP_KEYS}
     meta["backend"] = record.get("backend", "sb3")  # the model file is SB3's either way
-    meta["shipped_with"] = _command_line()
+    meta["shipped_with"] = command_line()
     meta["obs_normalization"] = record.get("obs_normalization")
     meta["action_mode"] = record["eval_env_kwargs"].get("action_mode", "gains")
     with tempfile.TemporaryDirectory(prefix=".ship-", dir=PRETRAINED_DIR) as tmp:
@@ -1007,7 +628,7 @@ def ship(run_dir: Path, name: str, record: dict[str, Any], overwrite: bool = Fal
         inference_copy(run_dir / "final_model.zip", staged, record["algo"])
         atomic.write_json(staged.with_suffix(".json"), meta)
         meta["nominal_eval"] = nominal_record(str(staged), tolerance=True)
-        meta["nominal_eval_git_commit"] = _git_commit()
+        meta["nominal_eval_git_commit"] = git_commit()
         atomic.write_json(staged.with_suffix(".json"), meta)
         os.replace(staged, dst)
         os.replace(staged.with_suffix(".json"), dst.with_suffix(".json"))
@@ -1023,7 +644,7 @@ def record_nominal(names: list[str]) -> dict[str, dict[str, Any]]:
         path = PRETRAINED_DIR / f"{name}.json"
         meta = json.loads(path.read_text())
         meta["nominal_eval"] = out[name] = nominal_record(name, tolerance=True)
-        meta["nominal_eval_git_commit"] = _git_commit()
+        meta["nominal_eval_git_commit"] = git_commit()
         atomic.write_json(path, meta)
     return out
 

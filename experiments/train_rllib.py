@@ -469,7 +469,7 @@ def _evaluate(actor, env_id: str, ekw: dict, n_episodes: int):
     from stable_baselines3.common.evaluation import evaluate_policy
 
     from agents.rl import RLlibPolicy
-    from experiments.train import VALIDATION_SEED, make_vec_env
+    from experiments.runs import VALIDATION_SEED, make_vec_env
 
     env = make_vec_env(env_id, min(n_episodes, 10), VALIDATION_SEED, "native", ekw)
     try:
@@ -485,10 +485,10 @@ def prepare(args: argparse.Namespace) -> tuple[dict, dict, dict]:
     """``(raw, run, rs)``: the Zoo hyperparameters with the command line's overrides, the run
     settings (``experiments.train.process_hyperparams``) and the RLlib settings
     (:func:`rllib_settings`); usage errors for what does not fit. Needs no Ray."""
-    from experiments import train as T
+    from experiments import runs as T
 
     raw = T.load_hyperparams(args.algo, args.env, args.hyperparams_file)
-    raw.update(T._parse_pairs(args.hyperparams, "--hyperparams"))
+    raw.update(T.parse_pairs(args.hyperparams, "--hyperparams"))
     if args.timesteps is not None:
         raw["n_timesteps"] = args.timesteps
     if args.n_envs is not None:
@@ -498,7 +498,7 @@ def prepare(args: argparse.Namespace) -> tuple[dict, dict, dict]:
     except ValueError as e:
         usage_error(str(e))
     T.check_env_kwargs(args.env, run["env_kwargs"], "env_kwargs of the hyperparameters")
-    run["env_kwargs"].update(T._parse_pairs(args.env_kwargs, "--env-kwargs"))
+    run["env_kwargs"].update(T.parse_pairs(args.env_kwargs, "--env-kwargs"))
     T.check_env_kwargs(args.env, run["env_kwargs"], "--env-kwargs")
     n_runners = DEFAULT_ENV_RUNNERS if args.num_env_runners is None else args.num_env_runners
     n_runners, per_runner = split_cars(run["n_envs"], n_runners, args.num_envs_per_env_runner)
@@ -516,7 +516,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     """Train with RLlib; returns the ``run.json`` record (see the module docstring)."""
     require_ray()
     raw, run, rs = prepare(args)
-    from experiments import train as T
+    from experiments import runs as T
 
     out = T.run_folder(args.out or f"runs/rllib_{args.algo}_s{args.seed}",
                        getattr(args, "overwrite", False), RUN_OUTPUTS)  # fmt: skip
@@ -552,7 +552,7 @@ def build_algorithm(args: argparse.Namespace, run: dict, rs: dict):
 def _config(args, run, rs):
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
-    from experiments.train import TRAIN_SEED_STRIDE
+    from experiments.runs import TRAIN_SEED_STRIDE
 
     if args.algo == "ppo":
         from ray.rllib.algorithms.ppo import PPOConfig as Config
@@ -589,7 +589,7 @@ def _learner_module(algo):
 def _train(args, raw, run, rs, out, address):
     import torch
 
-    from experiments import train as T
+    from experiments import runs as T
 
     algo = build_algorithm(args, run, rs)
     obs_dim = int(np.prod(_learner_module(algo).observation_space.shape))
@@ -649,17 +649,17 @@ def run_record(args, raw, run, rs, *, out: Path, address, steps: int, iterations
     same meaning; ``algo_kwargs`` holds the RLlib settings of :func:`rllib_settings`),
     ``backend: "rllib"``, ``action_mode`` and an ``rllib`` section (runners, cars per runner,
     training iterations, the checkpoint folders and the policy file, relative to ``out``)."""
-    from experiments import train as T
+    from experiments import runs as T
 
     ekw = T.eval_env_kwargs(run["env_kwargs"])
     module_ckpt = Path("final_checkpoint", "learner_group", "learner", "rl_module",
                        "default_policy")  # fmt: skip
     return {
-        "command": T._command_line(),
+        "command": T.command_line(),
         "cwd_relative_out": str(out),
         "backend": BACKEND,
         "algo": args.algo,
-        "env_id": T._base_env_id(args.env),
+        "env_id": T.base_env_id(args.env),
         "seed": args.seed,
         "train_env_seed": args.seed * T.TRAIN_SEED_STRIDE,
         "n_timesteps": int(steps),
@@ -670,12 +670,12 @@ def run_record(args, raw, run, rs, *, out: Path, address, steps: int, iterations
         "normalize": run["normalize_kwargs"],
         "env_kwargs": run["env_kwargs"],
         "eval_env_kwargs": ekw,
-        "hyperparams": T._jsonable(raw),
-        "algo_kwargs": T._jsonable({k: rs[k] for k in ("env_runners", "training",
+        "hyperparams": T.jsonable(raw),
+        "algo_kwargs": T.jsonable({k: rs[k] for k in ("env_runners", "training",
                                                        "model_config", "log_std_init",
                                                        "reward_normalization")}),  # fmt: skip
         "versions": versions,
-        "git_commit": T._git_commit(),
+        "git_commit": T.git_commit(),
         "cpu": {"torch_threads": torch_threads, "os_cpu_count": os.cpu_count()},
         "wall_time_s": round(wall_s, 2),
         "steps_per_s": round(steps / wall_s, 1),
@@ -704,12 +704,12 @@ def run_record(args, raw, run, rs, *, out: Path, address, steps: int, iterations
 
 
 def versions() -> dict[str, str]:
-    """The SB3 path's versions (``experiments.train._versions``) and Ray's."""
+    """The SB3 path's versions (``experiments.runs.versions``) and Ray's."""
     import ray
 
-    from experiments.train import _versions
+    from experiments.runs import versions
 
-    return {**_versions(), "ray": ray.__version__}
+    return {**versions(), "ray": ray.__version__}
 
 
 def run(args: argparse.Namespace) -> int:

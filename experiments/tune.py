@@ -56,6 +56,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments import atomic
+from experiments import runs as R
 from experiments import train as T
 from experiments.checks import int_at_least, output_dir, positive_int, usage_error
 
@@ -136,7 +137,7 @@ def _literal(v: Any) -> str:
 def _with_net(policy_kwargs: Any, algo: str, name: str) -> Any:
     """``policy_kwargs`` (text or mapping) with the net width ``name``; text stays text."""
     text = isinstance(policy_kwargs, str)
-    kw = dict(T._eval_string(policy_kwargs) if text else policy_kwargs or {})
+    kw = dict(R.eval_string(policy_kwargs) if text else policy_kwargs or {})
     if algo == "ppo":
         kw["net_arch"] = {"pi": list(PPO_NETS[name]), "vf": list(PPO_NETS[name])}
     else:
@@ -227,7 +228,7 @@ def objective(optuna, args: argparse.Namespace, base: dict[str, Any], dims: tupl
         params = {d.name: d.suggest(trial) for d in dims}
         hp = {**base, **sampled_hyperparams(args.algo, params, base)}
         hp["n_timesteps"] = args.timesteps
-        trial.set_user_attr("hyperparams", T._jsonable(hp))
+        trial.set_user_attr("hyperparams", R.jsonable(hp))
         algo_kwargs, run = T.prepare(args, hp)
         try:
             model, env, eval_env = T.build(args.algo, args.env, args.seed, algo_kwargs, run,
@@ -320,7 +321,7 @@ STUDY_KEYS = ("algo", "env", "timesteps", "n_evaluations", "eval_episodes", "see
 
 
 def _study_settings(args: argparse.Namespace, base: dict[str, Any]) -> dict[str, Any]:
-    return {**{k: getattr(args, k) for k in STUDY_KEYS}, "base": T._jsonable(base)}
+    return {**{k: getattr(args, k) for k in STUDY_KEYS}, "base": R.jsonable(base)}
 
 
 def _check_resumed(study, settings: dict[str, Any]) -> None:
@@ -377,7 +378,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", choices=T.ALGOS, required=True)
     p.add_argument("--env", default="FourWS-CurveRandom-v0", choices=T.ENV_IDS,
                    help=f"one of {', '.join(T.ENV_IDS)} (also as fourws_gym:<id>)",
-                   metavar="ENV_ID", type=T._base_env_id)  # fmt: skip
+                   metavar="ENV_ID", type=R.base_env_id)  # fmt: skip
     p.add_argument(
         "--trials",
         type=positive_int,
@@ -440,9 +441,9 @@ def run(args: argparse.Namespace) -> int:
     T.prepare(args, base)  # the file's values and the env arguments are valid
     if args.env_kwargs:  # into the trials' (and the best file's) env_kwargs
         base["env_kwargs"] = {**(base.get("env_kwargs") or {}),
-                              **T._parse_pairs(args.env_kwargs, "--env-kwargs")}  # fmt: skip
+                              **R.parse_pairs(args.env_kwargs, "--env-kwargs")}  # fmt: skip
         args.env_kwargs = None
-    fixed = set(T._parse_pairs(args.hyperparams, "--hyperparams"))
+    fixed = set(R.parse_pairs(args.hyperparams, "--hyperparams"))
     dims = space(args.algo, fixed)
     if not dims:
         usage_error("--hyperparams fixes every searched hyperparameter; nothing to search")

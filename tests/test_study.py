@@ -225,3 +225,45 @@ def test_oracle_cache_api_and_a_scenario_without_in_band_gains(monkeypatch):
         oracle.tune_many([bad], workers=1)
     baselines.oracle_cache_put([(key, (0.01, -0.02))])
     assert baselines.oracle_cache_get(key) == (0.01, -0.02) == oracle.gains_for(bad)
+
+
+# --- one owner per helper, no circles ----------------------------------------------------------
+def _project_imports(path):
+    """The experiments.* modules that ``path`` imports (anywhere in the file)."""
+    import ast
+
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            if node.module == "experiments":
+                out |= {f"experiments.{a.name}" for a in node.names}
+            elif node.module.startswith("experiments."):
+                out.add(node.module)
+        elif isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.startswith("experiments.")}
+    return out
+
+
+def test_no_import_circle_among_the_experiments_modules():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent / "experiments"
+    graph = {}
+    for f in [*root.glob("*.py"), *root.glob("study/*.py")]:
+        rel = f.relative_to(root.parent).with_suffix("")
+        name = ".".join(rel.parts).removesuffix(".__init__")
+        graph[name] = _project_imports(f) - {name}
+    assert "experiments.train" not in graph["experiments.train_rllib"]
+    assert "experiments.train" not in graph["experiments.runs"]
+
+    def cycle_from(node, stack):
+        for nxt in graph.get(node, ()):
+            if nxt in stack:
+                return [*stack[stack.index(nxt):], nxt]
+            found = cycle_from(nxt, [*stack, nxt])
+            if found:
+                return found
+        return None
+
+    for name in graph:
+        assert cycle_from(name, [name]) is None, name
