@@ -2,10 +2,10 @@
 
 Run: ``python docs/make_figures.py`` (a few minutes; from any folder). In order:
 
-- ``fourws compare --docs docs``: ``RESULTS.md``'s curve section, ``frame.png``,
-  ``nominal_beta_fyx.png``, ``tradeoff.png`` (the other outputs under ``results/``);
-- ``fourws lanechange --docs docs``: ``RESULTS.md``'s lane-change section,
-  ``lane_change_frame.png`` (the other outputs under ``results/lane_change``);
+- ``fourws compare --docs docs``: ``RESULTS.md``'s study section (every family: the curve,
+  the split-mu curve, the lane change), ``frame.png``, ``nominal_beta_fyx.png``,
+  ``tradeoff.png`` (the other outputs under ``results/``);
+- ``lane_change_frame.png`` (``experiments.lane_change.render_frame``: the 2WS car in lane 3);
 - ``fourws reproduce`` into a temporary folder, of which ``fig4_beta.png`` and
   ``fig5_F_yx.png`` are copied here (the paper's Figs 4 and 5).
 """
@@ -28,10 +28,12 @@ def main() -> int:
     from experiments.cli import main as fourws
 
     docs = "docs"
-    for argv in (["compare", "--docs", docs], ["lanechange", "--docs", docs]):
-        print("fourws " + " ".join(argv), flush=True)
-        if fourws(argv):
-            return 1
+    print("fourws compare --docs docs", flush=True)
+    if fourws(["compare", "--docs", docs]):
+        return 1
+    from experiments.lane_change import render_frame
+
+    print(f"wrote {render_frame(Path(docs) / 'lane_change_frame.png')}")
     with tempfile.TemporaryDirectory() as tmp:
         print(f"fourws reproduce --out {tmp}", flush=True)
         if fourws(["reproduce", "--out", tmp]):

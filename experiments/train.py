@@ -1,4 +1,4 @@
-"""Train a PPO or SAC agent on the curve task (``fourws train`` / ``python -m experiments.train``).
+"""Train a PPO or SAC agent on a registered env (``fourws train``).
 
 ::
 
@@ -6,7 +6,8 @@
         --timesteps 300000 --out runs/ppo_s0
 
 Hyperparameters come from ``experiments/hyperparams/{ppo,sac}.yml`` in the RL Zoo's format:
-the top-level key is the env id; ``n_timesteps``, ``policy``, ``n_envs``, ``normalize``
+the top-level key is the env id (every registered id has an entry: the split-mu curve and
+the lane change reuse the curve's); ``n_timesteps``, ``policy``, ``n_envs``, ``normalize``
 (bool or a string such as ``"dict(norm_obs=False, norm_reward=True)"``), ``policy_kwargs``
 (a string, evaluated with ``dict`` and ``nn`` = ``torch.nn``), ``lin_<x>`` linear schedules
 for ``learning_rate`` / ``clip_range``, ``train_freq`` as an int or ``[n, "step"]``; every
