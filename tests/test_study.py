@@ -267,3 +267,26 @@ def test_no_import_circle_among_the_experiments_modules():
 
     for name in graph:
         assert cycle_from(name, [name]) is None, name
+
+
+def test_two_families_over_two_workers_give_the_serial_files(tmp_path):
+    from experiments import evaluate as E
+    from experiments.study.family import FAMILIES
+
+    def files(workers):
+        studies = [E.Study(FAMILIES[n], E.expand_controllers(["box", "box-oracle", "2ws"],
+                                                             fam=FAMILIES[n]), 3)
+                   for n in ("splitmu", "lanechange")]  # fmt: skip
+        parts = E.evaluate_families(studies, log=None, workers=workers)
+        out = tmp_path / f"w{workers}"
+        E.write_results([e for eps, _ in parts for e in eps],
+                        {st.fam.name: scs for st, (_, scs) in zip(studies, parts, strict=True)},
+                        out, figures=False)  # fmt: skip
+        return {p.name: p.read_bytes() for p in sorted(out.iterdir())}
+
+    one, two = files(1), files(2)
+    assert one == two
+    assert {"test_scenarios_splitmu.csv", "test_scenarios_lanechange.csv"} <= set(one)
+    text = one["summary.md"].decode()
+    assert "### The split-μ curve" in text and "### The ISO 3888-1 lane change" in text
+    assert "– %" not in text

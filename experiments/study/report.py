@@ -95,7 +95,8 @@ def _table(sel: list[dict[str, Any]], title: str) -> list[str]:
         cells += [_cell(r, "own_" + k, sc, f) for k, _, sc, f in cols]
         for ref in refs:
             key = f"dJ_vs_{ref}"
-            cells.append("–" if key not in r else _cell(r, key, 100.0, "{:+.1f}") + " %")
+            text = "–" if key not in r else _cell(r, key, 100.0, "{:+.1f}")
+            cells.append(text if text == "–" else text + " %")
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     return lines
