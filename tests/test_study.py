@@ -79,9 +79,12 @@ def test_the_band_of_the_figures_comes_from_the_course():
 
     curve = FAMILIES["curve"].course()
     assert np.all(np.asarray(curve.band_at(np.linspace(0, curve.length, 50))) == 1.5)
-    lane = FAMILIES["lanechange"].course()
-    widths = set(np.round(np.asarray(lane.band_at(np.linspace(0, lane.length, 400))), 6))
+    fam = FAMILIES["lanechange"]
+    lane = fam.course()
+    s = np.linspace(0, lane.length, 400)
+    widths = set(np.round(np.asarray(fam.band_at(s)), 6))
     assert len(widths) > 1  # the lanes' own half-widths, not one constant
+    assert fam.stratum(fam.nominal_scenario()) == "below"
 
 
 # --- strata ----------------------------------------------------------------------------------

@@ -100,6 +100,16 @@ class Family:
         env.reset(seed=0, options=scenario) if scenario else env.reset(seed=0)
         return env.course
 
+    def band_at(self, s, scenario: dict[str, Any] | None = None):
+        """The half-width of the tolerance band at arc length ``s`` of ``scenario``'s course
+        (default: the nominal one; m): the band the figures draw."""
+        return self.course(scenario).band_at(s)
+
+    def stratum(self, scenario: dict[str, Any]) -> str:
+        """``"below"`` or ``"above"``: :func:`stratum` of ``scenario`` on this family's
+        randomised env."""
+        return stratum(self.random_env, scenario)
+
 
 FAMILIES = {
     "curve": Family(
