@@ -4,7 +4,8 @@ compile's preparations, the in-memory fallback and the first-run notices.
 numba's ``cache=True`` keys a compiled function on its own source file only: when a
 callee in another file changes (the kernel's parameter layout, say), a caller loaded from
 the cache still runs the old, inlined callee. The guard (:func:`guard_numba_cache`) hashes
-each compiled module together with the modules it calls into (:data:`_DEPENDS`) and deletes
+each compiled module together with the package files it imports (:func:`depends`, read
+from the sources) and deletes
 the cached machine code of exactly the modules whose hash changed, so that they, and only
 they, are rebuilt (an edit of the env's step does not recompile the physics kernel). It
 does so in the directory numba caches each module in, wherever that is (beside the source,
@@ -23,7 +24,9 @@ compile in memory, in every process, and one line on stderr says so at the first
 
 from __future__ import annotations
 
+import ast
 import contextlib
+import functools
 import hashlib
 import inspect
 import json
@@ -33,24 +36,93 @@ import threading
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parent
-#: Each compiled module and the compiled modules it calls (its cached code inlines them).
-_DEPENDS = {
-    "fastmath.py": (),
-    "tires.py": ("fastmath.py",),
-    "kernel.py": ("fastmath.py", "tires.py"),
-    "envs/path.py": ("fastmath.py",),
-    "envs/core.py": ("fastmath.py", "tires.py", "kernel.py", "envs/path.py", "envs/layout.py"),
-}
-_SOURCES = tuple(dict.fromkeys((*_DEPENDS, *(d for deps in _DEPENDS.values() for d in deps))))
+#: The modules that choose and cache compiled code and hold none: not a compiled module's
+#: dependency (an edit of them recompiles nothing).
+_MACHINERY = frozenset({"_cache.py", "aot.py"})
 #: The record of the source hashes of the code cached in a cache directory, in it.
 STAMP_NAME = "numba_sources.json"
 
 
-def digests() -> dict[str, str]:
-    """Per compiled module: the hash of its source and of the sources it depends on."""
-    raw = {name: (_ROOT / name).read_bytes() for name in _SOURCES}
+def _imports(rel: str, text: str) -> set[str]:
+    """The package's files (relative paths) that the package file ``rel`` imports, at module
+    level or in a function: relative imports and ``fourws_gym.*`` ones; a package's
+    ``__init__`` is not counted (it re-exports), its submodules are."""
+    pkg = Path(rel).parent.parts
+    out = set()
+
+    def add(parts):
+        for cand in ("/".join(parts) + ".py", "/".join(parts) + "/__init__.py"):
+            if (_ROOT / cand).is_file():
+                if not cand.endswith("__init__.py"):
+                    out.add(cand)
+                return True
+        return False
+
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = list(pkg[: len(pkg) - (node.level - 1)])
+            elif (node.module or "").split(".")[0] == "fourws_gym":
+                base = []
+            else:
+                continue
+            mod = [*base, *(node.module or "").split(".")] if node.module else base
+            if node.level == 0:
+                mod = mod[1:]  # (the package itself)
+            for a in node.names:  # a submodule, or a name of the module
+                if not add([*mod, a.name]):
+                    add(mod)
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] == "fourws_gym":
+                    add(a.name.split(".")[1:])
+    return out
+
+
+def _compiles(text: str) -> bool:
+    """Whether a module's source compiles functions with numba (calls ``njit`` / ``jit``)."""
+    return any((isinstance(n, ast.Attribute) and n.attr in ("njit", "jit"))
+               or (isinstance(n, ast.Name) and n.id in ("njit", "jit"))
+               for n in ast.walk(ast.parse(text)))  # fmt: skip
+
+
+@functools.cache
+def depends() -> dict[str, tuple[str, ...]]:
+    """Each compiled module (a package file that compiles with numba: :func:`_compiles`)
+    and the package files its cached code may depend on: every file it imports, directly or
+    through another (the callees numba inlines, the layouts it reads), :data:`_MACHINERY`
+    left out. Read from the sources (their imports), once per process, at the first compile
+    or cache load (about 60 ms)."""
+    texts = {}
+    for path in sorted(_ROOT.rglob("*.py")):
+        if "__pycache__" not in path.parts:
+            texts[path.relative_to(_ROOT).as_posix()] = path.read_text()
+    compiled = [rel for rel, text in texts.items()
+                if rel not in _MACHINERY and "jit" in text and _compiles(text)]  # fmt: skip
+    graph: dict[str, set[str]] = {}
     out = {}
-    for name, deps in _DEPENDS.items():
+    for rel in compiled:
+        seen: set[str] = set()
+        todo = [rel]
+        while todo:
+            name = todo.pop()
+            if name not in graph:
+                graph[name] = _imports(name, texts[name]) - _MACHINERY
+            for dep in graph[name] - seen - {rel}:
+                seen.add(dep)
+                todo.append(dep)
+        out[rel] = tuple(sorted(seen))
+    return out
+
+
+def digests() -> dict[str, str]:
+    """Per compiled module: the hash of its source and of the sources it depends on
+    (:func:`depends`)."""
+    graph = depends()
+    raw = {name: (_ROOT / name).read_bytes()
+           for name in {*graph, *(d for deps in graph.values() for d in deps)}}  # fmt: skip
+    out = {}
+    for name, deps in graph.items():
         h = hashlib.sha256()
         for dep in (*deps, name):
             h.update(dep.encode())
@@ -162,7 +234,7 @@ def cache_dirs() -> dict[str, list[str]]:
     out: dict[str, set[str]] = {}
     for name, cache in _CACHES:
         folder = getattr(cache, "cache_path", None)
-        if folder is not None and name in _DEPENDS:
+        if folder is not None and name in depends():
             out.setdefault(str(folder), set()).add(name)
     return {k: sorted(v) for k, v in out.items()}
 

@@ -37,6 +37,7 @@ against :func:`_signatures`).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -79,7 +80,7 @@ def _signatures() -> dict:
     callers pass (its own buffers; ``tests/test_aot.py`` checks them on real calls)."""
     from numba import types as t
 
-    from .envs.core import INFO_FIELDS
+    from .envs.layout import INFO_FIELDS
 
     f8, f4, i8 = t.float64, t.float32, t.int64
 
@@ -268,44 +269,57 @@ def build(out_dir: str | os.PathLike, name: str = MODULE) -> Path:
     does it). Takes a minute or two on 2 cores; numba's pycc needs a C compiler."""
     import importlib
     import tempfile
-    import warnings
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    with _pycc_settings() as CC:
+        from . import _cache
+
+        _cache.prepare()  # (what the JIT's first compile does: the Magic Formula's signature)
+        sigs = _signatures()
+        cc = CC(name)
+        cc.target_cpu = "host"
+        for module, fn in WIDE_EXPORTS if name == WIDE else EXPORTS:
+            py = getattr(importlib.import_module(module), fn).py_func
+            cc.export(fn, sigs[EXPORTS[module, fn]])(py)
+        with tempfile.TemporaryDirectory() as tmp:
+            cc.output_dir = tmp
+            cc.compile()
+            (built,) = Path(tmp).glob(f"{name}.*")
+            target = out / (name + EXTENSION_SUFFIXES[0])  # (the name the record gives it)
+            built.replace(target)
+    return target
+
+
+@contextlib.contextmanager
+def _pycc_settings():
+    """numba's ``pycc.CC``, set for the build while inside (numba's own settings restored
+    on the way out, so nothing outlives the build): the JIT's exact CPU features (pycc
+    targets the CPU model's default features; with the JIT's, both generate the same code,
+    the same bits), and the exports releasing the GIL (as ``nogil=True``: the vector env's
+    threads run the SIMD step's blocks side by side, ``num_threads`` > 1). numba has no
+    public switch for either."""
+    import warnings
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # pycc's pending deprecation notice
+        import numba.pycc.compiler as pycc_compiler
         from numba.core.codegen import AOTCPUCodegen
         from numba.pycc import CC
 
-    # pycc targets the CPU model's default features; the JIT uses the host's exact list.
-    # Build with the JIT's, so that both generate the same code (the same bits).
-    AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()
-    import numba.pycc.compiler as pycc_compiler
+    features, flags = AOTCPUCodegen._customize_tm_features, pycc_compiler.Flags
 
-    class ReleaseGIL(pycc_compiler.Flags):  # (pycc's own flags, with numba's nogil=True)
+    class ReleaseGIL(flags):  # (pycc's own flags, with numba's nogil=True)
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             self.release_gil = True
 
-    # The exports release the GIL (as nogil=True): the vector env's threads run the SIMD
-    # step's blocks side by side (num_threads > 1).
+    AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()
     pycc_compiler.Flags = ReleaseGIL
-    from . import _cache
-
-    _cache.prepare()  # (what the JIT's first compile does: the Magic Formula's signature)
-    sigs = _signatures()
-    cc = CC(name)
-    cc.target_cpu = "host"
-    for module, fn in WIDE_EXPORTS if name == WIDE else EXPORTS:
-        py = getattr(importlib.import_module(module), fn).py_func
-        cc.export(fn, sigs[EXPORTS[module, fn]])(py)
-    with tempfile.TemporaryDirectory() as tmp:
-        cc.output_dir = tmp
-        cc.compile()
-        (built,) = Path(tmp).glob(f"{name}.*")
-        target = out / (name + EXTENSION_SUFFIXES[0])  # (the name the record gives it)
-        built.replace(target)
-    return target
+    try:
+        yield CC
+    finally:
+        AOTCPUCodegen._customize_tm_features, pycc_compiler.Flags = features, flags
 
 
 def main(argv: list[str]) -> int:

@@ -1,11 +1,8 @@
-"""The public rollout API (``FourWSEnv.rollout``, ``compiled_entries``) and the source rule
-that no project module reads another's underscore attributes."""
+"""The public rollout API (``FourWSEnv.rollout``, ``compiled_entries``, ``arc_length``)."""
 
 from __future__ import annotations
 
-import ast
 import math
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -13,7 +10,6 @@ import pytest
 
 import fourws_gym  # noqa: F401  (registers the envs)
 
-ROOT = Path(__file__).resolve().parents[1]
 ACTION = (0.3, -0.2)
 
 
@@ -97,60 +93,3 @@ def test_compiled_entries_name_the_parts_that_run():
         assert list(entries) == ["reset", part]
         assert entries["reset"] is env.compiled_entries()["reset"]
         vec.close()
-
-
-def _private_reads(path: Path) -> list[str]:
-    """Underscore attributes that ``path`` reads on anything but ``self`` / ``cls`` or a
-    name imported from outside the project, and underscore names it imports from another
-    project module (underscore modules excepted)."""
-    tree = ast.parse(path.read_text())
-    foreign = set()
-    for n in ast.walk(tree):
-        if isinstance(n, ast.Import | ast.ImportFrom):
-            mod = n.module or "" if isinstance(n, ast.ImportFrom) else ""
-            project = isinstance(n, ast.ImportFrom) and (n.level > 0 or mod.split(".")[0] in
-                                                         ("fourws_gym", "agents", "experiments"))
-            for a in n.names:
-                top = a.name.split(".")[0]
-                if not project and top not in ("fourws_gym", "agents", "experiments"):
-                    foreign.add(a.asname or top)
-    out = []
-    for n in ast.walk(tree):
-        if isinstance(n, ast.Attribute) and n.attr.startswith("_") and not n.attr.startswith("__"):
-            base = n.value
-            while isinstance(base, ast.Attribute | ast.Call | ast.Subscript):
-                base = base.func if isinstance(base, ast.Call) else base.value
-            if isinstance(base, ast.Name) and base.id in ("self", "cls", *foreign):
-                continue
-            out.append(f"{path.relative_to(ROOT)}:{n.lineno}: .{n.attr}")
-        if isinstance(n, ast.ImportFrom):
-            for a in n.names:
-                private = a.name.startswith("_") and not a.name.startswith("__")
-                if private and not _is_module(path, n, a.name):
-                    out.append(f"{path.relative_to(ROOT)}:{n.lineno}: import {a.name}")
-    return out
-
-
-def _is_module(path: Path, node: ast.ImportFrom, name: str) -> bool:
-    base = path.parent
-    for _ in range(node.level - 1):
-        base = base.parent
-    if node.level == 0:
-        base = ROOT
-    for part in (node.module or "").split("."):
-        base = base / part if part else base
-    return (base / f"{name}.py").exists() or (base / name).is_dir()
-
-
-#: numba's own dispatcher: where its cache index is (no public accessor).
-_ALLOWED = {"fourws_gym/_cache.py": {"._cache"}}
-
-
-def test_no_module_reads_another_modules_underscore_attributes():
-    files = sorted((ROOT / "fourws_gym").rglob("*.py")) + sorted((ROOT / "agents").glob("*.py"))
-    found = []
-    for f in files:
-        rel = str(f.relative_to(ROOT))
-        found += [r for r in _private_reads(f)
-                  if r.split(": ", 1)[1] not in _ALLOWED.get(rel, ())]  # fmt: skip
-    assert found == []

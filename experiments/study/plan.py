@@ -176,7 +176,6 @@ def compile_plan(chunks: list[Chunk], scan: bool = True) -> list[tuple]:
     where everything is cached."""
     from agents.tuning import CurveRollout
     from fourws_gym import _cache
-    from fourws_gym.envs import core
 
     tasks: dict = {}  # entry -> task
     seen: set = set()
@@ -190,14 +189,12 @@ def compile_plan(chunks: list[Chunk], scan: bool = True) -> list[tuple]:
             seen.add(key)
             vec = gym.make_vec(c.env_id, num_envs=n, vectorization_mode="vector_entry_point",
                                **kw).unwrapped  # fmt: skip
-            step = "simd" if vec._simd else "cars"
-            for entry, part in ((vec._buf.step_info, "reset"), (vec._entry, step)):
+            for part, entry in vec.compiled_entries().items():
                 if entry not in tasks and not _cache.is_compiled(entry):
                     tasks[entry] = (part, c.env_id, kw, n)
             vec.close()
         if scan:
-            env = CurveRollout(randomize=True).env
-            run = core.entry("env_run", env._C, env._P)
+            run = CurveRollout(randomize=True).env.compiled_entries(rollout=True)["rollout"]
             if not _cache.is_compiled(run):
                 tasks[run] = ("rollout", None, {}, 1)
     return sorted(tasks.values(), key=lambda t: -_COMPILE_SECONDS[t[0]])

@@ -371,21 +371,33 @@ def _env_car(model, B, C, PATH, P, W, out, obs, act0, act1, reset):
     return _info(B)
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
-def env_step_info(B, C, PATH, P, W, out, obs, act0, act1, reset):
-    """:func:`env_step`, or with ``reset`` :func:`env_observe` (the reset's observation; the
-    action is not read), returning the row's info block (``INFO_FIELDS``) as a tuple: the
-    envs' one compiled entry for a car (one boxed tuple is cheaper than a slice and
-    ``tolist``). Any model and tyre; :func:`env_step_info_mf` is the same, compiled for
-    Model III with Magic Formula tyres alone (:func:`entry` picks)."""
-    return _env_car(int(C[C_MODEL]), B, C, PATH, P, W, out, obs, act0, act1, reset)
+def _entry_pair(name: str, args: str, inner: str, doc: str, **options):
+    """The compiled entry ``name`` and its ``_mf`` form, generated from one definition:
+    ``return inner(model, args)`` with ``model = int(C[C_MODEL])`` (any model and tyre) and
+    with the constant ``model = None`` (the kernel's ``MODEL_III_MF``: Model III with Magic
+    Formula tyres alone, compiled without the other models' and tyres' code; on such a
+    vehicle the two give the same bits, ``tests/test_env.py``). :func:`entry` picks one.
+    Compiled as this module's (numba caches them with it)."""
+    out = []
+    for suffix, model, what in (("", "int(C[C_MODEL])", "Any model and tyre."),
+                                ("_mf", "None", "On the kernel's ``MODEL_III_MF``.")):  # fmt: skip
+        src = (f"def {name}{suffix}({args}):\n    {(doc + ' ' + what)!r}\n"
+               f"    return {inner}({model}, {args})\n")  # fmt: skip
+        ns: dict = {}
+        exec(compile(src, __file__, "exec"), globals(), ns)  # noqa: S102 - the template above
+        out.append(nb.njit(cache=True, **options, **NO_NRT)(ns[name + suffix]))
+    return tuple(out)
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
-def env_step_info_mf(B, C, PATH, P, W, out, obs, act0, act1, reset):
-    """:func:`env_step_info` on the kernel's ``MODEL_III_MF`` specialisation: what a
-    registered env compiles for its first step."""
-    return _env_car(None, B, C, PATH, P, W, out, obs, act0, act1, reset)
+#: :func:`env_step`, or with ``reset`` :func:`env_observe` (the reset's observation; the
+#: action is not read), returning the row's info block (``INFO_FIELDS``) as a tuple: the
+#: envs' one compiled entry for a car (one boxed tuple is cheaper than a slice and
+#: ``tolist``); ``env_step_info_mf`` what a registered env compiles for its first step.
+env_step_info, env_step_info_mf = _entry_pair(
+    "env_step_info", "B, C, PATH, P, W, out, obs, act0, act1, reset", "_env_car",
+    "env_step (or with reset env_observe) of one car, returning its info block.",
+    error_model="numpy",
+)  # fmt: skip
 
 
 @nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
@@ -394,18 +406,12 @@ def _env_batch(model, BB, C, PATHS, P, W, out, OBS, ACT):
         env_step(model, BB[i], C, PATHS[i], P, W, out, OBS[i], ACT[i, 0], ACT[i, 1])
 
 
-@nb.njit(cache=True, **NO_NRT)
-def env_step_batch(BB, C, PATHS, P, W, out, OBS, ACT):
-    """:func:`env_step` for every row of ``BB`` (N, N_B), paths (N, rows, capacity),
-    actions ``ACT`` (N, 2), car by car. Any model and tyre; :func:`env_step_batch_mf` on the
-    kernel's ``MODEL_III_MF`` (:func:`entry`)."""
-    _env_batch(int(C[C_MODEL]), BB, C, PATHS, P, W, out, OBS, ACT)
-
-
-@nb.njit(cache=True, **NO_NRT)
-def env_step_batch_mf(BB, C, PATHS, P, W, out, OBS, ACT):
-    """:func:`env_step_batch` on the kernel's ``MODEL_III_MF`` specialisation."""
-    _env_batch(None, BB, C, PATHS, P, W, out, OBS, ACT)
+#: :func:`env_step` for every row of ``BB`` (N, N_B), paths (N, rows, capacity), actions
+#: ``ACT`` (N, 2), car by car.
+env_step_batch, env_step_batch_mf = _entry_pair(
+    "env_step_batch", "BB, C, PATHS, P, W, out, OBS, ACT", "_env_batch",
+    "env_step for every row of BB, car by car.",
+)  # fmt: skip
 
 
 #: Rows of a kernel block (kernel.BLOCK_FIELDS) that the batched step fills and reads.
@@ -474,18 +480,13 @@ def _env_run(model, B, C, PATH, P, W, out, obs, act0, act1, max_steps):
     return n, fmin, fsum, bmax
 
 
-@nb.njit(cache=True, **NO_NRT)
-def env_run(B, C, PATH, P, W, out, obs, act0, act1, max_steps):
-    """:func:`env_step` under a constant action until the episode ends or ``max_steps``
-    (the tuning runs of the classical laws). Returns (steps, min F_yx, sum F_yx, max |beta|).
-    Any model and tyre; :func:`env_run_mf` on the kernel's ``MODEL_III_MF`` (:func:`entry`)."""
-    return _env_run(int(C[C_MODEL]), B, C, PATH, P, W, out, obs, act0, act1, max_steps)
-
-
-@nb.njit(cache=True, **NO_NRT)
-def env_run_mf(B, C, PATH, P, W, out, obs, act0, act1, max_steps):
-    """:func:`env_run` on the kernel's ``MODEL_III_MF`` specialisation."""
-    return _env_run(None, B, C, PATH, P, W, out, obs, act0, act1, max_steps)
+#: :func:`env_step` under a constant action until the episode ends or ``max_steps`` (the
+#: envs' ``rollout``, the tuning runs of the classical laws). Returns (steps, min F_yx,
+#: sum F_yx, max |beta|).
+env_run, env_run_mf = _entry_pair(
+    "env_run", "B, C, PATH, P, W, out, obs, act0, act1, max_steps", "_env_run",
+    "env_step under a constant action until the episode ends or max_steps.",
+)  # fmt: skip
 
 
 def compile_entry(dispatcher, *args) -> None:
@@ -496,8 +497,13 @@ def compile_entry(dispatcher, *args) -> None:
         dispatcher.compile(tuple(nb.typeof(a) for a in args))
 
 
-#: The entries with an ``_mf`` form (:func:`entry`).
-ENTRIES = ("env_step_info", "env_step_batch", "env_run")
+#: The entries with an ``_mf`` form (:func:`entry`): name -> (generic, ``_mf``).
+_ENTRIES = {
+    "env_step_info": (env_step_info, env_step_info_mf),
+    "env_step_batch": (env_step_batch, env_step_batch_mf),
+    "env_run": (env_run, env_run_mf),
+}
+ENTRIES = tuple(_ENTRIES)
 
 
 def entry(name: str, C: np.ndarray, P: np.ndarray):
@@ -508,5 +514,5 @@ def entry(name: str, C: np.ndarray, P: np.ndarray):
     the install built one for this process (:func:`fourws_gym.aot.entry`: the same bits)."""
     if name not in ENTRIES:
         raise ValueError(f"entry must be one of {ENTRIES}, got {name!r}")
-    mf = K.magic_formula_only(int(C[C_MODEL]), P)
-    return aot.entry(globals()[name + "_mf" if mf else name])
+    generic, mf = _ENTRIES[name]
+    return aot.entry(mf if K.magic_formula_only(int(C[C_MODEL]), P) else generic)
