@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 
-from .tires import CalspanTire, LinearTire, MagicFormulaTire, Tire
+from .tires import TIRES, MagicFormulaTire, Tire, tire_names
 
 G = 9.81  # m/s^2
 
@@ -35,7 +35,6 @@ UNITS: dict[str, str] = {
 _FILE_OPTIONAL = ("g",)  # fields a vehicle file may leave out (their dataclass default)
 _ENTRY_KEYS = ("value", "unit", "source")
 _TOP_KEYS = ("name", "description", "tire", "parameters")
-TIRE_CHOICES = ("magic", "calspan", "linear")
 _ALIASES = {"reference": "bmw_320i"}
 
 
@@ -295,10 +294,9 @@ class VehicleParams:
 
     @classmethod
     def _from_dict(cls, data, src: str, folder: Path, tire: str | None) -> VehicleParams:
-        if tire is not None and tire not in TIRE_CHOICES:
+        if tire is not None and tire not in TIRES:
             raise ValueError(
-                f"tire must be 'magic', 'calspan' or 'linear' (or None: the file's tyre), "
-                f"got {tire!r}"
+                f"tire must be {tire_names()} (or None: the file's tyre), got {tire!r}"
             )
         if not isinstance(data, dict):
             got = type(data).__name__
@@ -316,28 +314,22 @@ class VehicleParams:
             raise ValueError(f"{src}: missing field(s) {', '.join(missing)}")
         values = {k: _entry_value(src, k, e) for k, e in entries.items()}
         spec = data.get("tire", "magic")
-        if not isinstance(spec, str) or not (spec in TIRE_CHOICES or spec.endswith(".tir")):
+        if not isinstance(spec, str) or not (spec in TIRES or spec.endswith(".tir")):
             raise ValueError(
-                f"{src}: 'tire' must be 'magic', 'calspan', 'linear' or the path of a .tir "
-                f"file, got {spec!r}"
+                f"{src}: 'tire' must be {tire_names('the path of a .tir')} file, got {spec!r}"
             )
         if spec.endswith(".tir"):
             mf = MagicFormulaTire.from_tir(folder / spec, symmetric=True)
             spec = "magic"
         else:
             mf = MagicFormulaTire.pacejka_205_60r15(symmetric=True)
-        kind = spec if tire is None else tire
-        tyre = CalspanTire.szostak_155sr13() if kind == "calspan" else mf
         try:
-            car = cls(**values, tire_front=tyre, tire_rear=tyre, name=name.strip())
+            car = cls(**values, tire_front=mf, tire_rear=mf, name=name.strip())
         except (TypeError, ValueError) as e:
             raise type(e)(f"{src}: {e}") from None
-        if kind == "linear":
-            car = replace(
-                car,
-                tire_front=LinearTire(float(mf.cornering_stiffness(car.fz_static_front))),
-                tire_rear=LinearTire(float(mf.cornering_stiffness(car.fz_static_rear))),
-            )
+        front, rear = TIRES[spec if tire is None else tire].build(mf, car)
+        if front is not mf or rear is not mf:  # (the tyres.TIRES registry builds them)
+            car = replace(car, tire_front=front, tire_rear=rear)
         return car
 
 

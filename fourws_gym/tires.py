@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import os
 import re
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from importlib import resources
 from pathlib import Path
@@ -174,9 +175,17 @@ def _tire_force_array(coef, alpha, fz, mu, out):
 
 
 class Tire:
-    """Base class: the numpy-facing API shared by every tyre model."""
+    """Base class: the numpy-facing API shared by every tyre model.
+
+    ``code`` is the model's code in its kernel block (:func:`tire_eval` branches on it);
+    ``fast_paths`` whether a Model III car on this tyre (both axles) runs the fast paths,
+    the kernel's ``MODEL_III_MF`` specialisation and the vector env's SIMD blocks
+    (:func:`fourws_gym.kernel.magic_formula_only`): only the Magic Formula's code does;
+    every other tyre runs the generic kernel, car by car (the same results, slower).
+    """
 
     code: int
+    fast_paths: bool = False
 
     def kernel_coeffs(self) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -407,6 +416,7 @@ class MagicFormulaTire(Tire):
     LHY: float = 1.0
     LVY: float = 1.0
     code = MAGIC
+    fast_paths = True
 
     def __post_init__(self):
         _finite(self, [f.name for f in fields(self)])
@@ -585,3 +595,62 @@ class CalspanTire(Tire):
         a0, a1, a2 = self.A0 * LBF, self.A1, self.A2 * LBF
         out = np.maximum(a0 + a1 * f - (a1 / a2) * f * f, 0.0)
         return float(out) if np.ndim(out) == 0 else out
+
+
+# --- the tyres a vehicle is built with by name -----------------------------------------------
+@dataclass(frozen=True)
+class TireChoice:
+    """A tyre by name (``tire=`` of the envs, :meth:`VehicleParams.reference`, a vehicle
+    file's ``"tire"``): its class, and ``build(mf, car) -> (front, rear)``, the tyres of
+    ``car`` (a :class:`~fourws_gym.params.VehicleParams` on the car's Magic Formula tyre
+    ``mf``, its own ``.tir`` or Pacejka 205/60R15). ``fast_paths``: the class's
+    (:class:`Tire`)."""
+
+    name: str
+    cls: type
+    build: Callable
+    doc: str
+
+    @property
+    def fast_paths(self) -> bool:
+        return bool(self.cls.fast_paths)
+
+
+#: The registered tyres, by name (:func:`register_tire`).
+TIRES: dict[str, TireChoice] = {}
+
+
+def register_tire(name: str, cls: type, build: Callable, doc: str) -> TireChoice:
+    """Register a tyre by ``name``: a :class:`Tire` subclass (with its ``code``, its branch
+    in :func:`tire_eval`, and ``fast_paths``) and how a car gets it (:class:`TireChoice`).
+    The envs' ``tire=`` argument, the vehicle files and the error messages that list the
+    tyres read this registry."""
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"a tyre's name must be an identifier, got {name!r}")
+    if name in TIRES:
+        raise ValueError(f"tyre {name!r} is registered already ({TIRES[name].cls.__name__})")
+    if not (isinstance(cls, type) and issubclass(cls, Tire) and isinstance(cls.code, int)):
+        raise TypeError(f"a tyre's class must subclass Tire and set its code, got {cls!r}")
+    if not callable(build):
+        raise TypeError(f"build must be callable (mf, car) -> (front, rear), got {build!r}")
+    TIRES[name] = choice = TireChoice(name, cls, build, doc)
+    return choice
+
+
+def tire_names(extra: str = "") -> str:
+    """The registered tyres' names for a message: "'magic', 'calspan' or 'linear'", or with
+    ``extra`` after them all ("'magic', 'calspan', 'linear' or <extra>")."""
+    q = [repr(n) for n in TIRES]
+    if extra:
+        return f"{', '.join(q)} or {extra}"
+    return q[0] if len(q) == 1 else f"{', '.join(q[:-1])} or {q[-1]}"
+
+
+register_tire("magic", MagicFormulaTire, lambda mf, car: (mf, mf),
+              "the car's Magic Formula tyre (its .tir file, or Pacejka 205/60R15)")
+register_tire("calspan", CalspanTire, lambda mf, car: (CalspanTire.szostak_155sr13(),) * 2,
+              "CALSPAN 155SR13 (Szostak, Allen, Rosenthal 1988)")
+register_tire("linear", LinearTire,
+              lambda mf, car: (LinearTire(float(mf.cornering_stiffness(car.fz_static_front))),
+                               LinearTire(float(mf.cornering_stiffness(car.fz_static_rear)))),
+              "linear, the Magic Formula tyre's cornering stiffness at the static loads")

@@ -142,3 +142,22 @@ def test_the_cache_dependencies_are_read_from_the_imports():
         for d in ds:
             assert set(deps.get(d, ())) <= set(ds), (name, d)
     assert set(_cache.digests()) == set(deps)
+
+
+def test_the_build_leaves_numba_as_it_was():
+    """aot's pycc settings hold inside the build only (no global patch of numba outlives it,
+    an error inside included)."""
+    import numba.pycc.compiler as pycc_compiler
+    from numba.core.codegen import AOTCPUCodegen
+
+    from fourws_gym import aot
+
+    before = (AOTCPUCodegen._customize_tm_features, pycc_compiler.Flags)
+    try:
+        with aot._pycc_settings():
+            assert pycc_compiler.Flags is not before[1] and pycc_compiler.Flags().release_gil
+            assert AOTCPUCodegen._customize_tm_features is not before[0]
+            raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        pass
+    assert (AOTCPUCodegen._customize_tm_features, pycc_compiler.Flags) == before

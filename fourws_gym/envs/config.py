@@ -22,6 +22,7 @@ import numpy as np
 from .. import kernel as K
 from ..checks import boolean, choice, direction_sign, integer, num, pair
 from ..params import VehicleParams
+from ..tires import TIRES
 from . import layout
 from .layout import REWARD_CONFIG_FIELDS, REWARD_NAMES, REWARD_TERMS
 
@@ -74,7 +75,7 @@ class VehicleConfig(_Section):
 
     def check(self):
         choice("model", self.model, K.MODELS)
-        choice("tire", self.tire, ("magic", "calspan", "linear"))
+        choice("tire", self.tire, tuple(TIRES))
         if not isinstance(self.name, str | Path):
             raise TypeError(f"vehicle must be a shipped name or a file path, got {self.name!r}")
         if self.params is not None and not isinstance(self.params, VehicleParams):

@@ -162,7 +162,9 @@ class FourWSVectorEnv(HoldsEntries, VectorEnv):
                 "simd=True runs Model III with Magic Formula tyres on both axles and "
                 f"n_newton=1; this env has model {self.config.vehicle.model!r}, tyres "
                 f"{type(self.params.tire_front).__name__} / "
-                f"{type(self.params.tire_rear).__name__}, n_newton {self.config.vehicle.n_newton}"
+                f"{type(self.params.tire_rear).__name__} (fast_paths: "
+                f"{self.params.tire_front.fast_paths} / {self.params.tire_rear.fast_paths}), "
+                f"n_newton {self.config.vehicle.n_newton}"
             )
         if simd is None:  # (a block's SIMD lanes cost about two cars of the car-by-car step)
             simd = supported and (self.num_envs >= K.BLOCK // 2 or num_threads > 1)
