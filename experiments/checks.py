@@ -44,6 +44,8 @@ def guarded(fn: Callable[[Any], Any], args: Any) -> int:
     try:
         return int(fn(args) or 0)
     except KeyboardInterrupt as e:
+        if main:  # the command is ending: a second Ctrl-C during its clean-up changes nothing
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         signum = getattr(e, "signum", signal.SIGINT)
         name = signal.Signals(signum).name
         print(f"fourws: interrupted ({name})" + (f"; {e}" if str(e) else ""), file=sys.stderr)

@@ -808,3 +808,27 @@ def test_interrupted_train_leaves_a_partial_run_that_a_new_train_refuses(tmp_pat
     ev = np.load(out / "evaluations.npz")
     assert ev["timesteps"].tolist() == [64]
     assert rec["best_eval_mean_return"] == pytest.approx(ev["results"].mean(axis=1).max())
+
+
+def test_a_second_ctrl_c_after_an_interrupt_prints_no_traceback():
+    """Once a command is interrupted it is ending: a Ctrl-C during its clean-up (here right
+    after ``guarded`` returned, as an atexit handler would meet it) changes nothing."""
+    import subprocess
+    import sys
+
+    script = (
+        "import os, signal, sys, time\n"
+        "from experiments.checks import guarded\n"
+        "def fn(args):\n"
+        "    raise KeyboardInterrupt\n"
+        "rc = guarded(fn, None)\n"
+        "os.kill(os.getpid(), signal.SIGINT)\n"
+        "time.sleep(0.2)\n"
+        "print('clean-up done', flush=True)\n"
+        "sys.exit(rc)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=60, cwd=Path(__file__).resolve().parents[1])  # fmt: skip
+    assert done.returncode == 130
+    assert done.stderr.strip() == "fourws: interrupted (SIGINT)"
+    assert done.stdout.strip() == "clean-up done"
