@@ -34,6 +34,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.box import minimize
+from fourws_gym.envs.config import ActuatorConfig
 
 #: Margin (m) kept inside the band by tuned gains, so that a run reproduced by the env
 #: (which ends an episode at |e_y| > band) does not end on the band's edge; where the band
@@ -51,7 +52,7 @@ def band_margin(band: float, margin: float = BAND_MARGIN) -> float:
 MAXFEV_PER_PARAM = 300
 MAXFEV = 2 * MAXFEV_PER_PARAM  # the constant gains (k1r, k2r)
 #: Search box of constant rear gains: the agents' action range (``k1r_range``, ``k2r_range``).
-GAIN_BOUNDS = {"k1r": (-0.0625, 0.0625), "k2r": (-0.1, 0.1)}
+GAIN_BOUNDS = {"k1r": ActuatorConfig().k1r_range, "k2r": ActuatorConfig().k2r_range}
 #: Training scenarios of the scheduled law: ``FourWS-CurveRandom-v0.reset(seed=SCHEDULE_SEED
 #: + i)``. RL training cars use seeds < 1,000,000, validation 1,000,000 + i, test 2,000,000 + i.
 SCHEDULE_SEED = 500_000

@@ -19,7 +19,7 @@ G = 9.81  # m/s^2
 
 _POSITIVE = (
     "m", "m_s", "m_uf", "m_ur", "I_z", "I_xx_s", "a", "b", "track_f", "track_r", "h_s",
-    "h_uf", "h_ur", "K_f", "K_r", "D_f", "D_r", "steering_ratio", "g", "width",
+    "h_uf", "h_ur", "K_f", "K_r", "D_f", "D_r", "steering_ratio", "g", "width", "delta_f_max",
 )  # fmt: skip
 _NON_NEGATIVE = ("h_f", "h_r")
 
@@ -30,9 +30,10 @@ UNITS: dict[str, str] = {
     "a": "m", "b": "m", "track_f": "m", "track_r": "m",
     "h_s": "m", "h_f": "m", "h_r": "m", "h_uf": "m", "h_ur": "m",
     "K_f": "N m/rad", "K_r": "N m/rad", "D_f": "N m s/rad", "D_r": "N m s/rad",
-    "steering_ratio": "1", "g": "m/s^2", "width": "m",
+    "steering_ratio": "1", "g": "m/s^2", "width": "m", "delta_f_max": "rad",
 }  # fmt: skip
-_FILE_OPTIONAL = ("g",)  # fields a vehicle file may leave out (their dataclass default)
+#: Fields a vehicle file may leave out (their dataclass default).
+_FILE_OPTIONAL = ("g", "delta_f_max")
 _ENTRY_KEYS = ("value", "unit", "source")
 _TOP_KEYS = ("name", "description", "tire", "parameters")
 _ALIASES = {"reference": "bmw_320i"}
@@ -59,6 +60,8 @@ class VehicleParams:
     steering_ratio : steering-box ratio n (theta_s = n delta_f).
     tire_front, tire_rear : tyre models of the front and rear wheels.
     g : gravitational acceleration (m/s^2).
+    delta_f_max : the front wheels' steer limit (rad, < pi/2); default the reference car's,
+        1.066 (MODEL.md §6). The driver's front angle is clipped to it.
     width : overall vehicle width (m), body included (ISO 3888 lane widths); ``None`` if
         unknown. Not used by the dynamics.
     name : the car's name (not compared by ``==``).
@@ -87,6 +90,7 @@ class VehicleParams:
     tire_front: Tire = field(repr=False)
     tire_rear: Tire = field(repr=False)
     g: float = G
+    delta_f_max: float = 1.066
     width: float | None = None
     name: str = field(default="", compare=False)
 
@@ -113,6 +117,10 @@ class VehicleParams:
                 raise ValueError(f"VehicleParams.{f.name} must be > 0, got {v!r}")
             if f.name in _NON_NEGATIVE and v < 0:
                 raise ValueError(f"VehicleParams.{f.name} must be >= 0, got {v!r}")
+        if self.delta_f_max >= 0.5 * math.pi:
+            raise ValueError(
+                f"VehicleParams.delta_f_max must be < pi/2 (rad), got {self.delta_f_max!r}"
+            )
         if self.width is not None and self.width < max(self.track_f, self.track_r):
             raise ValueError(
                 f"VehicleParams.width (overall width) must be at least the track, got "
@@ -270,9 +278,10 @@ class VehicleParams:
                 "m": {"value": 1093.3, "unit": "kg", "source": "CommonRoad ..."},
                 ...}}
 
-        Every field of :data:`UNITS` is required except ``g``; ``unit`` must be the string of
-        :data:`UNITS` (spaces collapsed), ``value`` a JSON number, ``source`` a non-empty
-        string (the data set, or "assumed: ..." with the reason). Unknown keys are errors.
+        Every field of :data:`UNITS` is required except ``g`` and ``delta_f_max`` (their
+        defaults); ``unit`` must be the string of :data:`UNITS` (spaces collapsed), ``value``
+        a JSON number, ``source`` a non-empty string (the data set, or "assumed: ..." with
+        the reason). Unknown keys are errors.
 
         ``tire`` (file): "magic" (Pacejka 205/60R15, ``data/pacejka_205_60R15.tir``),
         "calspan", "linear", or the path of a ``.tir`` file relative to the JSON file's

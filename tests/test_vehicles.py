@@ -21,8 +21,11 @@ BMW_320I = dict(
     a=1.15620, b=1.42272, track_f=1.38684, track_r=1.36398, h_s=0.61373,
     h_f=0.08, h_r=0.12, h_uf=0.3135, h_ur=0.3135,
     K_f=30430.0, K_r=20909.0, D_f=1718.0, D_r=1534.0, steering_ratio=16.0, g=9.81,
+    delta_f_max=1.066,  # MODEL.md §6: the steer limit
 )  # fmt: skip
 ASSUMED = ("h_f", "h_r", "h_uf", "h_ur", "steering_ratio")
+#: Assumptions of one shipped car alone (no public figure: the reference car's value).
+ASSUMED_BY_CAR = {"vw_vanagon": ("delta_f_max",)}
 
 
 def _shipped_json(name):
@@ -84,7 +87,8 @@ def test_shipped_file_loads_with_units_and_sources(name):
     for field, entry in data["parameters"].items():
         assert entry["unit"] == UNITS[field]
         assert getattr(car, field) == entry["value"]
-        assert entry["source"].startswith("assumed:") == (field in ASSUMED), field
+        assumed = (*ASSUMED, *ASSUMED_BY_CAR.get(name, ()))
+        assert entry["source"].startswith("assumed:") == (field in assumed), field
     for tire in ("linear", "calspan"):
         assert VehicleParams.from_name(name, tire=tire).C_F > 0
 
@@ -226,3 +230,31 @@ def test_model_III_ramp_steer_at_20_m_s_is_finite_and_settles(car):
     hra, ay = car.h_ra, res.a_y[-1]
     phi_ss = car.m_s * hra * ay / (car.K_roll - car.m_s * car.g * hra)
     assert res.phi[-1] == pytest.approx(phi_ss, rel=1e-9) and 0 < res.phi[-1] < math.radians(3)
+
+
+def test_the_front_steer_limit_is_the_vehicle_s(tmp_path):
+    """delta_f_max is a vehicle field (a file may set it; default the reference car's), and
+    the env's driver is clipped to the car's own limit."""
+    data = _shipped_json("bmw_320i")
+    data["parameters"]["delta_f_max"] = {"value": 0.5, "unit": "rad", "source": "test"}
+    path = tmp_path / "car.json"
+    path.write_text(json.dumps(data))
+    car = VehicleParams.from_file(path)
+    assert car.delta_f_max == 0.5 and VehicleParams.reference().delta_f_max == 1.066
+    with pytest.raises(ValueError, match=r"delta_f_max must be < pi/2 \(rad\)"):
+        dataclasses.replace(car, delta_f_max=1.6)
+    with pytest.raises(ValueError, match="delta_f_max must be > 0"):
+        dataclasses.replace(car, delta_f_max=0.0)
+    import gymnasium as gym
+    import numpy as np
+
+    # a car that would steer harder than its limit: the kinematic driver on a tight curve
+    small = dataclasses.replace(car, delta_f_max=0.01)
+    env = gym.make("FourWS-Curve-v0", params=small, driver="kinematic", radius=60.0)
+    env.reset(seed=0)
+    df, done = [], False
+    while not done:
+        _, _, te, tr, info = env.step(np.zeros(2))
+        df.append(abs(info["delta_f"]))
+        done = te or tr
+    assert max(df) == 0.01  # the clip, exactly

@@ -24,6 +24,7 @@ from ..checks import boolean, choice, direction_sign, integer, num, pair
 from ..params import VehicleParams
 from ..tires import TIRES
 from . import layout
+from .course import DS
 from .layout import REWARD_CONFIG_FIELDS, REWARD_NAMES, REWARD_TERMS
 
 _DEG = math.pi / 180.0
@@ -324,7 +325,7 @@ class EnvConfig:
         C[layout.C_TPREV] = d.preview_time
         C[layout.C_DRV_OMEGA], C[layout.C_DRV_ZETA] = d.driver_omega, d.driver_zeta
         C[layout.C_DRV_LAG] = d.driver_lag
-        C[layout.C_DFMAX] = 1.066  # MODEL.md §6 steer limit of the reference car
+        C[layout.C_DFMAX] = params.delta_f_max
         C[layout.C_DRMAX] = a.delta_r_max_deg * _DEG
         C[layout.C_DRRATE] = a.delta_r_rate_deg * _DEG
         C[layout.C_K1R_LO], C[layout.C_K1R_HI] = a.k1r_range
@@ -336,7 +337,7 @@ class EnvConfig:
         C[layout.C_BANDCHK] = 1.0
         C[layout.C_BMAX] = r.beta_max_deg * _DEG
         C[layout.C_PREV1], C[layout.C_PREV2] = c.preview_distances
-        C[layout.C_DS] = 0.5
+        C[layout.C_DS] = DS  # (every course's sampling step)
         C[layout.C_TMAX] = max(params.t_f, params.t_r)
         C[layout.C_MUROAD] = c.road_mu_factor
         return C
