@@ -22,10 +22,9 @@ import numba.core.cpu as _cpu
 #: their operands, which the surrounding code sets). "contract" fuses a * b + c into an FMA
 #: where one operand of the addition is a product; :func:`mul` keeps a product out of it
 #: where both are (which product LLVM fuses depends on their order: the same rank again).
+#: The functions below are compiled with them: atan, sin and cos evaluate Cephes' exact
+#: argument reduction and their polynomials in the order written.
 FM = {"nsz", "arcp", "contract", "afn"}
-#: The flags of the functions below: atan, sin and cos evaluate Cephes' exact argument
-#: reduction and their polynomials in the order written (as all of FM does).
-FM_EXACT = FM
 #: FM with "reassoc", for :func:`acc` alone (a reduction the compiler vectorises).
 FM_SUM = FM | {"reassoc"}
 
@@ -79,7 +78,7 @@ _DP1, _DP2, _DP3 = 7.85398125648498535156e-1, 3.77489470793079817668e-8, 2.69515
 _FOPI = 1.27323954473516268615  # 4 / pi
 
 
-@nb.njit(cache=True, fastmath=FM_EXACT, error_model="numpy", forceinline=True, **NO_NRT)
+@nb.njit(cache=True, fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
 def fatan(x):
     """arctan(x), all finite x; NaN propagates.
 
@@ -108,7 +107,7 @@ def fatan(x):
     return math.copysign(r, x)
 
 
-@nb.njit(cache=True, fastmath=FM_EXACT, error_model="numpy", forceinline=True, **NO_NRT)
+@nb.njit(cache=True, fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
 def fsincos(x):
     """(sin x, cos x) for |x| < 1e8 (Cephes' reduction holds to ~1e9); NaN propagates.
 
@@ -137,7 +136,7 @@ def fsincos(x):
     return (-s if x < 0.0 else s), c
 
 
-@nb.njit(cache=True, fastmath=FM_EXACT, error_model="numpy", forceinline=True, **NO_NRT)
+@nb.njit(cache=True, fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
 def fcos(x):
     """cos x as :func:`fsincos`, with a short path for |x| <= pi/4 (a body roll angle):
     there the polynomial applies to x itself, without the reduction's latency."""

@@ -7,7 +7,7 @@ matplotlib.use("Agg")  # before anything imports pyplot
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from fourws_gym.envs.render import CurveRenderer, band_edges  # noqa: E402
+from fourws_gym.envs.render import CourseRenderer, band_edges  # noqa: E402
 
 BODY_RGB = (0x9E, 0xCA, 0xE1)  # car body fill colour
 
@@ -25,7 +25,7 @@ def _path(R=100.0):
 
 
 def _renderer(**kw):
-    return CurveRenderer(_path(), band=1.5, track_f=1.45, track_r=1.45, a=1.2, b=1.4, **kw)
+    return CourseRenderer(_path(), band=1.5, track_f=1.45, track_r=1.45, a=1.2, b=1.4, **kw)
 
 
 def _frame(r, x=10.0, y=0.5, psi=0.0, t=0.0, **kw):
@@ -255,7 +255,7 @@ def test_human_render_without_a_display_warns(monkeypatch):
 def test_band_may_vary_along_the_path_and_cones_are_drawn():
     path = _path()
     band = np.linspace(0.2, 1.5, len(path))
-    r = CurveRenderer(path, band=band, track_f=1.45, track_r=1.45, a=1.2, b=1.4,
+    r = CourseRenderer(path, band=band, track_f=1.45, track_r=1.45, a=1.2, b=1.4,
                       cones=np.array([[10.0, 1.0], [10.0, -1.0]]))  # fmt: skip
     left, right = band_edges(path, band)
     assert np.hypot(*(left[0] - path[0])) == pytest.approx(0.2)
@@ -263,4 +263,4 @@ def test_band_may_vary_along_the_path_and_cones_are_drawn():
     frame = r.frame(10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     assert frame.shape == (480, 640, 3)
     with pytest.raises(ValueError, match="band must be one value or one per path point"):
-        CurveRenderer(path, band=np.ones(3), track_f=1.45, track_r=1.45, a=1.2, b=1.4)
+        CourseRenderer(path, band=np.ones(3), track_f=1.45, track_r=1.45, a=1.2, b=1.4)

@@ -507,13 +507,13 @@ class FourWSEnv(HoldsEntries, gym.Env):
         if self._scenario is None:
             raise gym.error.ResetNeeded("render() called before reset(); call reset() first")
         if self._renderer is None:
-            from .render import CurveRenderer
+            from .render import CourseRenderer
 
             course = self._render_course = self.course
             n = int(self._B[core.B_NPATH])
             s = np.arange(n) * course.ds
             p = self.params
-            self._renderer = CurveRenderer(
+            self._renderer = CourseRenderer(
                 self._PATH[:2, :n].T.copy(),
                 course.band_at(s),
                 p.track_f,

@@ -1,6 +1,6 @@
 """Headless frame renderer for the curve-following environments.
 
-:class:`CurveRenderer` draws one RGB frame per call with matplotlib's Agg canvas (no pyplot, so
+:class:`CourseRenderer` draws one RGB frame per call with matplotlib's Agg canvas (no pyplot, so
 it works without a display). The figure and all its artists are built once; each frame only
 updates their data. Static parts (trace axes with their ticks, titles, the legend) are drawn
 only when the trace limits change (1-2-5 steps with hysteresis, so rarely) and are otherwise
@@ -38,7 +38,7 @@ from matplotlib.patches import Polygon, Rectangle
 from matplotlib.ticker import MaxNLocator
 from matplotlib.transforms import Bbox, IdentityTransform
 
-__all__ = ["CurveRenderer", "band_edges"]
+__all__ = ["CourseRenderer", "band_edges"]
 
 _DPI = 100.0
 _MAP_SPAN = (60.0, 45.0)  # minimum ground window of the map (m): width, height
@@ -81,7 +81,7 @@ def _rot(theta: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
-class CurveRenderer:
+class CourseRenderer:
     """Renders the car following a reference path; see the module docstring for the layout.
 
     Parameters
