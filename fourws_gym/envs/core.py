@@ -244,6 +244,19 @@ def _observe(B, C, PATH, obs):
         i += 1
 
 
+@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+def _follow_path(B, C, PATH, out, x):
+    """The car at state ``x`` on the path: its arc length, lateral and heading errors and
+    the road where it is, then the driver's steering wheel and front angle for the next
+    control period (eq 43, clipped to the car's steer limit)."""
+    s, ey, psi_p, seg = project(PATH, int(B[B_NPATH]), C[C_DS], B[B_SEG], x[K.S_X], x[K.S_Y])
+    B[B_S], B[B_EY], B[B_SEG] = s, ey, seg
+    B[B_EPSI] = math.atan2(math.sin(x[K.S_PSI] - psi_p), math.cos(x[K.S_PSI] - psi_p))
+    _at_car(B, C, PATH)
+    _driver(B, C, PATH, out)
+    B[B_DF] = _clip(C[C_K1F] * B[B_THETA] + C[C_K2F] * B[B_DTHETA], -C[C_DFMAX], C[C_DFMAX])
+
+
 #: env_observe and env_step are inlined by numba into their compiled callers
 #: (``inline="always"``) rather than compiled on their own: the Python-facing entry of both,
 #: :func:`env_step_info`, then holds the one linked copy of the kernel's machine code that
@@ -254,12 +267,7 @@ def _observe(B, C, PATH, obs):
 def env_observe(model, B, C, PATH, P, W, out, obs):
     """Project the car on the path, run the driver, and write the observation (reset)."""
     x = B[B_STATE : B_STATE + K.N_STATE]
-    s, ey, psi_p, seg = project(PATH, int(B[B_NPATH]), C[C_DS], B[B_SEG], x[K.S_X], x[K.S_Y])
-    B[B_S], B[B_EY], B[B_SEG] = s, ey, seg
-    B[B_EPSI] = math.atan2(math.sin(x[K.S_PSI] - psi_p), math.cos(x[K.S_PSI] - psi_p))
-    _at_car(B, C, PATH)
-    _driver(B, C, PATH, out)
-    B[B_DF] = _clip(C[C_K1F] * B[B_THETA] + C[C_K2F] * B[B_DTHETA], -C[C_DFMAX], C[C_DFMAX])
+    _follow_path(B, C, PATH, out, x)
     K.rhs_at(model, x, B[B_DF], B[B_DR], B[B_U], B[B_MUROAD], P, W, out)
     B[B_BETA], B[B_FYX], B[B_AY] = out[K.O_BETA], out[K.O_FYX], out[K.O_AY]
     _observe(B, C, PATH, obs)
@@ -313,12 +321,8 @@ def _env_after(B, C, PATH, out, obs):
     beta, fyx = out[K.O_BETA], out[K.O_FYX]
     B[B_BETA], B[B_FYX], B[B_AY], B[B_LIFT] = beta, fyx, out[K.O_AY], out[K.O_LIFT]
     # Path errors, then the driver's steering for the next period (eq 43).
-    s, ey, psi_p, seg = project(PATH, int(B[B_NPATH]), C[C_DS], B[B_SEG], x[K.S_X], x[K.S_Y])
-    B[B_S], B[B_EY], B[B_SEG] = s, ey, seg
-    B[B_EPSI] = math.atan2(math.sin(x[K.S_PSI] - psi_p), math.cos(x[K.S_PSI] - psi_p))
-    _at_car(B, C, PATH)
-    _driver(B, C, PATH, out)
-    B[B_DF] = _clip(C[C_K1F] * B[B_THETA] + C[C_K2F] * B[B_DTHETA], -C[C_DFMAX], C[C_DFMAX])
+    _follow_path(B, C, PATH, out, x)
+    s, ey = B[B_S], B[B_EY]
     # Reward terms (layout.REWARD_TERMS), each bounded by term_clip.
     clip = C[C_CLIP]
     reward, wsum, cost = _rewards(B, C, beta, fyx, ey, B[B_DDR], out[K.O_AY], U, x[K.S_R])
