@@ -44,7 +44,8 @@ RUN_OUTPUTS = ("run.json", "final_model.zip", "final_model_sbx.zip", "best_model
 #: Every registered id (``fourws_gym.envs.ENVS``, tied by a test), the random ones first;
 #: each has an entry in the shipped hyperparameter files.
 ENV_IDS = ("FourWS-CurveRandom-v0", "FourWS-Curve-v0", "FourWS-CurveSplitMuRandom-v0",
-           "FourWS-CurveSplitMu-v0", "FourWS-LaneChangeRandom-v0", "FourWS-LaneChange-v0")
+           "FourWS-CurveSplitMu-v0", "FourWS-LaneChangeRandom-v0", "FourWS-LaneChange-v0",
+           "FourWS-ObstacleAvoidanceRandom-v0", "FourWS-ObstacleAvoidance-v0")
 #: Hyperparameter keys read by this script itself (the rest go to the algorithm).
 RUN_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "vec_env")
 #: The top-level section of a hyperparameter file with this script's own settings per env id,

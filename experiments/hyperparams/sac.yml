@@ -40,8 +40,9 @@ FourWS-Curve-v0: &curve_nominal
   gradient_steps: 4
   policy_kwargs: "dict(net_arch=[64, 64])"
 
-# The other families (split-mu curve, ISO 3888-1 lane change) reuse the curve's entries: no
-# tuning of their own is known yet (`fourws tune --env <id>` searches them).
+# The other families (split-mu curve, ISO 3888-1 lane change, ISO 3888-2 obstacle
+# avoidance) reuse the curve's entries: no tuning of their own is known yet
+# (`fourws tune --env <id>` searches them).
 FourWS-CurveSplitMuRandom-v0:
   <<: *curve_random
 
@@ -54,10 +55,18 @@ FourWS-LaneChangeRandom-v0:
 FourWS-LaneChange-v0:
   <<: *curve_nominal
 
+FourWS-ObstacleAvoidanceRandom-v0:
+  <<: *curve_random
+
+FourWS-ObstacleAvoidance-v0:
+  <<: *curve_nominal
+
 fourws:
   FourWS-CurveRandom-v0:
     vec_env: native
   FourWS-CurveSplitMuRandom-v0:
     vec_env: native
   FourWS-LaneChangeRandom-v0:
+    vec_env: native
+  FourWS-ObstacleAvoidanceRandom-v0:
     vec_env: native

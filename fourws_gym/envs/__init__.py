@@ -18,6 +18,7 @@ MAX_EPISODE_STEPS = 1000
 SCENARIO_MODULES = {
     "curve": "fourws_gym.envs.curve:FourWSCurveEnv",
     "lane_change": "fourws_gym.envs.lane_change:FourWSLaneChangeEnv",
+    "obstacle": "fourws_gym.envs.obstacle:FourWSObstacleEnv",
 }
 
 #: registered id -> (scenario, keyword arguments)
@@ -31,6 +32,8 @@ ENVS = {
     ),
     "FourWS-LaneChange-v0": ("lane_change", {}),
     "FourWS-LaneChangeRandom-v0": ("lane_change", {"randomize": True}),
+    "FourWS-ObstacleAvoidance-v0": ("obstacle", {}),
+    "FourWS-ObstacleAvoidanceRandom-v0": ("obstacle", {"randomize": True}),
 }
 
 

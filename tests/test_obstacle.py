@@ -1,0 +1,178 @@
+"""The ISO 3888-2 obstacle avoidance (``FourWS-ObstacleAvoidance-v0``)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import fourws_gym  # noqa: F401
+from fourws_gym.envs.obstacle import (
+    MAX_SPEED,
+    SECTION_LENGTHS,
+    ObstacleScenario,
+    lane_centres,
+    lane_widths,
+)
+from fourws_gym.envs.path import PPSI, PX, PY
+
+ID = "FourWS-ObstacleAvoidance-v0"
+
+
+def _scenario(**kw):
+    env = gym.make(ID, **kw).unwrapped
+    return env, ObstacleScenario(env.config, env.params)
+
+
+def _drive(env, options=None):
+    env.reset(seed=0, options=options)
+    infos = []
+    while True:
+        *_, te, tr, info = env.step(np.zeros(2, np.float32))
+        infos.append(info)
+        if te or tr:
+            return infos
+
+
+# --- the course ------------------------------------------------------------------------------
+def test_lane_dimensions_follow_iso_3888_2_for_the_cars_width():
+    # b = 1.61 m (the reference car): 1.1 b + 0.25, b + 1, 1.3 b + 0.25 = 2.343 -> 3 m
+    assert lane_widths(1.61) == pytest.approx((2.021, 2.61, 3.0), abs=1e-12)
+    # lane 3's centre: 2.021/2 + 1 + 2.61/2; lane 5's: (3 - 2.021)/2
+    assert lane_centres(1.61) == pytest.approx((0.0, 3.3155, 0.4895), abs=1e-12)
+    assert lane_centres(1.61, -1) == pytest.approx((0.0, -3.3155, -0.4895), abs=1e-12)
+    # a wider car: lane 5 = 1.3 b + 0.25 once that exceeds 3 m
+    assert lane_widths(2.2) == pytest.approx((2.67, 3.2, 3.11), abs=1e-12)
+    assert SECTION_LENGTHS == (12.0, 13.5, 11.0, 12.5, 12.0)
+
+
+def test_lanes_on_the_ground_and_their_cones():
+    env, sc = _scenario()
+    c = env.config.course
+    lanes = sc.lanes(c, 1)
+    assert [(a, b) for a, b, _, _ in lanes] == [(20.0, 32.0), (45.5, 56.5), (69.0, 81.0)]
+    right = [yc - 0.5 * w for _, _, yc, w in lanes]
+    left = [yc + 0.5 * w for _, _, yc, w in lanes]
+    assert right[1] - left[0] == pytest.approx(1.0)  # lane 3 1 m beyond lane 1's cones
+    assert right[2] == pytest.approx(right[0])  # lanes 1 and 5 share their near side
+    course = sc.course(sc.nominal)
+    P = course.sample()
+    s = np.arange(P.shape[1]) * course.ds
+    n = int(course.length / course.ds)
+    # each lane's cones: at its start, middle and end on the ground (x), beside the path
+    cones = np.array(course.cones)
+    assert len(cones) == 18
+    x = np.interp(cones[:, 0], s[:n], P[PX, :n])
+    y = np.interp(cones[:, 0], s[:n], P[PY, :n]) + cones[:, 1]
+    for k, (a, b, yc, w) in enumerate(lanes):
+        xs = x[6 * k : 6 * k + 6 : 2]
+        assert xs == pytest.approx([a, 0.5 * (a + b), b], abs=1e-6)
+        assert y[6 * k : 6 * k + 6] == pytest.approx([yc + 0.5 * w, yc - 0.5 * w] * 3, abs=1e-6)
+
+
+def test_bands_keep_the_body_at_the_axles_inside_the_cones():
+    for kw in ({}, {"cut": 0.4, "overlap": 1.0}, {"vehicle": "vw_vanagon"}):
+        env, sc = _scenario(**kw)
+        course = sc.course(sc.nominal)
+        P = course.sample()
+        n = int(course.length / course.ds)
+        s = np.arange(n) * course.ds
+        half = 0.5 * env.params.width
+        tight = []
+        p1 = sc.path_offsets(env.config.course, 1)[0]  # the path starts at y = 0
+        for a, b, yc, w in sc.lanes(env.config.course, 1):
+            yc -= p1
+            i = np.flatnonzero((P[PX, :n] >= a) & (P[PX, :n] < b))  # [start, end)
+            band = course.band_at(s[i])
+            assert len(set(band)) == 1 and band[0] > 0
+            y, psi = P[PY, i], P[PPSI, i]
+            worst = -np.inf
+            for e in (band, -band):  # the CG anywhere within the band
+                for x in (env.params.a, -env.params.b):
+                    for side in (1.0, -1.0):
+                        yy = y + e + x * np.sin(psi) + side * half * np.cos(psi)
+                        assert np.all(np.abs(yy - yc) <= 0.5 * w + 1e-9)
+                        worst = max(worst, float(np.max(np.abs(yy - yc))))
+            tight.append(worst - 0.5 * w)
+        assert tight == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)  # the band is the least room
+        if not kw:  # path on the centre lines, straight in the lanes: the room (w - b)/2
+            bands = sorted({g.band for g in course.segments})
+            assert bands == pytest.approx([0.2055, 0.5, 0.695, 1.5], abs=1e-6)  # (0.5 m steps)
+
+
+def test_path_offsets_and_a_course_too_narrow():
+    env, sc = _scenario(cut=0.5)
+    p = sc.path_offsets(env.config.course, 1)
+    assert p == pytest.approx((0.5 * 0.2055, 3.3155 - 0.25, 0.4895 + 0.3475), abs=1e-12)
+    with pytest.raises(ValueError, match="lanes are too narrow for this course"):
+        gym.make(ID, cut=0.9, overlap=5.0)
+    with pytest.raises(ValueError, match="cut must be <= 0.9"):
+        gym.make(ID, cut=1.0)
+
+
+def test_speeds_up_to_40_m_s_are_accepted_and_above_refused():
+    env = gym.make(ID)
+    for mu in (1.0, 0.3):  # no steady lateral-acceleration rule
+        _, info = env.reset(options={"speed": MAX_SPEED, "mu": mu, "direction": -1})
+        assert info["scenario"] == {"speed": 40.0, "mu": mu, "direction": -1}
+    with pytest.raises(ValueError, match=r"options: speed must be <= 40 m/s on the obstacle "
+                                         r"avoidance \(the pass-speed search's range\), got 40.5"):
+        env.reset(options={"speed": 40.5})
+    with pytest.raises(ValueError, match="speed must be <= 40"):
+        gym.make(ID, speed=41.0)
+    with pytest.raises(ValueError, match=r"speed_range\[1\] must be <= 40"):
+        gym.make("FourWS-ObstacleAvoidanceRandom-v0", speed_range=(10.0, 41.0))
+
+
+def test_random_variant_draws_speed_and_mu_uniformly_without_rejection():
+    env = gym.make("FourWS-ObstacleAvoidanceRandom-v0").unwrapped
+    draws = [env.scenario_of(seed) for seed in range(200)]
+    v = np.array([d["speed"] for d in draws])
+    mu = np.array([d["mu"] for d in draws])
+    assert v.min() >= 40 / 3.6 and v.max() <= 80 / 3.6 and v.max() > 75 / 3.6
+    assert mu.min() >= 0.5 and mu.max() <= 1.0
+    assert {d["direction"] for d in draws} == {1, -1}
+    assert draws[3] == env.scenario_of(3)
+
+
+def test_2ws_passes_at_40_km_h_and_touches_lane_3s_cones_at_65():
+    env = gym.make(ID)
+    slow = _drive(env, {"speed": 40 / 3.6})
+    assert slow[-1]["termination"] == "" and slow[-1]["s"] >= env.unwrapped.course.length
+    fast = _drive(env, {"speed": 65 / 3.6})
+    assert fast[-1]["termination"] == "band_exit"
+    assert fast[-1]["band_half_width"] == pytest.approx(0.5, abs=1e-6)  # lane 3: (b + 1 - b)/2
+
+
+def test_right_change_mirrors_the_left():
+    left = _drive(gym.make(ID), {"direction": 1})
+    right = _drive(gym.make(ID), {"direction": -1})
+    assert len(left) == len(right)
+    for a, b in zip(left, right, strict=True):
+        assert a["lateral_error"] == pytest.approx(-b["lateral_error"], abs=1e-9)
+
+
+def test_vector_env_one_car_per_speed_equals_single_envs_bit_for_bit():
+    speeds = [30 / 3.6, 55 / 3.6, 70 / 3.6]  # passes, passes, touches a cone (2WS, mu 1)
+    scen = [{"speed": v, "mu": 1.0, "direction": 1} for v in speeds]
+    vec = gym.make_vec(ID, num_envs=3, vectorization_mode="vector_entry_point")
+    obs_v, _ = vec.reset(seed=[0] * 3, options={"scenarios": scen})
+    singles = [gym.make(ID).unwrapped for _ in speeds]
+    obs_s = [e.reset(seed=0, options=sc)[0] for e, sc in zip(singles, scen, strict=True)]
+    np.testing.assert_array_equal(obs_v, np.stack(obs_s))
+    done = np.zeros(3, dtype=bool)
+    act = np.zeros((3, 2), np.float32)
+    ends = set()
+    while not done.all():
+        o, r, te, tr, info = vec.step(act)
+        for i, e in enumerate(singles):
+            if done[i]:
+                continue
+            o1, r1, te1, tr1, info1 = e.step(act[i])
+            assert np.array_equal(o[i], o1) and r[i] == r1 and te[i] == te1 and tr[i] == tr1
+            for k in ("beta", "F_yx", "lateral_error", "band_half_width", "s"):
+                assert info[k][i] == info1[k]
+            if te1 or tr1:
+                done[i] = True
+                ends.add(info1["termination"])
+    assert ends == {"", "band_exit"}
