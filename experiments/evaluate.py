@@ -7,6 +7,10 @@ change) on its nominal scenario, its test set and the test set on the perturbed 
 writes one results document (``summary.md`` in ``--out``; with ``--docs DIR`` a section of
 ``DIR/RESULTS.md``). ``fourws evaluate`` is the same with every option (``--controllers``,
 ``--seeds``, ``--test-seed``, ``--robustness``) on one family (default the curve).
+``--scenario obstacle`` is the pass-speed search on the ISO 3888-2 obstacle avoidance
+(:mod:`experiments.study.passspeed`: ``passspeed.md``, ``passspeed.csv``,
+``passspeed.png``; ``evaluate`` takes ``--controllers``), its own table and figure, not
+part of ``all`` (about 1.5 min on 2 cores).
 
 The names below are re-exported from the study's modules for the callers of this module.
 """
@@ -79,7 +83,9 @@ from experiments.study.report import (  # noqa: F401
 )
 
 N_TEST = CURVE.n_test
-SCENARIO_CHOICES = (*FAMILIES, "all")
+#: ``obstacle``: the pass-speed search on the ISO 3888-2 course (experiments.study.passspeed),
+#: its own table and figure (not in ``all``).
+SCENARIO_CHOICES = (*FAMILIES, "obstacle", "all")
 
 
 def nominal_scenario(fam: Family = CURVE) -> dict:
@@ -131,7 +137,8 @@ def write_results(episodes, scenarios, out: Path, figures: bool = True,
 # --- command line ----------------------------------------------------------------------------
 def _common_arguments(p: argparse.ArgumentParser, scenario_default: str) -> None:
     p.add_argument("--scenario", choices=SCENARIO_CHOICES, default=scenario_default,
-                   help="the scenario family (all: every family, one document)")  # fmt: skip
+                   help="the scenario family (all: every family, one document; obstacle: "
+                   "the pass-speed search on the ISO 3888-2 course, not in all)")  # fmt: skip
     p.add_argument("--out", default="results", help="output folder")
     p.add_argument("--n-test", type=nonnegative_int, default=None,
                    help="held-out test scenarios per family (>= 0; default: the family's, "
@@ -180,7 +187,33 @@ def families_of(scenario: str) -> list[Family]:
     return list(FAMILIES.values()) if scenario == "all" else [family(scenario)]
 
 
+def passspeed_title() -> str:
+    from experiments.study.passspeed import TITLE
+
+    return TITLE
+
+
+def run_obstacle(args: argparse.Namespace) -> dict:
+    """The pass-speed search (``--scenario obstacle``): its table, CSV and figure in
+    ``--out``."""
+    from experiments.study import passspeed
+
+    out = output_dir(args.out)
+    t0 = time.perf_counter()
+    names = getattr(args, "controllers", None) or passspeed.CONTROLLERS
+    print(f"Pass speed of {len(names)} controllers on {passspeed.ENV_ID}, "
+          f"mu {', '.join(map(str, passspeed.MUS))}")  # fmt: skip
+    res = passspeed.write(out, names, figures=not args.no_figures)
+    print()
+    print(res["document"])
+    print("Wrote " + ", ".join(map(str, res["files"])) + f" ({time.perf_counter() - t0:.0f} s)")
+    return res
+
+
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "scenario", "curve") == "obstacle":
+        run_obstacle(args)
+        return 0
     out = output_dir(args.out)
     backend = parallel.resolve_backend(args.backend)
     workers = args.workers or parallel.default_workers()
@@ -233,6 +266,15 @@ def run_compare(args: argparse.Namespace, command: str | None = None) -> int:
     args.test_seed = TEST_SEED
     args.robustness = True
     docs = output_dir(args.docs, "--docs") if args.docs else None
+    if args.scenario == "obstacle":
+        res = run_obstacle(args)
+        if docs is not None:
+            figs = [f for f in res["files"] if f.suffix == ".png"]
+            path = write_docs(docs, command or "fourws compare --scenario obstacle",
+                              passspeed_title(), res["document"],
+                              figs)  # fmt: skip
+            print(f"Wrote {path}")
+        return 0
     rc = run(args)
     if docs is not None:
         out = Path(args.out)

@@ -1,12 +1,16 @@
-"""The ISO 3888-2 obstacle avoidance (``FourWS-ObstacleAvoidance-v0``)."""
+"""The ISO 3888-2 obstacle avoidance (``FourWS-ObstacleAvoidance-v0``) and the pass-speed
+search (``experiments.study.passspeed``, ``fourws compare --scenario obstacle``)."""
 
 from __future__ import annotations
+
+import csv
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import fourws_gym  # noqa: F401
+from experiments.study import passspeed as PS
 from fourws_gym.envs.obstacle import (
     MAX_SPEED,
     SECTION_LENGTHS,
@@ -176,3 +180,70 @@ def test_vector_env_one_car_per_speed_equals_single_envs_bit_for_bit():
                 done[i] = True
                 ends.add(info1["termination"])
     assert ends == {"", "band_exit"}
+
+
+# --- the pass-speed search -------------------------------------------------------------------
+def _counting(rule):
+    calls = []
+
+    def passes(speeds):
+        calls.append(list(speeds))
+        return [rule(v) for v in speeds]
+
+    return passes, calls
+
+
+def test_search_bisects_a_monotone_limit_to_a_quarter_km_h():
+    passes, calls = _counting(lambda v: v <= 57.3)
+    r = PS.search(passes)
+    assert calls[0] == list(PS.GRID_KMH)  # the grid in one batch, then one speed a call
+    assert all(len(c) == 1 for c in calls[1:])
+    assert r.pass_kmh <= 57.3 < r.fail_kmh and r.fail_kmh - r.pass_kmh <= 0.25
+    assert 55.0 <= r.pass_kmh and r.fail_kmh <= 60.0 and r.passes_above == ()
+    assert r.evaluated[r.pass_kmh] and not r.evaluated[r.fail_kmh]
+
+
+def test_search_reports_the_lowest_failure_and_passes_above_it():
+    # fails on a window of speeds, passes again above it: the first failure is bisected
+    rule = lambda v: v < 47.1 or 80.0 <= v <= 90.0  # noqa: E731
+    r = PS.search(_counting(rule)[0])
+    assert r.pass_kmh < 47.1 <= r.fail_kmh and r.fail_kmh - r.pass_kmh <= 0.25
+    assert r.passes_above == (80.0, 85.0, 90.0)
+    # a window narrower than the grid's step is not seen: the grid finds what it finds
+    r = PS.search(_counting(lambda v: not 61.0 < v < 63.0)[0])
+    assert r.pass_kmh == 140.0 and r.fail_kmh is None
+    r = PS.search(_counting(lambda v: False)[0])
+    assert r.pass_kmh is None and r.fail_kmh == 20.0
+    with pytest.raises(ValueError, match="grid must be increasing speeds"):
+        PS.search(_counting(rule)[0], grid=(50.0, 40.0))
+
+
+def test_compare_obstacle_writes_the_pass_speed_table(tmp_path, monkeypatch):
+    from experiments.cli import main
+
+    monkeypatch.setattr(PS, "GRID_KMH", (30.0, 50.0, 70.0))
+    monkeypatch.setattr(PS, "CONTROLLERS", ("2ws",))
+    assert main(["compare", "--scenario", "obstacle", "--out", str(tmp_path),
+                 "--no-figures"]) == 0  # fmt: skip
+    rows = list(csv.DictReader((tmp_path / "passspeed.csv").open()))
+    assert [(r["controller"], float(r["mu"])) for r in rows] == [("2ws", 1.0), ("2ws", 0.5)]
+    at1 = rows[0]
+    assert 50.0 <= float(at1["pass_kmh"]) < float(at1["fail_kmh"]) <= 70.0
+    assert float(at1["fail_kmh"]) - float(at1["pass_kmh"]) <= 0.25
+    assert float(rows[1]["pass_kmh"]) < float(at1["pass_kmh"])  # less grip, a lower limit
+    assert all(np.isfinite(float(r[k])) for r in rows
+               for k in ("max_abs_beta_deg", "min_F_yx_N", "max_abs_e_y_m"))  # fmt: skip
+    md = (tmp_path / "passspeed.md").read_text()
+    assert md.startswith(f"## {PS.TITLE}\n")
+    assert "| controller | pass km/h (μ 1) | lowest fail km/h (μ 1) | max \\|β\\| ° (μ 1) |" in md
+    assert f"| 2ws | {float(at1['pass_kmh']):.2f} | {float(at1['fail_kmh']):.2f} |" in md
+
+
+def test_table_marks_a_pass_above_the_first_failure_and_a_missing_pass():
+    rows = [{"agent": "a", "mu": 1.0, "pass_kmh": 47.0, "fail_kmh": 47.15625,
+             "passes_above": "80 85", "max_abs_beta_deg": 3.21, "min_F_yx_N": -512.3},
+            {"agent": "a", "mu": 0.5, "pass_kmh": None, "fail_kmh": 20.0, "passes_above": ""}]
+    lines = PS.table(rows).splitlines()
+    assert lines[0].count(" | ") == 8  # the controller and 4 columns per mu
+    assert lines[2] == ("| a | 47.00 | 47.16 (passes again at 80 85) | 3.2 | -512 "
+                        "| – | 20.00 | – | – |")

@@ -1,0 +1,213 @@
+"""The pass speed: the highest entry speed at which a controller gets through the ISO 3888-2
+obstacle avoidance (``FourWS-ObstacleAvoidance-v0``) without touching a cone
+(``fourws compare --scenario obstacle``).
+
+Per controller and mu (1.0 and 0.5), :func:`search` scans a grid of entry speeds
+(:data:`GRID_KMH`, 20-140 km/h in 5 km/h steps: all the grid's episodes of a controller in
+lockstep, one car per speed, :func:`experiments.study.protocol.run_episodes`), then
+bisects between the last passing speed before the first failure and that failure to
+:data:`TOL_KMH` (0.25 km/h). Passing need not be monotone in speed: the pass speed is the
+bisected bracket's passing end, the lowest failing speed its failing end, and a grid speed
+above the first failure at which the controller passes again is reported as well.
+``box-oracle`` is left out: it re-tunes its gains on each scenario, and at the speeds the
+search visits no constant gains keep the band. The RL agents are the shipped ones, trained
+on the curve (transfer).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ENV_ID = "FourWS-ObstacleAvoidance-v0"
+GRID_KMH = tuple(float(v) for v in range(20, 141, 5))
+TOL_KMH = 0.25
+MUS = (1.0, 0.5)
+TITLE = "The ISO 3888-2 obstacle avoidance: pass speed"
+CONTROLLERS = ("2ws", "zero-sideslip", "box", "box-scheduled", "ppo", "sac")
+
+
+@dataclass
+class PassSpeed:
+    """The outcome of a pass-speed search (km/h): ``pass_kmh`` the highest passing speed
+    below the first failure (None: the grid's first speed fails), ``fail_kmh`` the lowest
+    failing speed (None: the whole grid passes), ``passes_above`` the grid speeds above
+    the first failure that pass, ``evaluated`` every speed run and its outcome."""
+
+    pass_kmh: float | None
+    fail_kmh: float | None
+    passes_above: tuple[float, ...] = ()
+    evaluated: dict[float, bool] = field(default_factory=dict, repr=False)
+
+
+def search(passes: Callable[[list[float]], list[bool]], grid=None,
+           tol: float = TOL_KMH) -> PassSpeed:  # fmt: skip
+    """The pass speed of ``passes`` (speeds in km/h -> pass or fail, one batch per call):
+    the grid (default :data:`GRID_KMH`) in one call, then bisection of the first failure's
+    bracket to ``tol``."""
+    grid = [float(v) for v in (GRID_KMH if grid is None else grid)]
+    if len(grid) < 1 or any(b <= a for a, b in zip(grid, grid[1:], strict=False)):
+        raise ValueError(f"grid must be increasing speeds, got {grid}")
+    if not tol > 0:
+        raise ValueError(f"tol must be > 0, got {tol!r}")
+    ok = dict(zip(grid, (bool(v) for v in passes(grid)), strict=True))
+    first_fail = next((i for i, v in enumerate(grid) if not ok[v]), None)
+    if first_fail is None:
+        return PassSpeed(grid[-1], None, (), ok)
+    above = tuple(v for v in grid[first_fail + 1 :] if ok[v])
+    if first_fail == 0:
+        return PassSpeed(None, grid[0], above, ok)
+    lo, hi = grid[first_fail - 1], grid[first_fail]
+    while hi - lo > tol + 1e-9:
+        mid = 0.5 * (lo + hi)
+        (res,) = passes([mid])
+        ok[mid] = bool(res)
+        lo, hi = (mid, hi) if res else (lo, mid)
+    return PassSpeed(lo, hi, above, ok)
+
+
+def _runner(agent, mu: float, env_id: str = ENV_ID):
+    """pass/fail of ``agent`` at entry speeds (km/h) on mu ``mu``, with each run's traces
+    kept (by speed)."""
+    from experiments.study.protocol import run_episodes
+
+    kept: dict[float, tuple[dict, dict]] = {}
+
+    def passes(speeds):
+        scen = [{"speed": v / 3.6, "mu": mu, "direction": 1} for v in speeds]
+        res = run_episodes(agent, scen, env_id=env_id, traces=True)
+        for v, r in zip(speeds, res, strict=True):
+            kept[v] = r
+        return [bool(m["completed"]) for m, _ in res]
+
+    return passes, kept
+
+
+def pass_speeds(names=CONTROLLERS, mus=MUS, grid=None, tol=TOL_KMH, log=print,
+                env_id: str = ENV_ID) -> tuple[list[dict[str, Any]], dict]:  # fmt: skip
+    """Every controller's pass speed at each mu: rows (controller, agent, mu, pass_kmh,
+    fail_kmh, passes_above, and beta, F_yx and e_y at the pass speed) and the traces of
+    each (agent, mu) at its pass speed (``grid`` default :data:`GRID_KMH`)."""
+    from experiments.study.family import FAMILIES
+    from experiments.study.protocol import expand_controllers
+
+    agents = expand_controllers(names, fam=FAMILIES["lanechange"], log=log)
+    rows, traces = [], {}
+    for agent in agents:
+        for mu in mus:
+            passes, kept = _runner(agent, mu, env_id)
+            r = search(passes, grid, tol)
+            row = {"controller": agent.controller, "agent": agent.name, "mu": mu,
+                   "pass_kmh": r.pass_kmh, "fail_kmh": r.fail_kmh,
+                   "passes_above": " ".join(f"{v:g}" for v in r.passes_above),
+                   "runs": len(r.evaluated)}  # fmt: skip
+            if r.pass_kmh is not None:
+                m, tr = kept[r.pass_kmh]
+                row.update(max_abs_beta_deg=np.degrees(m["max_abs_beta"]),
+                           rms_beta_deg=np.degrees(m["rms_beta"]),
+                           min_F_yx_N=float(np.min(tr["F_yx"])),
+                           max_abs_e_y_m=m["max_abs_e_y"])  # fmt: skip
+                traces[(agent.name, mu)] = tr
+            rows.append(row)
+            if log:
+                log(f"  {agent.name:<16} mu {mu:g}: passes up to {_kmh(r.pass_kmh)}, fails at "
+                    f"{_kmh(r.fail_kmh)} ({len(r.evaluated)} runs)")  # fmt: skip
+    return rows, traces
+
+
+def _kmh(v) -> str:
+    return "-" if v is None else f"{v:.2f} km/h"
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """The pass-speed table (markdown): one row per controller, both mu; RL rows per seed
+    and their mean over seeds."""
+    mus = sorted({r["mu"] for r in rows}, reverse=True)
+    head = ["controller"] + [f"{h} (μ {mu:g})" for mu in mus
+                             for h in ("pass km/h", "lowest fail km/h", "max \\|β\\| °",
+                                       "min F_yx N")]  # fmt: skip
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    by = {}
+    for r in rows:
+        by.setdefault(r["agent"], {})[r["mu"]] = r
+    for agent, per_mu in by.items():
+        cells = [agent]
+        for mu in mus:
+            r = per_mu.get(mu, {})
+            cells += [_num(r.get("pass_kmh")), _num(r.get("fail_kmh")),
+                      _num(r.get("max_abs_beta_deg"), "{:.1f}"),
+                      _num(r.get("min_F_yx_N"), "{:.0f}")]  # fmt: skip
+            if r.get("passes_above"):
+                cells[-3] += f" (passes again at {r['passes_above']})"
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _num(v, fmt="{:.2f}") -> str:
+    return "–" if v is None else fmt.format(v)
+
+
+def figure(rows: list[dict[str, Any]], traces: dict, path: Path) -> Path:
+    """Pass speed per controller (bars, both mu), and each controller's beta(t) and e_y(t)
+    at its own pass speed (mu 1)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from experiments.study.figures import save_figure
+
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
+    agents = list(dict.fromkeys(r["agent"] for r in rows))
+    mus = sorted({r["mu"] for r in rows}, reverse=True)
+    x = np.arange(len(agents))
+    for k, mu in enumerate(mus):
+        v = [next((r["pass_kmh"] or 0.0 for r in rows if r["agent"] == a and r["mu"] == mu),
+                  0.0) for a in agents]  # fmt: skip
+        axes[0].bar(x + (k - 0.5) * 0.4, v, 0.4, label=f"μ {mu:g}")
+    axes[0].set_xticks(x, agents, rotation=45, ha="right", fontsize=8)
+    axes[0].set_ylabel("pass speed (km/h)")
+    axes[0].legend()
+    mu0 = mus[0]
+    for a in agents:
+        tr = traces.get((a, mu0))
+        if tr is None:
+            continue
+        axes[1].plot(tr["t"], np.degrees(tr["beta"]), label=a, lw=1)
+        axes[2].plot(tr["t"], tr["lateral_error"], label=a, lw=1)
+    axes[1].set(xlabel="t (s)", ylabel="β (°)", title=f"β at each one's pass speed (μ {mu0:g})")
+    axes[2].set(xlabel="t (s)", ylabel="e_y (m)", title=f"e_y at each one's pass speed "
+                f"(μ {mu0:g})")  # fmt: skip
+    axes[2].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    fig.tight_layout()
+    save_figure(fig, path)
+    return path
+
+
+def write(out: Path, names=CONTROLLERS, figures: bool = True, log=print,
+          grid=None) -> dict[str, Any]:  # fmt: skip
+    """The pass-speed search of ``names`` over ``grid`` (default :data:`GRID_KMH`):
+    ``passspeed.csv``, ``passspeed.md`` and (with ``figures``) ``passspeed.png`` in
+    ``out``."""
+    from experiments import atomic
+    from experiments.study.report import write_csv
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    grid = GRID_KMH if grid is None else grid
+    rows, traces = pass_speeds(names, grid=grid, log=log)
+    write_csv(out / "passspeed.csv", rows)
+    md = ("The highest entry speed, held constant, at which each controller gets through "
+          f"without touching a cone (a grid of {len(grid)} speeds, {grid[0]:g}-{grid[-1]:g} "
+          f"km/h, the first failure bisected to {TOL_KMH:g} km/h); max |β| and the least F_yx "
+          "(the most drag) at that speed."
+          "\n\n" + table(rows) + "\n")  # fmt: skip
+    atomic.write_text(out / "passspeed.md", f"## {TITLE}\n\n{md}")
+    files = [out / "passspeed.csv", out / "passspeed.md"]
+    if figures:
+        files.append(figure(rows, traces, out / "passspeed.png"))
+    return {"rows": rows, "document": md, "files": files}
