@@ -4,7 +4,8 @@ control and reinforcement learning.
 The physics (Models I, II, III, tyres, RK4) lives in :mod:`fourws_gym.kernel` and is driven
 by :func:`simulate`; the Gymnasium environments are registered on import
 (``fourws_gym.envs.ENVS``): ``FourWS-Curve-v0``, ``FourWS-CurveSplitMu-v0``,
-``FourWS-LaneChange-v0`` and their randomised variants (``...Random-v0``).
+``FourWS-LaneChange-v0``, ``FourWS-ObstacleAvoidance-v0`` and their randomised variants
+(``...Random-v0``).
 
 Importing the package compiles nothing and deletes nothing: numba compiles each entry on
 its first call (or loads it from its cache, or the install's ahead-of-time build serves:

@@ -247,3 +247,18 @@ def test_table_marks_a_pass_above_the_first_failure_and_a_missing_pass():
     assert lines[0].count(" | ") == 8  # the controller and 4 columns per mu
     assert lines[2] == ("| a | 47.00 | 47.16 (passes again at 80 85) | 3.2 | -512 "
                         "| – | 20.00 | – | – |")
+
+
+def test_answer_states_the_gain_over_2ws_and_the_target():
+    rows = [{"agent": "2ws", "mu": 1.0, "pass_kmh": 50.0},
+            {"agent": "box", "mu": 1.0, "pass_kmh": 53.0},
+            {"agent": "ppo_seed0", "mu": 1.0, "pass_kmh": 51.0},
+            {"agent": "2ws", "mu": 0.5, "pass_kmh": 30.0},
+            {"agent": "box", "mu": 0.5, "pass_kmh": 31.0},
+            {"agent": "sac_seed0", "mu": 0.5, "pass_kmh": None}]
+    text = PS.answer(rows)
+    assert "At μ 1, 2ws passes up to 50.00 km/h and the best rear-steer controller, box, up " \
+           "to 53.00 km/h (+6.0 %)." in text
+    assert "At μ 0.5, 2ws passes up to 30.00 km/h" in text and "(+3.3 %)" in text
+    assert text.endswith("at every μ): not met.")
+    assert PS.answer([r for r in rows if r["mu"] == 1.0]).endswith("): met.")

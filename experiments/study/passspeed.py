@@ -147,6 +147,29 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def answer(rows: list[dict[str, Any]], reference: str = "2ws") -> str:
+    """One plain paragraph from the numbers: per mu, the reference's pass speed and the
+    best other controller's, against the issue's target (at least 5 % faster at every
+    mu)."""
+    out, met = [], []
+    for mu in sorted({r["mu"] for r in rows}, reverse=True):
+        sel = [r for r in rows if r["mu"] == mu and r["pass_kmh"] is not None]
+        ref = next((r for r in sel if r["agent"] == reference), None)
+        others = [r for r in sel if r["agent"] != reference]
+        if ref is None or not others:
+            continue
+        best = max(others, key=lambda r: r["pass_kmh"])
+        gain = 100.0 * (best["pass_kmh"] / ref["pass_kmh"] - 1.0)
+        met.append(gain >= 5.0)
+        out.append(f"At μ {mu:g}, {reference} passes up to {ref['pass_kmh']:.2f} km/h and the "
+                   f"best rear-steer controller, {best['agent']}, up to "
+                   f"{best['pass_kmh']:.2f} km/h ({gain:+.1f} %).")  # fmt: skip
+    if met:
+        out.append("Target (the best rear-steer controller at least 5 % faster than "
+                   f"{reference} at every μ): {'met' if all(met) else 'not met'}.")  # fmt: skip
+    return " ".join(out)
+
+
 def _num(v, fmt="{:.2f}") -> str:
     return "–" if v is None else fmt.format(v)
 
@@ -205,7 +228,8 @@ def write(out: Path, names=CONTROLLERS, figures: bool = True, log=print,
           f"without touching a cone (a grid of {len(grid)} speeds, {grid[0]:g}-{grid[-1]:g} "
           f"km/h, the first failure bisected to {TOL_KMH:g} km/h); max |β| and the least F_yx "
           "(the most drag) at that speed."
-          "\n\n" + table(rows) + "\n")  # fmt: skip
+          "\n\n" + (answer(rows) + "\n\n" if answer(rows) else "") + table(rows)
+          + "\n")  # fmt: skip
     atomic.write_text(out / "passspeed.md", f"## {TITLE}\n\n{md}")
     files = [out / "passspeed.csv", out / "passspeed.md"]
     if figures:
