@@ -196,14 +196,24 @@ def passspeed_title() -> str:
 def run_obstacle(args: argparse.Namespace) -> dict:
     """The pass-speed search (``--scenario obstacle``): its table, CSV and figure in
     ``--out``."""
+    from experiments.checks import usage_error
     from experiments.study import passspeed
 
+    given = {"--n-test": args.n_test is not None,
+             "--test-seed": getattr(args, "test_seed", TEST_SEED) != TEST_SEED,
+             "--robustness": getattr(args, "robustness", False),
+             "--workers": args.workers not in (None, 1)}  # fmt: skip
+    for flag, on in given.items():
+        if on:
+            usage_error(f"{flag}: not used by --scenario obstacle (the pass-speed search runs "
+                        "its own speeds, on the nominal plant, in one process)")  # fmt: skip
     out = output_dir(args.out)
     t0 = time.perf_counter()
     names = getattr(args, "controllers", None) or passspeed.CONTROLLERS
     print(f"Pass speed of {len(names)} controllers on {passspeed.ENV_ID}, "
           f"mu {', '.join(map(str, passspeed.MUS))}")  # fmt: skip
-    res = passspeed.write(out, names, figures=not args.no_figures)
+    res = passspeed.write(out, names, figures=not args.no_figures,
+                          seeds=getattr(args, "seeds", None))  # fmt: skip
     print()
     print(res["document"])
     print("Wrote " + ", ".join(map(str, res["files"])) + f" ({time.perf_counter() - t0:.0f} s)")
@@ -261,10 +271,6 @@ def run_compare(args: argparse.Namespace, command: str | None = None) -> int:
     nominal + held-out test set, and the test set on the perturbed plants; ``--docs`` writes
     the document as the section of ``command`` (default ``fourws compare`` [``--scenario
     <family>``])."""
-    args.controllers = None
-    args.seeds = None
-    args.test_seed = TEST_SEED
-    args.robustness = True
     docs = output_dir(args.docs, "--docs") if args.docs else None
     if args.scenario == "obstacle":
         res = run_obstacle(args)
@@ -275,6 +281,10 @@ def run_compare(args: argparse.Namespace, command: str | None = None) -> int:
                               figs)  # fmt: skip
             print(f"Wrote {path}")
         return 0
+    args.controllers = None
+    args.seeds = None
+    args.test_seed = TEST_SEED
+    args.robustness = True
     rc = run(args)
     if docs is not None:
         out = Path(args.out)

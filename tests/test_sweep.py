@@ -526,6 +526,9 @@ CLI_BAD = [
     ("evaluate --out '{tmp}/ev' --controllers '{tmp}/corrupt.zip'", '--controllers .*corrupt.zip: .*not a readable SB3 model file'),
     ("compare --out '{tmp}/a_file'", '--out .*a_file: is a file'),
     ("lanechange --out '{tmp}/a_file'", '--out .*a_file: is a file'),
+    ("evaluate --scenario obstacle --n-test 3 --out '{tmp}/ev'", '--n-test: not used by --scenario obstacle \\(the pass-speed search runs its own speeds'),
+    ("evaluate --scenario obstacle --robustness --out '{tmp}/ev'", '--robustness: not used by --scenario obstacle'),
+    ("compare --scenario obstacle --workers 2 --out '{tmp}/ev'", '--workers: not used by --scenario obstacle'),
 ]  # fmt: skip
 BAD += [("cli", shlex.split(line), CLIError, rx) for line, rx in CLI_BAD]
 

@@ -88,14 +88,17 @@ def _runner(agent, mu: float, env_id: str = ENV_ID):
 
 
 def pass_speeds(names=CONTROLLERS, mus=MUS, grid=None, tol=TOL_KMH, log=print,
-                env_id: str = ENV_ID) -> tuple[list[dict[str, Any]], dict]:  # fmt: skip
+                env_id: str = ENV_ID, seeds=None) -> tuple[list[dict[str, Any]], dict]:  # fmt: skip
     """Every controller's pass speed at each mu: rows (controller, agent, mu, pass_kmh,
     fail_kmh, passes_above, and beta, F_yx and e_y at the pass speed) and the traces of
-    each (agent, mu) at its pass speed (``grid`` default :data:`GRID_KMH`)."""
+    each (agent, mu) at its pass speed (``grid`` default :data:`GRID_KMH`; ``seeds`` the
+    shipped RL seeds, default all). Names as the study's
+    (:func:`~experiments.study.protocol.expand_controllers`; ``box-lane`` is tuned on the
+    ISO 3888-1 lane change)."""
     from experiments.study.family import FAMILIES
     from experiments.study.protocol import expand_controllers
 
-    agents = expand_controllers(names, fam=FAMILIES["lanechange"], log=log)
+    agents = expand_controllers(names, seeds, fam=FAMILIES["lanechange"], log=log)
     rows, traces = [], {}
     for agent in agents:
         for mu in mus:
@@ -212,8 +215,9 @@ def figure(rows: list[dict[str, Any]], traces: dict, path: Path) -> Path:
 
 
 def write(out: Path, names=CONTROLLERS, figures: bool = True, log=print,
-          grid=None) -> dict[str, Any]:  # fmt: skip
-    """The pass-speed search of ``names`` over ``grid`` (default :data:`GRID_KMH`):
+          grid=None, seeds=None) -> dict[str, Any]:  # fmt: skip
+    """The pass-speed search of ``names`` (RL ``seeds``: default all) over ``grid``
+    (default :data:`GRID_KMH`):
     ``passspeed.csv``, ``passspeed.md`` and (with ``figures``) ``passspeed.png`` in
     ``out``."""
     from experiments import atomic
@@ -222,7 +226,7 @@ def write(out: Path, names=CONTROLLERS, figures: bool = True, log=print,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     grid = GRID_KMH if grid is None else grid
-    rows, traces = pass_speeds(names, grid=grid, log=log)
+    rows, traces = pass_speeds(names, grid=grid, log=log, seeds=seeds)
     write_csv(out / "passspeed.csv", rows)
     md = ("The highest entry speed, held constant, at which each controller gets through "
           f"without touching a cone (a grid of {len(grid)} speeds, {grid[0]:g}-{grid[-1]:g} "
