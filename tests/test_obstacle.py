@@ -231,22 +231,27 @@ def test_compare_obstacle_writes_the_pass_speed_table(tmp_path, monkeypatch):
     assert 50.0 <= float(at1["pass_kmh"]) < float(at1["fail_kmh"]) <= 70.0
     assert float(at1["fail_kmh"]) - float(at1["pass_kmh"]) <= 0.25
     assert float(rows[1]["pass_kmh"]) < float(at1["pass_kmh"])  # less grip, a lower limit
+    for r in rows:  # the body criterion is the band's and more
+        assert float(r["pass_kmh"]) <= float(r["band_pass_kmh"]) + 5.0
+        assert float(r["body_room_cm"]) >= 0.0
     assert all(np.isfinite(float(r[k])) for r in rows
                for k in ("max_abs_beta_deg", "min_F_yx_N", "max_abs_e_y_m"))  # fmt: skip
     md = (tmp_path / "passspeed.md").read_text()
     assert md.startswith(f"## {PS.TITLE}\n")
-    assert "| controller | pass km/h (μ 1) | lowest fail km/h (μ 1) | max \\|β\\| ° (μ 1) |" in md
+    assert ("| controller | pass km/h (μ 1) | lowest fail km/h (μ 1) | band alone km/h (μ 1) "
+            "| max \\|β\\| ° (μ 1) |") in md
     assert f"| 2ws | {float(at1['pass_kmh']):.2f} | {float(at1['fail_kmh']):.2f} |" in md
 
 
 def test_table_marks_a_pass_above_the_first_failure_and_a_missing_pass():
     rows = [{"agent": "a", "mu": 1.0, "pass_kmh": 47.0, "fail_kmh": 47.15625,
-             "passes_above": "80 85", "max_abs_beta_deg": 3.21, "min_F_yx_N": -512.3},
+             "passes_above": "80 85", "band_pass_kmh": 48.5, "max_abs_beta_deg": 3.21,
+             "min_F_yx_N": -512.3},
             {"agent": "a", "mu": 0.5, "pass_kmh": None, "fail_kmh": 20.0, "passes_above": ""}]
     lines = PS.table(rows).splitlines()
-    assert lines[0].count(" | ") == 8  # the controller and 4 columns per mu
-    assert lines[2] == ("| a | 47.00 | 47.16 (passes again at 80 85) | 3.2 | -512 "
-                        "| – | 20.00 | – | – |")
+    assert lines[0].count(" | ") == 10  # the controller and 5 columns per mu
+    assert lines[2] == ("| a | 47.00 | 47.16 (passes again at 80 85) | 48.50 | 3.2 | -512 "
+                        "| – | 20.00 | – | – | – |")
 
 
 def test_answer_states_the_gain_over_2ws_and_the_target():
@@ -262,3 +267,23 @@ def test_answer_states_the_gain_over_2ws_and_the_target():
     assert "At μ 0.5, 2ws passes up to 30.00 km/h" in text and "(+3.3 %)" in text
     assert text.endswith("at every μ): not met.")
     assert PS.answer([r for r in rows if r["mu"] == 1.0]).endswith("): met.")
+
+
+def test_body_room_counts_the_cars_yaw():
+    env, sc = _scenario()
+    course = sc.course(sc.nominal)
+    s = np.arange(0.0, course.length, 0.5)
+    zero = np.zeros_like(s)
+    # on the path, aligned: in lane 1 the room is its band, (w - b)/2; over the course less
+    # (a corner enters lane 3 and leaves it while the car still turns)
+    i = (s > 21.0) & (s < 31.0)
+    assert sc.body_room(s[i], zero[i], zero[i]) == pytest.approx(0.2055, abs=1e-6)
+    assert 0.1 < sc.body_room(s, zero, zero) < 0.2055
+    # shifted by lane 1's band: a corner on the cone line
+    assert sc.body_room(s[i], zero[i] + 0.2055, zero[i]) == pytest.approx(0.0, abs=1e-6)
+    # yawed by 2 degrees in lane 1: the rear corners (b > a from the CG) move b sin(2 deg)
+    # to the side
+    yaw = np.radians(2.0)
+    room = sc.body_room(s[i], zero[i], zero[i] + yaw)
+    x, half = max(env.params.a, env.params.b), 0.5 * env.params.width
+    assert room == pytest.approx(1.0105 - (x * np.sin(yaw) + half * np.cos(yaw)), abs=1e-9)

@@ -9,6 +9,12 @@ bisects between the last passing speed before the first failure and that failure
 :data:`TOL_KMH` (0.25 km/h). Passing need not be monotone in speed: the pass speed is the
 bisected bracket's passing end, the lowest failing speed its failing end, and a grid speed
 above the first failure at which the controller passes again is reported as well.
+Touching a cone: the env's band (a CG off the path by more than the band puts a corner
+of a car aligned with the path past a cone) or, counting the car's own yaw, a corner of
+the body at the axles past a cone wherever it lies within a lane
+(:meth:`fourws_gym.envs.obstacle.ObstacleScenario.body_room`, from each run's ``s``,
+``e_y`` and ``e_psi``): the pass speed is by both; the table also gives the pass speed
+by the band alone.
 ``box-oracle`` is left out: it re-tunes its gains on each scenario, and at the speeds the
 search visits no constant gains keep the band. The RL agents are the shipped ones, trained
 on the curve (transfer).
@@ -71,27 +77,43 @@ def search(passes: Callable[[list[float]], list[bool]], grid=None,
 
 
 def _runner(agent, mu: float, env_id: str = ENV_ID):
-    """pass/fail of ``agent`` at entry speeds (km/h) on mu ``mu``, with each run's traces
-    kept (by speed)."""
+    """Runs of ``agent`` at entry speeds (km/h) on mu ``mu``, each run once (kept by speed:
+    metrics, traces and ``body_room``, the least corner-to-cone room with the car's own
+    yaw, m), and the two criteria: ``by_band(speeds)`` (the env completes the course) and
+    ``by_body(speeds)`` (and no corner of the body passes a cone)."""
+    import gymnasium as gym
+
     from experiments.study.protocol import run_episodes
 
+    env = gym.make(env_id, **agent.env_kwargs).unwrapped
+    scn = env.scenario_class(env.config, env.params)
     kept: dict[float, tuple[dict, dict]] = {}
 
-    def passes(speeds):
-        scen = [{"speed": v / 3.6, "mu": mu, "direction": 1} for v in speeds]
-        res = run_episodes(agent, scen, env_id=env_id, traces=True)
-        for v, r in zip(speeds, res, strict=True):
-            kept[v] = r
-        return [bool(m["completed"]) for m, _ in res]
+    def run(speeds):
+        new = [v for v in speeds if v not in kept]
+        if new:
+            scen = [{"speed": v / 3.6, "mu": mu, "direction": 1} for v in new]
+            res = run_episodes(agent, scen, env_id=env_id, traces=True, obs_keys=("e_psi",))
+            for v, (m, tr) in zip(new, res, strict=True):
+                m = dict(m, body_room=scn.body_room(tr["s"], tr["lateral_error"], tr["e_psi"]))
+                kept[v] = (m, tr)
+        return [kept[v][0] for v in speeds]
 
-    return passes, kept
+    def by_band(speeds):
+        return [bool(m["completed"]) for m in run(speeds)]
+
+    def by_body(speeds):
+        return [bool(m["completed"]) and m["body_room"] >= 0.0 for m in run(speeds)]
+
+    return by_band, by_body, kept
 
 
 def pass_speeds(names=CONTROLLERS, mus=MUS, grid=None, tol=TOL_KMH, log=print,
                 env_id: str = ENV_ID, seeds=None) -> tuple[list[dict[str, Any]], dict]:  # fmt: skip
     """Every controller's pass speed at each mu: rows (controller, agent, mu, pass_kmh,
-    fail_kmh, passes_above, and beta, F_yx and e_y at the pass speed) and the traces of
-    each (agent, mu) at its pass speed (``grid`` default :data:`GRID_KMH`; ``seeds`` the
+    fail_kmh, passes_above by the body criterion; band_pass_kmh, band_fail_kmh by the
+    env's band alone; and beta, F_yx and e_y at the pass speed) and the traces of each
+    (agent, mu) at its pass speed (``grid`` default :data:`GRID_KMH`; ``seeds`` the
     shipped RL seeds, default all). Names as the study's
     (:func:`~experiments.study.protocol.expand_controllers`; ``box-lane`` is tuned on the
     ISO 3888-1 lane change)."""
@@ -102,23 +124,27 @@ def pass_speeds(names=CONTROLLERS, mus=MUS, grid=None, tol=TOL_KMH, log=print,
     rows, traces = [], {}
     for agent in agents:
         for mu in mus:
-            passes, kept = _runner(agent, mu, env_id)
-            r = search(passes, grid, tol)
+            by_band, by_body, kept = _runner(agent, mu, env_id)
+            r = search(by_body, grid, tol)
+            rb = search(by_band, grid, tol)
             row = {"controller": agent.controller, "agent": agent.name, "mu": mu,
                    "pass_kmh": r.pass_kmh, "fail_kmh": r.fail_kmh,
                    "passes_above": " ".join(f"{v:g}" for v in r.passes_above),
-                   "runs": len(r.evaluated)}  # fmt: skip
+                   "band_pass_kmh": rb.pass_kmh, "band_fail_kmh": rb.fail_kmh,
+                   "runs": len(kept)}  # fmt: skip
             if r.pass_kmh is not None:
                 m, tr = kept[r.pass_kmh]
                 row.update(max_abs_beta_deg=np.degrees(m["max_abs_beta"]),
                            rms_beta_deg=np.degrees(m["rms_beta"]),
                            min_F_yx_N=float(np.min(tr["F_yx"])),
-                           max_abs_e_y_m=m["max_abs_e_y"])  # fmt: skip
+                           max_abs_e_y_m=m["max_abs_e_y"],
+                           body_room_cm=100.0 * m["body_room"])  # fmt: skip
                 traces[(agent.name, mu)] = tr
             rows.append(row)
             if log:
                 log(f"  {agent.name:<16} mu {mu:g}: passes up to {_kmh(r.pass_kmh)}, fails at "
-                    f"{_kmh(r.fail_kmh)} ({len(r.evaluated)} runs)")  # fmt: skip
+                    f"{_kmh(r.fail_kmh)}; by the band alone {_kmh(rb.pass_kmh)} "
+                    f"({len(kept)} runs)")  # fmt: skip
     return rows, traces
 
 
@@ -131,8 +157,8 @@ def table(rows: list[dict[str, Any]]) -> str:
     and their mean over seeds."""
     mus = sorted({r["mu"] for r in rows}, reverse=True)
     head = ["controller"] + [f"{h} (μ {mu:g})" for mu in mus
-                             for h in ("pass km/h", "lowest fail km/h", "max \\|β\\| °",
-                                       "min F_yx N")]  # fmt: skip
+                             for h in ("pass km/h", "lowest fail km/h", "band alone km/h",
+                                       "max \\|β\\| °", "min F_yx N")]  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     by = {}
     for r in rows:
@@ -142,10 +168,10 @@ def table(rows: list[dict[str, Any]]) -> str:
         for mu in mus:
             r = per_mu.get(mu, {})
             cells += [_num(r.get("pass_kmh")), _num(r.get("fail_kmh")),
-                      _num(r.get("max_abs_beta_deg"), "{:.1f}"),
+                      _num(r.get("band_pass_kmh")), _num(r.get("max_abs_beta_deg"), "{:.1f}"),
                       _num(r.get("min_F_yx_N"), "{:.0f}")]  # fmt: skip
             if r.get("passes_above"):
-                cells[-3] += f" (passes again at {r['passes_above']})"
+                cells[-4] += f" (passes again at {r['passes_above']})"
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -229,9 +255,12 @@ def write(out: Path, names=CONTROLLERS, figures: bool = True, log=print,
     rows, traces = pass_speeds(names, grid=grid, log=log, seeds=seeds)
     write_csv(out / "passspeed.csv", rows)
     md = ("The highest entry speed, held constant, at which each controller gets through "
-          f"without touching a cone (a grid of {len(grid)} speeds, {grid[0]:g}-{grid[-1]:g} "
-          f"km/h, the first failure bisected to {TOL_KMH:g} km/h); max |β| and the least F_yx "
-          "(the most drag) at that speed."
+          "without touching a cone: the env's band kept and no corner of the body (at the "
+          "axles, with the car's own yaw) past a cone (a grid of "
+          f"{len(grid)} speeds, {grid[0]:g}-{grid[-1]:g} km/h, the first failure bisected to "
+          f"{TOL_KMH:g} km/h); band alone: the pass speed by the env's band only (a car "
+          "aligned with the path); max |β| and the least F_yx (the most drag) at the pass "
+          "speed."
           "\n\n" + (answer(rows) + "\n\n" if answer(rows) else "") + table(rows)
           + "\n")  # fmt: skip
     atomic.write_text(out / "passspeed.md", f"## {TITLE}\n\n{md}")

@@ -22,7 +22,7 @@ import fourws_gym  # noqa: F401  (registers the envs)
 from experiments import metrics as M
 from experiments.checks import usage_error
 from experiments.study.family import CURVE, FAMILIES, Family
-from fourws_gym.envs.core import REASONS
+from fourws_gym.envs.core import OBS_INDEX, OBS_SCALES, REASONS
 
 NOMINAL_ENV = CURVE.nominal_env
 RANDOM_ENV = CURVE.random_env
@@ -205,10 +205,13 @@ def run_episodes(
     policy=None,
     traces: bool = False,
     plant: dict[str, Any] | None = None,
+    obs_keys: tuple[str, ...] = (),
 ) -> list[tuple[dict[str, Any], dict[str, np.ndarray]]]:
     """Run one deterministic episode per scenario (``None`` = the env's own default) in
     lockstep on the plant ``plant`` (extra env arguments); return (metrics, traces) per
-    scenario. A plant-perturbed ``box-oracle`` is tuned on the nominal plant.
+    scenario. A plant-perturbed ``box-oracle`` is tuned on the nominal plant. With
+    ``traces``, ``obs_keys`` (names of ``core.OBS_FIELDS``, e.g. ``e_psi``) are traced
+    too, from each step's observation in physical units (float32 precision).
 
     The cars are the native vector env's (one batched step for all of them: the SIMD path
     where the configuration has it), each reset as a single env ``reset(seed=0,
@@ -228,7 +231,8 @@ def run_episodes(
     active = np.ones(n, dtype=bool)
     last = np.zeros(n, dtype=np.int64)  # each car's last recorded step
     reasons = [""] * n
-    hist: dict[str, list[np.ndarray]] = {k: [] for k in (*TRACE_KEYS, "reward")}
+    hist: dict[str, list[np.ndarray]] = {k: [] for k in (*TRACE_KEYS, *obs_keys, "reward")}
+    cols = [OBS_INDEX[k] for k in obs_keys]
     actions = np.zeros((n, 2), dtype=np.float32)
     gains = None  # per-env policies of constant gains (the oracle): one call for all cars
     if len(policies) > 1 and all(hasattr(p, "episode_gains") for p in policies):
@@ -245,6 +249,8 @@ def run_episodes(
         obs, rew, term, trunc, info = vec.step(actions)
         for k in TRACE_KEYS:
             hist[k].append(info[k])
+        for k, c in zip(obs_keys, cols, strict=True):
+            hist[k].append(obs[:, c].astype(np.float64) * OBS_SCALES[c])
         hist["reward"].append(rew)
         for i in idx[(term | trunc)[idx]]:
             active[i] = False

@@ -205,6 +205,33 @@ class ObstacleScenario(Scenario):
         segs = [Segment(g.length, g.kappa_end, bands[k], g.mu) for k, g in enumerate(segs)]
         return Course(tuple(segs), band=c.band, cones=tuple(cones), name="obstacle")
 
+    def body_room(self, s, e_y, e_psi, d: int = 1) -> float:
+        """The least room (m; negative: past a cone) between the cones and the body of a
+        car along a trajectory given in path coordinates (arc length ``s``, lateral error
+        ``e_y``, heading error ``e_psi``: arrays, m, m, rad) on the course of side ``d``:
+        its four corners at the axles, with the car's own heading, wherever a corner lies
+        within a lane on the ground. The env's band holds a car aligned with the path;
+        this also counts its yaw. +inf when no corner is ever in a lane."""
+        c = self.config.course
+        course = self._courses[d]
+        P, n = _samples(course)
+        grid = np.arange(n) * P_DS
+        s, e_y, e_psi = (np.asarray(v, dtype=float) for v in (s, e_y, e_psi))
+        xp, yp, pp = (np.interp(s, grid, P[row, :n]) for row in (PX, PY, PPSI))
+        X, Y, psi = xp - e_y * np.sin(pp), yp + e_y * np.cos(pp), pp + e_psi
+        p1 = self.path_offsets(c, d)[0]
+        room = np.inf
+        half = 0.5 * self.width
+        for x in self.axles:
+            for side in (1.0, -1.0):
+                cx = X + x * np.cos(psi) - side * half * np.sin(psi)
+                cy = Y + x * np.sin(psi) + side * half * np.cos(psi)
+                for xa, xb, yc, w in self.lanes(c, d):
+                    inside = (cx >= xa) & (cx < xb)
+                    if inside.any():
+                        room = min(room, float(np.min(0.5 * w - np.abs(cy[inside] - yc + p1))))
+        return room
+
     def body_margin(self, P, xa, xb, yc, w) -> float:
         """The least room (m) between the cones of the lane [``xa``, ``xb``] (centre ``yc``,
         width ``w``) and the body of a car on the path, aligned with it: its width at the
