@@ -10,7 +10,7 @@ writes one results document (``summary.md`` in ``--out``; with ``--docs DIR`` a 
 ``--scenario obstacle`` is the pass-speed search on the ISO 3888-2 obstacle avoidance
 (:mod:`experiments.study.passspeed`: ``passspeed.md``, ``passspeed.csv``,
 ``passspeed.png``; ``evaluate`` takes ``--controllers``), its own table and figure, not
-part of ``all`` (about 1.5 min on 2 cores).
+part of ``all`` (2-4 min on 2 cores).
 
 The names below are re-exported from the study's modules for the callers of this module.
 """

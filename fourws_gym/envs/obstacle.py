@@ -272,7 +272,8 @@ class FourWSObstacleEnv(FourWSEnv):
     frame the course. Touching a cone: in each lane the band is the least room between the
     cones and the body of a car on the path aligned with it (its width at the front and
     rear axles), over the lane's samples; a CG off the path by more than the band puts a
-    corner of the body past a cone (ignoring the body's yaw relative to the path). For
+    corner of the body past a cone (ignoring the body's yaw relative to the path, which
+    :meth:`ObstacleScenario.body_room` counts for a trajectory). For
     the reference car (b = 1.61 m): 0.206, 0.500 and 0.695 m in lanes 1, 3 and 5 (the
     defaults keep the path on the lanes' centre lines, straight in the lanes; a ``cut`` or
     an ``overlap`` narrows the bands: with cut 0.5 and overlap 1 m, or overlap 2 m, the
