@@ -5,6 +5,8 @@ Run: ``python docs/make_figures.py`` (a few minutes; from any folder). In order:
 - ``fourws compare --docs docs``: ``RESULTS.md``'s study section (every family: the curve,
   the split-mu curve, the lane change), ``frame.png``, ``nominal_beta_fyx.png``,
   ``tradeoff.png`` (the other outputs under ``results/``);
+- ``fourws compare --scenario obstacle --docs docs``: the pass-speed section and
+  ``passspeed.png`` (the search takes a few minutes);
 - ``lane_change_frame.png`` (``experiments.lane_change.render_frame``: the 2WS car in lane 3);
 - ``fourws reproduce`` into a temporary folder, of which ``fig4_beta.png`` and
   ``fig5_F_yx.png`` are copied here (the paper's Figs 4 and 5).
@@ -30,6 +32,9 @@ def main() -> int:
     docs = "docs"
     print("fourws compare --docs docs", flush=True)
     if fourws(["compare", "--docs", docs]):
+        return 1
+    print("fourws compare --scenario obstacle --docs docs", flush=True)
+    if fourws(["compare", "--scenario", "obstacle", "--docs", docs, "--out", "results/obstacle"]):
         return 1
     from experiments.lane_change import render_frame
 
