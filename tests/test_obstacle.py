@@ -8,6 +8,7 @@ import csv
 import gymnasium as gym
 import numpy as np
 import pytest
+from episodes import drive
 
 import fourws_gym  # noqa: F401
 from experiments.study import passspeed as PS
@@ -26,16 +27,6 @@ ID = "FourWS-ObstacleAvoidance-v0"
 def _scenario(**kw):
     env = gym.make(ID, **kw).unwrapped
     return env, ObstacleScenario(env.config, env.params)
-
-
-def _drive(env, options=None):
-    env.reset(seed=0, options=options)
-    infos = []
-    while True:
-        *_, te, tr, info = env.step(np.zeros(2, np.float32))
-        infos.append(info)
-        if te or tr:
-            return infos
 
 
 # --- the course ------------------------------------------------------------------------------
@@ -141,16 +132,16 @@ def test_random_variant_draws_speed_and_mu_uniformly_without_rejection():
 
 def test_2ws_passes_at_40_km_h_and_touches_lane_3s_cones_at_65():
     env = gym.make(ID)
-    slow = _drive(env, {"speed": 40 / 3.6})
+    slow = drive(env, options={"speed": 40 / 3.6})
     assert slow[-1]["termination"] == "" and slow[-1]["s"] >= env.unwrapped.course.length
-    fast = _drive(env, {"speed": 65 / 3.6})
+    fast = drive(env, options={"speed": 65 / 3.6})
     assert fast[-1]["termination"] == "band_exit"
     assert fast[-1]["band_half_width"] == pytest.approx(0.5, abs=1e-6)  # lane 3: (b + 1 - b)/2
 
 
 def test_right_change_mirrors_the_left():
-    left = _drive(gym.make(ID), {"direction": 1})
-    right = _drive(gym.make(ID), {"direction": -1})
+    left = drive(gym.make(ID), options={"direction": 1})
+    right = drive(gym.make(ID), options={"direction": -1})
     assert len(left) == len(right)
     for a, b in zip(left, right, strict=True):
         assert a["lateral_error"] == pytest.approx(-b["lateral_error"], abs=1e-9)

@@ -9,6 +9,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from episodes import drive
 from gymnasium.utils.env_checker import check_env
 
 import fourws_gym
@@ -18,17 +19,6 @@ from fourws_gym.envs.config import EnvConfig
 from fourws_gym.envs.course import Course, Segment, arc, clothoid, curve_course, s_curve, straight
 from fourws_gym.envs.lane_change import LANE_WIDTH, SECTION_LENGTHS
 from fourws_gym.envs.path import PPSI, PX, PY
-
-
-def _drive(env, action=(0.0, 0.0), options=None):
-    """One episode under a constant action: the list of infos."""
-    env.reset(seed=0, options=options)
-    infos = []
-    while True:
-        *_, te, tr, info = env.step(np.asarray(action, dtype=np.float32))
-        infos.append(info)
-        if te or tr:
-            return infos
 
 
 # --- the course abstraction ------------------------------------------------------------------
@@ -121,7 +111,7 @@ def test_lane_change_cones_and_bands_keep_the_body_inside(lane_env):
 
 def test_lane_change_2ws_completes_and_info_reports_band_and_mu():
     env = gym.make("FourWS-LaneChange-v0")
-    infos = _drive(env)
+    infos = drive(env)
     assert infos[-1]["termination"] == "" and infos[-1]["s"] >= env.unwrapped.course.length
     course = env.unwrapped.course
     s = np.array([i["s"] for i in infos])
@@ -135,15 +125,15 @@ def test_lane_change_2ws_completes_and_info_reports_band_and_mu():
 def test_lane_change_touching_a_cone_ends_the_episode():
     # the paper's open-loop driver does not correct: a full rear angle drifts the car out
     env = gym.make("FourWS-LaneChange-v0", action_mode="delta_r", driver="kinematic")
-    infos = _drive(env, action=(1.0, 0.0))
+    infos = drive(env, action=(1.0, 0.0))
     assert infos[-1]["termination"] == "band_exit"
     assert abs(infos[-1]["lateral_error"]) > infos[-1]["band_half_width"]
     assert infos[-1]["band_half_width"] < 0.5  # inside a lane, between its cones
 
 
 def test_lane_change_mirrors_for_a_right_change():
-    left = _drive(gym.make("FourWS-LaneChange-v0"), options={"direction": 1})
-    right = _drive(gym.make("FourWS-LaneChange-v0"), options={"direction": -1})
+    left = drive(gym.make("FourWS-LaneChange-v0"), options={"direction": 1})
+    right = drive(gym.make("FourWS-LaneChange-v0"), options={"direction": -1})
     assert len(left) == len(right)
     for a, b in zip(left, right, strict=True):
         assert a["lateral_error"] == pytest.approx(-b["lateral_error"], abs=1e-9)
@@ -186,8 +176,8 @@ def test_lane_change_reset_options_are_checked():
 
 # --- split-mu ---------------------------------------------------------------------------------
 def test_split_mu_curve_lowers_the_friction_on_its_patch_only():
-    wet = _drive(gym.make("FourWS-CurveSplitMu-v0"))
-    dry = _drive(gym.make("FourWS-Curve-v0"))
+    wet = drive(gym.make("FourWS-CurveSplitMu-v0"))
+    dry = drive(gym.make("FourWS-Curve-v0"))
     arc0 = 60.0
     on = [i for i in wet if arc0 + 20.0 + 1.0 < i["s"] < arc0 + 80.0 - 1.0]
     assert on and all(i["mu"] == 0.5 for i in on)
