@@ -33,6 +33,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's package
 
+from timing import run_steps  # noqa: E402  (benchmarks/timing.py)
+
 import fourws_gym  # noqa: E402, F401
 from fourws_gym import aot  # noqa: E402
 
@@ -53,16 +55,6 @@ def cpu_model() -> str:
         if key.strip() == "Model name":
             return value.strip()
     return platform.processor() or "unknown CPU"
-
-
-def run_steps(env, actions):
-    """Seconds for ``env.step`` over ``actions`` (resetting at episode ends)."""
-    t0 = time.perf_counter()
-    for a in actions:
-        _, _, te, tr, _ = env.step(a)
-        if te or tr:
-            env.reset()
-    return time.perf_counter() - t0
 
 
 def time_pair(cart, cart_actions, four, four_actions, rounds):

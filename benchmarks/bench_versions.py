@@ -30,19 +30,16 @@ import numpy as np
 
 #: The child's code: one checkout's env.step beside CartPole-v1's, as JSON.
 CHILD = """
-import json, sys, time
+import json, sys
 sys.path.insert(0, sys.argv[1])
+sys.path.insert(1, sys.argv[5])
 import gymnasium as gym
 import numpy as np
 import fourws_gym
+from timing import run_steps
 
 def run(env, actions):
-    t0 = time.perf_counter()
-    for a in actions:
-        _, _, te, tr, _ = env.step(a)
-        if te or tr:
-            env.reset()
-    return (time.perf_counter() - t0) / len(actions)
+    return run_steps(env, actions) / len(actions)
 
 steps, rounds, kwargs = int(sys.argv[2]), int(sys.argv[3]), json.loads(sys.argv[4])
 rng = np.random.default_rng(0)
@@ -70,7 +67,8 @@ def measure(checkout: Path, cache: str | None, steps: int, rounds: int, kwargs: 
     if cache:
         env["NUMBA_CACHE_DIR"] = cache
     out = subprocess.run(
-        [sys.executable, "-c", CHILD, str(checkout), str(steps), str(rounds), kwargs],
+        [sys.executable, "-c", CHILD, str(checkout), str(steps), str(rounds), kwargs,
+         str(Path(__file__).resolve().parent)],
         capture_output=True, text=True, env=env, cwd=checkout, check=True,
     )  # fmt: skip
     result = json.loads(out.stdout.strip().splitlines()[-1])
