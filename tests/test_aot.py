@@ -93,11 +93,14 @@ def _drive_car(env_id, kw, steps=400, seed=5):
     ("FourWS-CurveRandom-v0", {"tire": "calspan"}),
     ("FourWS-Curve-v0", {"model": "II"}),
     ("FourWS-LaneChangeRandom-v0", {"tire": "linear"}),
+    ("FourWS-CurveSplitMuRandom-v0", {"observe_mu": False}),
 ])  # fmt: skip
 def test_the_single_env_gives_the_same_bits(monkeypatch, built, env_id, kw):
     (obs_a, out_a), (obs_b, out_b) = _both(monkeypatch, built, lambda: _drive_car(env_id, kw))
     np.testing.assert_array_equal(obs_a, obs_b)
     np.testing.assert_array_equal(out_a, out_b)
+    if kw.get("observe_mu") is False:  # (the compiled observation reads C's observe_mu)
+        assert np.all(obs_a[:, core.OBS_INDEX["mu"]] == 1.0)
     assert np.abs(out_a[:, 4]).max() > 0.02  # (the cars turned)
 
 

@@ -187,6 +187,10 @@ SHARED_DOC = """
     | 14 | U               | forward speed (m/s)                | 25     |
     | 15 | mu              | the scenario's road friction       | 1      |
 
+    ``observe_mu=False`` (the hidden-mu setting) puts the constant 1.0 (a nominal dry road,
+    ``layout.MU_NOMINAL``) in entry 15 whatever the road; the road's mu still varies per
+    scenario and along the road, unannounced (``info["mu"]`` reports it).
+
     ## Rewards
 
     Per step: the sum of the terms ``-w_<term> min(value, term_clip)`` (``term_clip``

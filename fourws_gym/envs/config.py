@@ -1,10 +1,11 @@
 """Validated, nested configuration of the fourws-gym tasks, shared by the single and the
 vector env of every scenario.
 
-:class:`EnvConfig` has six sections: ``vehicle`` (the plant and its integration),
+:class:`EnvConfig` has seven sections: ``vehicle`` (the plant and its integration),
 ``course`` (the scenario's course and nominal episode; each scenario has its own),
-``driver``, ``actuator`` (the agent's action and the rear-steer limits), ``reward`` (and
-the termination thresholds) and ``randomization`` (each scenario its own). The env's
+``driver``, ``actuator`` (the agent's action and the rear-steer limits), ``observation``
+(what the agent is told), ``reward`` (and the termination thresholds) and
+``randomization`` (each scenario its own). The env's
 keyword arguments are the fields' names, flat (``gym.make(id, speed=20, driver_lag=0.1)``),
 or whole sections as dicts in ``config=`` (``gym.make(id, config={"driver":
 {"driver_lag": 0.1}})``); :data:`ALIASES` maps the two flat names that differ from their
@@ -153,6 +154,28 @@ class ActuatorConfig(_Section):
         return a0, a1
 
 
+@dataclass(frozen=True)
+class ObservationConfig(_Section):
+    """What the agent is told: the information setting, shared by every scenario.
+
+    ``observe_mu`` (default True, the "told mu" setting): the observation's ``mu`` entry is
+    the scenario's road friction. With False (the "hidden mu" setting) it is the constant
+    :data:`fourws_gym.envs.layout.MU_NOMINAL` (1.0, a dry road) for every scenario and
+    step, so the agent sees only what on-board sensors and a sideslip estimator give; the
+    road's mu still varies per scenario and along the road (the friction patches),
+    unannounced. The plant is the same in both settings: only the observation differs.
+
+    Its own section rather than a field of ``course`` (each scenario's, about the road) or
+    ``actuator`` (the agent's action): it is neither the road nor the action, and it is
+    the one section that settings of the agent's information belong to.
+    """
+
+    observe_mu: bool = True
+
+    def check(self):
+        boolean("observe_mu", self.observe_mu)
+
+
 def _check_reward(self):
     weights = [f"w_{name}" for name in REWARD_NAMES]
     for name in weights:
@@ -184,7 +207,7 @@ class CourseConfig(_Section):
     ``speed`` (m/s) and ``mu`` are the nominal episode's; ``direction`` the manoeuvre's
     side; ``band`` the default half-width of the tolerance band (m); ``preview_distances``
     where the observation reads the path's curvature ahead (m); ``road_mu_factor`` the
-    road's mu as a factor on the scenario's (observed) mu, for robustness tests.
+    road's mu as a factor on the scenario's mu, for robustness tests.
     """
 
     speed: float = 25.0
@@ -226,17 +249,19 @@ class RandomConfig(_Section):
 
 #: Flat argument names that differ from their field's name: flat name -> (section, field).
 ALIASES = {"vehicle": ("vehicle", "name"), "driver": ("driver", "kind")}
-SECTIONS = ("vehicle", "course", "driver", "actuator", "reward", "randomization")
+SECTIONS = ("vehicle", "course", "driver", "actuator", "observation", "reward",
+            "randomization")  # fmt: skip
 
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """Every setting of a fourws-gym env, in six sections (module doc)."""
+    """Every setting of a fourws-gym env, in seven sections (module doc)."""
 
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     course: CourseConfig = field(default_factory=CourseConfig)
     driver: DriverConfig = field(default_factory=DriverConfig)
     actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     randomization: RandomConfig = field(default_factory=RandomConfig)
 
@@ -253,7 +278,8 @@ class EnvConfig:
         an EnvConfig); flat arguments override ``config``. ``course_cls`` / ``random_cls``
         are the scenario's own sections."""
         classes = {"vehicle": VehicleConfig, "course": course_cls, "driver": DriverConfig,
-                   "actuator": ActuatorConfig, "reward": RewardConfig,
+                   "actuator": ActuatorConfig, "observation": ObservationConfig,
+                   "reward": RewardConfig,
                    "randomization": random_cls}  # fmt: skip
         values: dict[str, dict] = {name: {} for name in SECTIONS}
         if isinstance(config, EnvConfig):
@@ -340,6 +366,7 @@ class EnvConfig:
         C[layout.C_DS] = DS  # (every course's sampling step)
         C[layout.C_TMAX] = max(params.t_f, params.t_r)
         C[layout.C_MUROAD] = c.road_mu_factor
+        C[layout.C_OBSMU] = 1.0 if self.observation.observe_mu else 0.0
         return C
 
 
@@ -347,8 +374,8 @@ def _moved(name: str) -> str:
     """A hint for a misspelt argument: the closest field name."""
     import difflib
 
-    sections = (VehicleConfig, DriverConfig, ActuatorConfig, RewardConfig, CourseConfig,
-                RandomConfig)  # fmt: skip
+    sections = (VehicleConfig, DriverConfig, ActuatorConfig, ObservationConfig, RewardConfig,
+                CourseConfig, RandomConfig)  # fmt: skip
     names = [f.name for c in sections for f in fields(c)] + list(ALIASES)
     close = difflib.get_close_matches(name, names, n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
@@ -356,6 +383,6 @@ def _moved(name: str) -> str:
 
 __all__ = [
     "EnvConfig", "VehicleConfig", "CourseConfig", "DriverConfig", "ActuatorConfig",
-    "RewardConfig", "RandomConfig", "ALIASES", "num", "boolean", "integer", "choice", "pair",
-    "direction_sign", "speed_and_mu", "feasible",
+    "ObservationConfig", "RewardConfig", "RandomConfig", "ALIASES", "num", "boolean",
+    "integer", "choice", "pair", "direction_sign", "speed_and_mu", "feasible",
 ]  # fmt: skip

@@ -89,6 +89,7 @@ from .layout import (  # noqa: F401  - the layout's names, as this module's
     C_MUROAD,
     C_NSTEER,
     C_NSUB,
+    C_OBSMU,
     C_PREV1,
     C_PREV2,
     C_TMAX,
@@ -100,6 +101,7 @@ from .layout import (  # noqa: F401  - the layout's names, as this module's
     INFO_FIELDS,
     MODE_DELTA_R,
     MODE_GAINS,
+    MU_NOMINAL,
     N_B,
     N_C,
     N_OBS,
@@ -229,11 +231,13 @@ def _driver(B, C, PATH, out):
 def _observe(B, C, PATH, obs):
     SB, KB = _breaks(B, PATH)
     s = B[B_S]
+    # the scenario's mu where it is observed, else the nominal dry road (no information)
+    mu = B[B_MU] if C[C_OBSMU] != 0.0 else MU_NOMINAL
     vals = (
         B[B_BETA], B[B_STATE + K.S_R], B[B_STATE + K.S_V], B[B_STATE + K.S_P],
         B[B_STATE + K.S_PHI], B[B_EY], B[B_EPSI], kappa_at(s, SB, KB),
         kappa_at(s + C[C_PREV1], SB, KB), kappa_at(s + C[C_PREV2], SB, KB),
-        B[B_THETA], B[B_DTHETA], B[B_DF], B[B_DR], B[B_U], B[B_MU],
+        B[B_THETA], B[B_DTHETA], B[B_DF], B[B_DR], B[B_U], mu,
     )  # fmt: skip
     i = 0
     for v in vals:
@@ -302,7 +306,7 @@ def env_step(model, B, C, PATH, P, W, out, obs, act0, act1):
     """One control period of one car under the action (``act0``, ``act1``)."""
     dr = _rear_steer(B, C, act0, act1)
     # Vehicle: n_sub RK4 steps with the steer held, on the road's friction where the car is:
-    # road_mu_factor times the scenario's mu (which is observed) times the segment's factor.
+    # road_mu_factor x the scenario's mu (observed where observe_mu) x the segment's factor.
     x = B[B_STATE : B_STATE + K.N_STATE]
     K.step(model, x, B[B_DF], dr, B[B_U], B[B_MUROAD], P, C[C_DT], int(C[C_NSUB]),
            W, out)  # fmt: skip

@@ -149,13 +149,14 @@ class FourWSCurveEnv(FourWSEnv):
     | actuator | ``action_mode`` | "gains" ("delta_r") |
     |  | ``k1r_range``, ``k2r_range`` | +/-1/16, +/-0.1 s |
     |  | ``delta_r_max_deg``, ``delta_r_rate_deg`` | 5, 30 |
+    | observation | ``observe_mu`` | True (False: the hidden-mu setting, above) |
     | reward | ``w_<term>`` and the scales of the Rewards table | (the table) |
     |  | ``term_clip``, ``beta_max_deg`` | 4, 20 |
     | randomization | ``randomize``, ``randomize_direction`` | False, True |
     |  | ``speed_range``, ``radius_range`` | (15, 35) m/s, (60, 250) m |
     |  | ``mu_range``, ``max_lateral_acc`` | (0.5, 1.0), 0.75 |
 
-    ``road_mu_factor``: the road's mu is this factor times the scenario's mu, which the
+    ``road_mu_factor``: the road's mu is this factor times the scenario's mu, which the told-mu
     observation reports (a plant the controller does not know). ``render_mode``:
     "rgb_array" or "human".
 """,

@@ -129,7 +129,7 @@ C_FIELDS = (
     "k1r_lo", "k1r_hi", "k2r_lo", "k2r_hi",
     *(f"w_{name}" for name in REWARD_NAMES), *(f"{name}_scale" for name in REWARD_NAMES),
     "term_clip", "band_check", "beta_max", "preview_1", "preview_2", "ds",
-    "track_max", "road_mu_factor",
+    "track_max", "road_mu_factor", "observe_mu",
 )  # fmt: skip
 #: Index of each field of the configuration ``C`` by name.
 C_INDEX = index(C_FIELDS)
@@ -144,6 +144,9 @@ C_K1R_LO, C_K1R_HI, C_K2R_LO, C_K2R_HI = _c["k1r_lo"], _c["k1r_hi"], _c["k2r_lo"
 C_CLIP, C_BANDCHK, C_BMAX = _c["term_clip"], _c["band_check"], _c["beta_max"]
 C_PREV1, C_PREV2, C_DS = _c["preview_1"], _c["preview_2"], _c["ds"]
 C_TMAX, C_MUROAD = _c["track_max"], _c["road_mu_factor"]
+#: 1.0 where the observation's ``mu`` entry is the scenario's mu, 0.0 where it is
+#: :data:`MU_NOMINAL` (``ObservationConfig.observe_mu``).
+C_OBSMU = _c["observe_mu"]
 
 #: Observation layout and the scale each entry is divided by (``obs = value / scale``).
 OBS_FIELDS = (
@@ -154,6 +157,9 @@ OBS_SCALES = np.array(
     [0.05, 0.5, 2.0, 0.5, 0.1, 1.5, 0.2, 0.01, 0.01, 0.01, 1.0, 2.0, 0.1, 0.0873, 25.0, 1.0]
 )  # fmt: skip
 OBS_INDEX = {name: i for i, name in enumerate(OBS_FIELDS)}
+#: The observation's ``mu`` entry where mu is not observed (``observe_mu=False``): the
+#: nominal dry road, the same for every scenario and every step, so it tells nothing.
+MU_NOMINAL = 1.0
 OBS_CLIP = 10.0
 N_OBS = len(OBS_FIELDS)
 
