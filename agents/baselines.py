@@ -323,8 +323,9 @@ def _env_id(env) -> str:
 def _tuning_kwargs(cfg: EnvConfig) -> dict:
     """The env arguments a tuning rollout needs to reproduce ``cfg``'s plant and task (its
     path buffer sized for any scenario of the randomised ranges)."""
+    # (observe_mu: constant gains act without reading the observation)
     skip = {"action_mode", "k1r_range", "k2r_range", "randomize", "speed", "radius", "mu",
-            "direction", "radius_range"}  # fmt: skip
+            "direction", "radius_range", "observe_mu"}  # fmt: skip
     flat = cfg.flat()
     kw = {k: v for k, v in flat.items() if k not in skip}
     if "radius_range" in flat:

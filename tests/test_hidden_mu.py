@@ -140,3 +140,13 @@ def test_the_observation_section_by_config_and_its_fields_by_name():
         gym.make("FourWS-Curve-v0", observe_m=False)
     cfg = EnvConfig.from_kwargs(observe_mu=False)
     assert EnvConfig.from_kwargs(**cfg.flat()) == cfg
+
+
+def test_the_oracles_shipped_gains_serve_the_hidden_setting():
+    """Constant gains act without reading the observation: the oracle's cache key, and so
+    its shipped per-scenario gains, are the same whether mu is observed or not."""
+    from agents.baselines import BoxOraclePolicy
+
+    told = BoxOraclePolicy(gym.make("FourWS-CurveRandom-v0"))
+    hidden = BoxOraclePolicy(gym.make("FourWS-CurveRandom-v0", observe_mu=False))
+    assert hidden.config_key == told.config_key
