@@ -31,8 +31,48 @@ class Terminated(KeyboardInterrupt):
     signum = signal.SIGTERM
 
 
+#: The signals a guarded sub-command received. Python drops an exception raised where it
+#: cannot propagate (a weakref callback, a ``__del__``): a Ctrl-C that lands there is
+#: printed as "Exception ignored" and lost, so long loops ask :func:`check_interrupted`.
+_RECEIVED: list[int] = []
+
+
+def _on_sigint(signum, frame):
+    _RECEIVED.append(signum)
+    raise KeyboardInterrupt
+
+
 def _on_sigterm(signum, frame):
+    _RECEIVED.append(signum)
     raise Terminated()
+
+
+def check_interrupted() -> None:
+    """Raise KeyboardInterrupt (:class:`Terminated` for SIGTERM) if the guarded sub-command
+    received Ctrl-C or SIGTERM: for the loops of long commands (a training's callback), so
+    that a signal whose first exception Python dropped still ends the command."""
+    if _RECEIVED:
+        raise Terminated() if _RECEIVED[-1] == signal.SIGTERM else KeyboardInterrupt()
+
+
+def _quiet_unraisable(hook):
+    """``sys.unraisablehook`` that drops the KeyboardInterrupt of a signal (recorded in
+    :data:`_RECEIVED`, acted on by :func:`check_interrupted`) instead of printing it as an
+    "Exception ignored" traceback; everything else goes to ``hook``."""
+
+    def unraisable(info):
+        if isinstance(info.exc_value, KeyboardInterrupt) and _RECEIVED:
+            return
+        hook(info)
+
+    return unraisable
+
+
+def _interrupted_line(e: BaseException | None, signum: int) -> int:
+    name = signal.Signals(signum).name
+    print(f"fourws: interrupted ({name})" + (f"; {e}" if e is not None and str(e) else ""),
+          file=sys.stderr)  # fmt: skip
+    return 128 + int(signum)
 
 
 def guarded(fn: Callable[[Any], Any], args: Any) -> int:
@@ -40,22 +80,31 @@ def guarded(fn: Callable[[Any], Any], args: Any) -> int:
     stderr (see the module docstring). SIGTERM raises :class:`Terminated` while ``fn``
     runs (in the main thread)."""
     main = threading.current_thread() is threading.main_thread()
-    old = signal.signal(signal.SIGTERM, _on_sigterm) if main else None
+    _RECEIVED.clear()
+    old_hook = sys.unraisablehook
+    sys.unraisablehook = _quiet_unraisable(old_hook)
+    if main:
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+        old_int = signal.signal(signal.SIGINT, _on_sigint)
     try:
-        return int(fn(args) or 0)
+        code = int(fn(args) or 0)
+        if _RECEIVED:  # (a signal whose exception Python dropped, and nothing asked after)
+            return _interrupted_line(None, _RECEIVED[-1])
+        return code
     except KeyboardInterrupt as e:
         if main:  # the command is ending: a second Ctrl-C during its clean-up changes nothing
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signum = getattr(e, "signum", signal.SIGINT)
-        name = signal.Signals(signum).name
-        print(f"fourws: interrupted ({name})" + (f"; {e}" if str(e) else ""), file=sys.stderr)
-        return 128 + int(signum)
+            old_int = signal.SIG_IGN
+        return _interrupted_line(e, getattr(e, "signum", signal.SIGINT))
     except CommandFailed as e:
         print(f"fourws: error: {e}", file=sys.stderr)
         return 1
     finally:
+        sys.unraisablehook = old_hook
         if main:
-            signal.signal(signal.SIGTERM, signal.SIG_DFL if old is None else old)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if old_term is None else old_term)
+            signal.signal(signal.SIGINT, signal.default_int_handler if old_int is None
+                          else old_int)  # fmt: skip
 
 
 def usage_error(message: str) -> NoReturn:

@@ -71,6 +71,7 @@ import numpy as np
 
 from experiments import atomic
 from experiments.checks import (
+    check_interrupted,
     guarded,
     int_at_least,
     positive_int,
@@ -165,6 +166,7 @@ def _fixed_seed_eval_callback():
                 self.log_path = str(self.out / ".evaluations.partial.npz")
 
         def _on_step(self) -> bool:
+            check_interrupted()  # (a Ctrl-C that Python dropped ends the training here)
             due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
             if due:
                 self.eval_env.seed(self.eval_seed)

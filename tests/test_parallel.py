@@ -99,7 +99,7 @@ def test_the_compile_plan_compiles_each_entry_once(monkeypatch):
     assert _cache.is_compiled(core.env_step_blocks) and _cache.is_compiled(core.env_step_info_mf)
 
 
-def test_compile_gives_the_signature_a_run_uses():
+def test_compile_gives_the_signature_a_run_uses(numba_only):
     import gymnasium as gym
     import numpy as np
 

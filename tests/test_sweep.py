@@ -835,3 +835,33 @@ def test_a_second_ctrl_c_after_an_interrupt_prints_no_traceback():
     assert done.returncode == 130
     assert done.stderr.strip() == "fourws: interrupted (SIGINT)"
     assert done.stdout.strip() == "clean-up done"
+
+
+@pytest.mark.parametrize("then", ["returns", "checks"])
+def test_a_ctrl_c_whose_exception_was_dropped_still_ends_the_command(then):
+    """Python drops an exception raised where it cannot propagate (a weakref callback, a
+    ``__del__``: "Exception ignored in ..."), here mimicked by code that swallows it: the
+    command still ends as interrupted, at the next ``check_interrupted`` (a training's
+    callback asks at every step) or when it returns."""
+    import subprocess
+    import sys
+
+    script = (
+        "import signal, sys\n"
+        "from experiments.checks import check_interrupted, guarded\n"
+        "class Held:\n"
+        "    def __del__(self):\n"
+        "        signal.raise_signal(signal.SIGINT)  # raised in __del__: Python drops it\n"
+        "def fn(args):\n"
+        "    Held()\n"
+        f"    if {then == 'checks'!r}:\n"
+        "        check_interrupted()\n"
+        "        print('not reached', flush=True)\n"
+        "    return 0\n"
+        "sys.exit(guarded(fn, None))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=60, cwd=Path(__file__).resolve().parents[1])  # fmt: skip
+    assert done.returncode == 130
+    assert done.stderr.strip() == "fourws: interrupted (SIGINT)"
+    assert done.stdout == ""
