@@ -813,12 +813,22 @@ def test_interrupted_train_leaves_a_partial_run_that_a_new_train_refuses(tmp_pat
     assert rec["best_eval_mean_return"] == pytest.approx(ev["results"].mean(axis=1).max())
 
 
-def test_a_second_ctrl_c_after_an_interrupt_prints_no_traceback():
-    """Once a command is interrupted it is ending: a Ctrl-C during its clean-up (here right
-    after ``guarded`` returned, as an atexit handler would meet it) changes nothing."""
+def _interrupted_script(script: str, stdout: str) -> None:
+    """Run ``script`` (a command through ``guarded``) in a fresh interpreter: it ends as
+    interrupted, in one line on stderr, status 130, having printed ``stdout``."""
     import subprocess
     import sys
 
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=60, cwd=Path(__file__).resolve().parents[1])  # fmt: skip
+    assert done.returncode == 130
+    assert done.stderr.strip() == "fourws: interrupted (SIGINT)"
+    assert done.stdout.strip() == stdout
+
+
+def test_a_second_ctrl_c_after_an_interrupt_prints_no_traceback():
+    """Once a command is interrupted it is ending: a Ctrl-C during its clean-up (here right
+    after ``guarded`` returned, as an atexit handler would meet it) changes nothing."""
     script = (
         "import os, signal, sys, time\n"
         "from experiments.checks import guarded\n"
@@ -830,11 +840,7 @@ def test_a_second_ctrl_c_after_an_interrupt_prints_no_traceback():
         "print('clean-up done', flush=True)\n"
         "sys.exit(rc)\n"
     )
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=60, cwd=Path(__file__).resolve().parents[1])  # fmt: skip
-    assert done.returncode == 130
-    assert done.stderr.strip() == "fourws: interrupted (SIGINT)"
-    assert done.stdout.strip() == "clean-up done"
+    _interrupted_script(script, "clean-up done")
 
 
 @pytest.mark.parametrize("then", ["returns", "checks"])
@@ -843,9 +849,6 @@ def test_a_ctrl_c_whose_exception_was_dropped_still_ends_the_command(then):
     ``__del__``: "Exception ignored in ..."), here mimicked by code that swallows it: the
     command still ends as interrupted, at the next ``check_interrupted`` (a training's
     callback asks at every step) or when it returns."""
-    import subprocess
-    import sys
-
     script = (
         "import signal, sys\n"
         "from experiments.checks import check_interrupted, guarded\n"
@@ -860,8 +863,4 @@ def test_a_ctrl_c_whose_exception_was_dropped_still_ends_the_command(then):
         "    return 0\n"
         "sys.exit(guarded(fn, None))\n"
     )
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=60, cwd=Path(__file__).resolve().parents[1])  # fmt: skip
-    assert done.returncode == 130
-    assert done.stderr.strip() == "fourws: interrupted (SIGINT)"
-    assert done.stdout == ""
+    _interrupted_script(script, "")
