@@ -36,29 +36,66 @@ import numpy as np
 CLASSICAL = ("box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip")
 RL_ALGOS = ("ppo", "sac")
 DEFAULT_SEED = 0
-_NAME = re.compile(r"^(ppo|sac)(?:[:_]|_seed)?(\d+)?$")
+#: Scenario families an RL agent can be trained on: tag -> the ids of its nominal and
+#: randomised envs. A shipped agent is ``<algo>_seed<k>`` (the curve, mu told: the first
+#: agents) or ``<algo>-<tag>_seed<k>``; its group ``<algo>[-<tag>]`` (e.g. ``ppo-lanechange``)
+#: names every shipped seed.
+AGENT_FAMILIES = {
+    "curve": ("FourWS-Curve-v0", "FourWS-CurveRandom-v0"),
+    "splitmu": ("FourWS-CurveSplitMu-v0", "FourWS-CurveSplitMuRandom-v0"),
+    "lanechange": ("FourWS-LaneChange-v0", "FourWS-LaneChangeRandom-v0"),
+    "obstacle": ("FourWS-ObstacleAvoidance-v0", "FourWS-ObstacleAvoidanceRandom-v0"),
+}
+_GROUP = rf"(?:ppo|sac)(?:-(?:{'|'.join(AGENT_FAMILIES)}))?"
+_NAME = re.compile(rf"^({_GROUP})(?:[:_]|_seed)?(\d+)?$")
+_STEM = re.compile(rf"({_GROUP})_seed(\d+)")
+
+
+def family_tag(group: str) -> str:
+    """The family tag of an agent group (``ppo-lanechange`` -> ``lanechange``; ``ppo`` and
+    ``sac`` are the curve's)."""
+    return group.split("-", 1)[1] if "-" in group else "curve"
+
+
+def nominal_env_of(name: str | Path) -> str:
+    """The nominal env id of the family an RL agent (a name of :func:`load_policy` or a
+    ``.zip``) was trained on, read from its provenance; the curve's when it has none."""
+    env_id = agent_meta(name).get("env_id") if _NAME.fullmatch(str(name)) or str(
+        name).endswith(".zip") else None  # fmt: skip
+    for ids in AGENT_FAMILIES.values():
+        if env_id in ids:
+            return ids[0]
+    return AGENT_FAMILIES["curve"][0]
 
 
 def pretrained_dir() -> Path:
     return Path(str(resources.files("agents").joinpath("pretrained")))
 
 
-def shipped_agents(algo: str | None = None) -> list[str]:
-    """Names (``ppo_seed0`` ...) of the shipped RL agents, sorted by algorithm and seed."""
+def shipped_agents(group: str | None = None) -> list[str]:
+    """Names (``ppo_seed0``, ``ppo-lanechange_seed1`` ...) of the shipped RL agents, sorted by
+    group and seed; ``group`` (``ppo``, ``ppo-lanechange``, ...) keeps that group's."""
     out = []
     for p in pretrained_dir().glob("*_seed*.zip"):
-        m = re.fullmatch(r"(ppo|sac)_seed(\d+)", p.stem)
-        if m and (algo is None or m.group(1) == algo) and p.with_suffix(".json").exists():
+        m = _STEM.fullmatch(p.stem)
+        if m and (group is None or m.group(1) == group) and p.with_suffix(".json").exists():
             out.append((m.group(1), int(m.group(2)), p.stem))
     return [name for _, _, name in sorted(out)]
 
 
+def shipped_groups() -> list[str]:
+    """The groups of the shipped agents beyond ``ppo`` and ``sac`` (``ppo-lanechange``, ...)."""
+    groups = {_STEM.fullmatch(n).group(1) for n in shipped_agents()}
+    return sorted(groups - set(RL_ALGOS))
+
+
 def valid_names() -> list[str]:
-    return [*CLASSICAL, *RL_ALGOS, *shipped_agents()]
+    return [*CLASSICAL, *RL_ALGOS, *shipped_groups(), *shipped_agents()]
 
 
 def _resolve_rl(name: str) -> Path | None:
-    """The .zip of an RL name ("ppo", "ppo:1", "ppo_seed1"), or None if it is not one."""
+    """The .zip of an RL name ("ppo", "ppo:1", "ppo_seed1", "ppo-lanechange_seed1"), or None
+    if it is not one."""
     m = _NAME.fullmatch(name.strip().lower())
     if not m:
         return None
@@ -123,11 +160,18 @@ def action_mode_of(meta: dict[str, Any]) -> str | None:
 
 
 def policy_env_kwargs(name: str | Path) -> dict[str, Any]:
-    """Env arguments the controller needs (the action mode an RL agent was trained in)."""
+    """Env arguments the controller needs: the action mode an RL agent was trained in and
+    its information setting (``observe_mu``: an agent trained with mu hidden is run with
+    mu hidden)."""
     if str(name) in CLASSICAL:
         return {}
-    mode = action_mode_of(agent_meta(name))
-    return {"action_mode": mode} if mode else {}
+    meta = agent_meta(name)
+    mode = action_mode_of(meta)
+    out = {"action_mode": mode} if mode else {}
+    ekw = meta.get("eval_env_kwargs") or meta.get("env_kwargs") or {}
+    if isinstance(ekw, dict) and "observe_mu" in ekw:
+        out["observe_mu"] = bool(ekw["observe_mu"])
+    return out
 
 
 def _algo_of_zip(path: Path) -> str:

@@ -69,6 +69,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.rl import AGENT_FAMILIES
 from experiments import atomic
 from experiments.checks import (
     check_interrupted,
@@ -118,9 +119,10 @@ from experiments.runs import (  # noqa: F401  (re-exported: train's own API)
     zoo_file_text,
 )
 
-#: The name of a shipped agent: ``<algo>_seed<seed>`` of the run it comes from, the form
-#: that ``agents.load_policy`` and ``fourws evaluate --controllers`` resolve.
-_SHIP_NAME = re.compile(r"(ppo|sac)_seed(\d+)")
+#: The name of a shipped agent: ``<algo>[-<family>]_seed<seed>`` of the run it comes from
+#: (``agents.rl.AGENT_FAMILIES``; no family: the curve's first agents), the form that
+#: ``agents.load_policy`` and ``fourws evaluate --controllers`` resolve.
+_SHIP_NAME = re.compile(rf"(ppo|sac)(?:-({'|'.join(AGENT_FAMILIES)}))?_seed(\d+)")
 
 
 def obs_statistics(venv) -> dict[str, Any] | None:
@@ -593,16 +595,24 @@ SHIP_KEYS = ("command", "algo", "env_id", "seed", "train_env_seed", "n_timesteps
 
 
 def check_ship_name(name: str, algo: str | None = None, seed: int | None = None,
-                    overwrite: bool = False) -> None:  # fmt: skip
-    """Usage error unless ``name`` is ``<algo>_seed<seed>`` (of the run shipped, when
-    ``algo`` and ``seed`` are given) and, without ``overwrite``, names no shipped agent."""
+                    overwrite: bool = False, env_id: str | None = None) -> None:  # fmt: skip
+    """Usage error unless ``name`` is ``<algo>[-<family>]_seed<seed>`` (of the run shipped,
+    when ``algo`` and ``seed`` are given; the family that of ``env_id``, when given) and,
+    without ``overwrite``, names no shipped agent."""
     m = _SHIP_NAME.fullmatch(name)
-    want = f"{algo or '<algo>'}_seed{'<seed>' if seed is None else seed}"
-    if m is None or (algo is not None and (m.group(1), int(m.group(2))) != (algo, seed)):
+    want = f"{algo or '<algo>'}[-<family>]_seed{'<seed>' if seed is None else seed}"
+    if m is None or (algo is not None and (m.group(1), int(m.group(3))) != (algo, seed)):
         here = f" (here {want})" if algo is not None else ""
-        usage_error(f"--ship {name!r}: a shipped agent is named <algo>_seed<seed> after the "
-                    f"run it comes from{here}, the name agents.load_policy and fourws "
-                    "evaluate --controllers resolve")  # fmt: skip
+        usage_error(f"--ship {name!r}: a shipped agent is named <algo>[-<family>]_seed<seed> "
+                    f"after the run it comes from{here}, the name agents.load_policy and fourws "
+                    f"evaluate --controllers resolve (<family>: {', '.join(AGENT_FAMILIES)})")
+    if env_id is not None:
+        tag = m.group(2) or "curve"
+        if env_id not in AGENT_FAMILIES[tag]:
+            fams = [t for t, ids in AGENT_FAMILIES.items() if env_id in ids]
+            usage_error(f"--ship {name!r}: the run trained on {env_id}, not on the {tag} "
+                        f"family ({' or '.join(AGENT_FAMILIES[tag])}); name it "
+                        f"{algo}-{fams[0] if fams else '<family>'}_seed{seed}")  # fmt: skip
     if not overwrite and (PRETRAINED_DIR / f"{name}.zip").exists():
         usage_error(f"--ship {name}: {PRETRAINED_DIR / name}.zip is a shipped agent already; "
                     "pass --overwrite to replace it")  # fmt: skip
@@ -618,7 +628,7 @@ def ship(run_dir: Path, name: str, record: dict[str, Any], overwrite: bool = Fal
 
     from experiments.evaluate import nominal_record
 
-    check_ship_name(name, record["algo"], record["seed"], overwrite)
+    check_ship_name(name, record["algo"], record["seed"], overwrite, record["env_id"])
     PRETRAINED_DIR.mkdir(parents=True, exist_ok=True)
     dst = PRETRAINED_DIR / f"{name}.zip"
     meta = {k: record[k] for k in SHIP_KEYS}
@@ -704,7 +714,7 @@ def run(args: argparse.Namespace) -> int:
             usage_error("--from-run needs --ship NAME")
         run_dir = Path(args.from_run)
         rec = _run_record(run_dir)
-        check_ship_name(args.ship, rec["algo"], rec["seed"], args.overwrite)
+        check_ship_name(args.ship, rec["algo"], rec["seed"], args.overwrite, rec["env_id"])
         if not (run_dir / "final_model.zip").is_file() and args.checkpoint is None:
             usage_error(f"--from-run {run_dir}: the run has no final_model.zip")
         if args.checkpoint is not None:
@@ -720,7 +730,8 @@ def run(args: argparse.Namespace) -> int:
     if args.algo is None:
         usage_error("--algo is required (ppo or sac)")
     if args.ship is not None:
-        check_ship_name(args.ship, args.algo, args.seed, args.overwrite)
+        check_ship_name(args.ship, args.algo, args.seed, args.overwrite,
+                        args.env.split(":", 1)[-1])  # fmt: skip
     rec = train(args)
     fe = rec["final_eval"]
     rounded = rec["n_timesteps"] != rec["n_timesteps_requested"]

@@ -464,3 +464,23 @@ def test_a_record_without_all_observation_statistics_is_refused(tmp_path):
     ))  # fmt: skip
     with pytest.raises(ValueError, match="obs_normalization lacks var, epsilon"):
         load_sb3_policy(tmp_path / "m.zip")
+
+
+def test_an_agent_runs_in_its_family_and_information_setting(tmp_path):
+    """A run's provenance decides the env an agent is evaluated in: the nominal scenario of
+    the family it trained on and, trained with mu hidden, mu hidden."""
+    from agents.rl import AGENT_FAMILIES, nominal_env_of, policy_env_kwargs
+
+    z = tmp_path / "agent.zip"
+    z.write_bytes(b"PK")
+    meta = {"env_id": "FourWS-LaneChangeRandom-v0", "action_mode": "gains",
+            "eval_env_kwargs": {"observe_mu": False, "max_lateral_acc": 0.9}}  # fmt: skip
+    z.with_suffix(".json").write_text(json.dumps(meta))
+    assert nominal_env_of(z) == "FourWS-LaneChange-v0"
+    assert policy_env_kwargs(z) == {"action_mode": "gains", "observe_mu": False}
+    z.with_suffix(".json").write_text(json.dumps({**meta, "eval_env_kwargs": {}}))
+    assert policy_env_kwargs(z) == {"action_mode": "gains"}  # (mu told: the env's default)
+    assert nominal_env_of("box") == "FourWS-Curve-v0"
+    for ids in AGENT_FAMILIES.values():  # every family's ids are registered envs
+        for env_id in ids:
+            gym.spec(env_id)

@@ -99,13 +99,14 @@ def expand_controllers(names, seeds=None, fam: Family = CURVE, log=None) -> list
     an agent named twice is evaluated once. A name of ``fam.tuned`` (``box-lane``) is tuned
     here (:func:`tune_on_nominal`)."""
     from agents import load_policy
-    from agents.rl import agent_meta, policy_env_kwargs, shipped_agents
+    from agents.rl import agent_meta, policy_env_kwargs, shipped_agents, shipped_groups
 
     out = []
     stems = {s.lower(): s for s in shipped_agents()}
+    groups = ("ppo", "sac", *shipped_groups())
     for name in names:
         key = str(name).lower()
-        if key in CLASSICAL or key in ("ppo", "sac"):
+        if key in CLASSICAL or key in groups:
             name = key
         if key in fam.tuned:
             r = tune_on_nominal(fam)
@@ -115,14 +116,14 @@ def expand_controllers(names, seeds=None, fam: Family = CURVE, log=None) -> list
             out.append(Agent(key, key, gains=(r["gains"]["k1r"], r["gains"]["k2r"])))
         elif key in stems:
             stem = stems[key]
-            algo, seed = stem.split("_seed")
+            algo, seed = stem.rsplit("_seed", 1)
             if seeds is not None and int(seed) not in seeds:
                 usage_error(f"--controllers {name}: seed {seed} is not among --seeds "
                             f"{' '.join(map(str, seeds))}")  # fmt: skip
             out.append(Agent(algo, stem, int(seed), policy_env_kwargs(stem)))
         elif name in CLASSICAL:
             out.append(Agent(name, name))
-        elif name in ("ppo", "sac"):
+        elif name in groups:
             shipped = shipped_agents(name)
             if not shipped:
                 usage_error(f"--controllers {name}: no shipped {name} agents in agents/pretrained/")
@@ -310,11 +311,12 @@ def nominal_record(name: str, tolerance: bool = False) -> dict[str, Any]:
     :data:`RECORDED_METRICS` the relative tolerance a reproduction is held to, from
     :func:`nominal_spread` (a closed loop that amplifies last-bit differences gets a wide
     one, and the record says how wide)."""
-    from agents.rl import policy_env_kwargs
+    from agents.rl import nominal_env_of, policy_env_kwargs
 
     agent = Agent(name, name, None, policy_env_kwargs(name))
-    ((m, _),) = run_episodes(agent, [None], NOMINAL_ENV)
-    rec = {"env_id": NOMINAL_ENV, "deterministic": True, **_clean(m)}
+    env_id = nominal_env_of(name)  # (the nominal scenario of the agent's family)
+    ((m, _),) = run_episodes(agent, [None], env_id)
+    rec = {"env_id": env_id, "deterministic": True, **_clean(m)}
     if tolerance:
         spread = nominal_spread(name, rec)
         rec["tolerance"] = {
@@ -334,15 +336,16 @@ def nominal_spread(name: str, record: dict[str, Any] | None = None,
     :class:`UlpNoise` of each seed. ValueError when a perturbation changes one of
     :data:`RECORDED_EXACT` (the episode's length, exit or completion)."""
     from agents import load_policy
-    from agents.rl import policy_env_kwargs
+    from agents.rl import nominal_env_of, policy_env_kwargs
 
     record = record or nominal_record(name)
     agent = Agent(name, name, None, policy_env_kwargs(name))
-    env = gym.make(NOMINAL_ENV, **agent.env_kwargs)
+    env_id = nominal_env_of(name)
+    env = gym.make(env_id, **agent.env_kwargs)
     spread = dict.fromkeys(RECORDED_METRICS, 0.0)
     for seed in seeds:
         policy = UlpNoise(load_policy(name, env), seed)
-        ((m, _),) = run_episodes(agent, [None], NOMINAL_ENV, policy=policy)
+        ((m, _),) = run_episodes(agent, [None], env_id, policy=policy)
         for k in RECORDED_EXACT:
             if m[k] != record[k]:
                 raise ValueError(f"{name}: a 1-ulp observation noise (seed {seed}) changes "
