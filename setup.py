@@ -1,5 +1,5 @@
 """The install's one step beyond pyproject.toml: build the ahead-of-time compiled entries
-(``fourws_gym/aot.py``) for this machine, so that a first run does not compile.
+(``fourws_gym/compiled/aot.py``) for this machine, so that a first run does not compile.
 
 A failed build (no C compiler, say) leaves the package working: numba then compiles the
 entries on their first call, as it does without the build. ``FOURWS_AOT=0`` skips it.
@@ -35,7 +35,7 @@ def say(msg: str) -> None:
 
 
 class BuildPyAOT(build_py):
-    """``build_py``, then ``python fourws_gym/aot.py DIR``: into the sources for an
+    """``build_py``, then ``python fourws_gym/compiled/aot.py DIR``: into the sources for an
     editable install (where the package is imported from), else into the build tree."""
 
     def run(self):
@@ -43,15 +43,15 @@ class BuildPyAOT(build_py):
         if os.environ.get("FOURWS_AOT", "1") == "0":
             return
         editable = getattr(self, "editable_mode", False)
-        out = ROOT / "fourws_gym" if editable else Path(self.build_lib) / "fourws_gym"
+        out = (ROOT if editable else Path(self.build_lib)) / "fourws_gym" / "compiled"
         say("fourws-gym: compiling the kernels ahead of time for this CPU (numba pycc, "
-            "fourws_gym/aot.py): 1-2 min, nothing where they are up to date; "
+            "fourws_gym/compiled/aot.py): 1-2 min, nothing where they are up to date; "
             "FOURWS_AOT=0 skips it")  # fmt: skip
         t0 = time.monotonic()
         with tempfile.TemporaryDirectory() as cache:  # (numba's JIT cache: not the sources')
             env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-            done = subprocess.run([sys.executable, str(ROOT / "fourws_gym" / "aot.py"), str(out)],
-                                  env=env, check=False)  # fmt: skip
+            build = ROOT / "fourws_gym" / "compiled" / "aot.py"
+            done = subprocess.run([sys.executable, str(build), str(out)], env=env, check=False)
         if done.returncode:
             say("fourws-gym: the ahead-of-time build failed (pip install -v shows why); numba "
                 "compiles the kernels on first use instead")  # fmt: skip

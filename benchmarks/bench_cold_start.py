@@ -7,8 +7,8 @@ filled (warm), timing ``import fourws_gym`` and the first ``gym.make``, ``reset`
 the steadier figure), then the first step of the vector env and of the lane change, then
 that of the vector env's SIMD blocks (32 cars) and of their 2-thread form.
 
-Two cold starts: with the entries the install compiled ahead of time (:mod:`fourws_gym.aot`;
-what a user gets), and with numba alone (``FOURWS_AOT=0``: every entry compiles on its first
+Two cold starts: with the entries the install compiled ahead of time
+(:mod:`fourws_gym.compiled.aot`; what a user gets), and with numba alone (``FOURWS_AOT=0``: every entry compiles on its first
 call, as where the ahead-of-time build is absent or stale).
 """
 
@@ -60,7 +60,7 @@ def measure(cache_dir: str, aot: bool = True) -> dict:
 
 
 def main() -> None:
-    from fourws_gym import aot
+    from fourws_gym.compiled import aot
 
     print(aot.status())
     with tempfile.TemporaryDirectory() as d, tempfile.TemporaryDirectory() as e:

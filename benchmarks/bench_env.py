@@ -11,7 +11,7 @@ and on two, the car-by-car step (``simd=False``) and ``CartPoleVectorEnv`` at th
 each form's best round, and the ratios of the bests.
 
 The run starts with the CPU's model name (``lscpu``) and which compiled entries are in use
-(:func:`fourws_gym.aot.status`), and ends with the figures against their targets:
+(:func:`fourws_gym.compiled.aot.status`), and ends with the figures against their targets:
 ``env.step`` at most 1.5x CartPole-v1 (AMD) / 1.2x (Intel), the car-by-car step at most
 2.5x the SIMD step per car at N = 1024, two threads at least 1.8x one at N = 1024.
 On a shared machine the ratios (the two sides timed in alternating rounds of one process)
@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout
 from timing import run_steps  # noqa: E402  (benchmarks/timing.py)
 
 import fourws_gym  # noqa: E402, F401
-from fourws_gym import aot  # noqa: E402
+from fourws_gym.compiled import aot  # noqa: E402
 
 #: Targets (issue 23): env.step / CartPole-v1 on AMD and on Intel CPUs, car by car / SIMD
 #: per car-step at N = 1024, one thread / two at N = 1024.

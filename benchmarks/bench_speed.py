@@ -10,7 +10,7 @@ In this order, on one thread unless stated (numba, torch and XLA):
    (wall and CPU) to the first ``env.step`` of ``FourWS-Curve-v0``
    (:mod:`bench_cold_start`), then the first step of the SIMD vector env and of its
    two-thread form. With the entries the install compiled ahead of time
-   (:mod:`fourws_gym.aot`), and with numba alone (``FOURWS_AOT=0``). Ratios: cold / warm,
+   (:mod:`fourws_gym.compiled.aot`), and with numba alone (``FOURWS_AOT=0``). Ratios: cold / warm,
    and cold / the 20 s budget.
 2. **The first ``fourws compare``** with an empty cache, then again with the cache it
    filled (wall seconds; ``--workers`` the CPU count), with the ahead-of-time entries and
@@ -66,7 +66,7 @@ def _row(rows: list, what: str, measured: str, ratio: str) -> None:
 def cold_start(rows: list) -> None:
     import bench_cold_start
 
-    from fourws_gym import aot
+    from fourws_gym.compiled import aot
 
     print(" ", aot.status(), flush=True)
     with tempfile.TemporaryDirectory() as d, tempfile.TemporaryDirectory() as e:

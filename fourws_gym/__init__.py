@@ -8,12 +8,12 @@ by :func:`simulate`; the Gymnasium environments are registered on import
 (``...Random-v0``).
 
 Importing the package compiles nothing and deletes nothing: numba compiles each entry on
-its first call (or loads it from its cache, or the install's ahead-of-time build serves:
-:mod:`fourws_gym.aot`), and the guard against stale cached code runs just before the first
-compile (:mod:`fourws_gym._cache`).
+its first call (or loads it from its cache, or the install's ahead-of-time build serves),
+and the guard against stale cached code runs just before the first compile: the package
+:mod:`fourws_gym.compiled` chooses which machine code runs.
 """
 
-from . import _cache  # noqa: F401  (first: hooks numba's caching of the compiled modules)
+from .compiled import cache  # noqa: F401  (first: hooks numba's caching of the package)
 from .envs import register_envs
 from .params import VehicleParams
 from .simulate import SimResult, derivatives, simulate

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import aot
 from . import kernel as K
 from .checks import num
+from .compiled import stepper
 from .params import VehicleParams
 
 
@@ -208,12 +208,11 @@ def simulate(
     dr0 = _sample("delta_r", delta_r, np.zeros(1))[0]
     XS = np.empty((n + 1, K.N_STATE))
     O = np.empty((n + 1, K.N_OUT))
-    # (ahead-of-time compiled where the install built it: fourws_gym.aot; it reads aligned
+    # (ahead-of-time compiled where the install built it: fourws_gym.compiled; it reads aligned
     # C-ordered float64 arrays, unchecked, as a signal's own array, a broadcast or
     # transposed one say, need not be)
     DF, DR = (np.require(v, np.float64, ("C", "A")) for v in (DF, DR))
-    integrate = aot.entry(K.integrate)
-    integrate(K.MODELS[model], x, df0, dr0, DF, DR, U, mu, K.pack_params(params), h, XS, O)
+    stepper.integrate(K.MODELS[model], x, df0, dr0, DF, DR, U, mu, K.pack_params(params), h, XS, O)
     bad = ~np.all(np.isfinite(XS), axis=1)
     if bad.any():
         raise ValueError(

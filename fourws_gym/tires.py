@@ -23,9 +23,9 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 
-from ._cache import before_first_compile, first_compile_notice
 from .checks import boolean, num
 from .checks import finite_array as _check_finite
+from .compiled.cache import before_first_compile, first_compile_notice
 from .fastmath import FM as _FM
 from .fastmath import NO_NRT, fatan, fsincos, mul
 from .fields import index
@@ -113,7 +113,7 @@ def mf52(coef, base, stride, alpha, fz, mu):
 def _compile_mf52() -> None:
     """Compile :func:`mf52` for _MF_SIG alone (what ``njit(_MF_SIG)`` does at import), saying
     so where numba's cache does not hold it (about 2 s): before the package's first compile
-    (:func:`fourws_gym._cache.before_first_compile`), so that its callers find it."""
+    (:func:`fourws_gym.compiled.cache.before_first_compile`), so that its callers find it."""
     first_compile_notice(mf52, "the Magic Formula tyre", 2)
     mf52.compile(_MF_SIG)
     mf52.disable_compile()

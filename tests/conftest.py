@@ -28,7 +28,7 @@ def car_linear(request):
 @pytest.fixture
 def numba_only(monkeypatch):
     """The entries as numba's dispatchers, whatever the install built ahead of time
-    (fourws_gym.aot): for tests of numba's compiling and caching."""
-    from fourws_gym import aot
+    (fourws_gym.compiled.aot): for tests of numba's compiling and caching."""
+    from fourws_gym.compiled import aot
 
     monkeypatch.setattr(aot, "_STATE", {"modules": [], "why": "off in this test"})

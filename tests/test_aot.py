@@ -1,4 +1,4 @@
-"""The ahead-of-time compiled entries (fourws_gym.aot): the same bits as numba's compiled
+"""The ahead-of-time compiled entries (fourws_gym.compiled.aot): the same bits as numba's compiled
 dispatchers, entry by entry, over whole episodes; the argument types the package passes are
 the exports' signatures; a build from other sources, another compiler or CPU is refused."""
 
@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 import fourws_gym as F
-from fourws_gym import _cache, aot
 from fourws_gym import kernel as K
+from fourws_gym.compiled import aot
+from fourws_gym.compiled import cache as _cache
 from fourws_gym.envs import core
 from fourws_gym.envs.path import N_ROWS
 
@@ -109,7 +110,7 @@ def test_the_vector_env_gives_the_same_bits(monkeypatch, built, n, simd):
     def run():
         vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n, simd=simd,
                            vectorization_mode="vector_entry_point")  # fmt: skip
-        assert vec.unwrapped._simd == simd
+        assert vec.unwrapped.simd == simd
         obs, _ = vec.reset(seed=2)
         rng = np.random.default_rng(2)
         hist = [obs]
@@ -150,8 +151,8 @@ def test_the_vector_env_reads_actions_of_any_layout_and_dtype(monkeypatch, built
     for make in (odd, lambda a: np.ascontiguousarray(values(a), dtype=np.float64)):
         vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n, simd=simd,
                            vectorization_mode="vector_entry_point")  # fmt: skip
-        assert vec.unwrapped._entry in [getattr(m, vec.unwrapped._entry.__name__, None)
-                                        for m in built]  # fmt: skip
+        entry = vec.unwrapped.compiled_entries()["simd" if simd else "cars"]
+        assert entry in [getattr(m, entry.__name__, None) for m in built]
         obs, _ = vec.reset(seed=3)
         hist = [obs]
         for a in acts:
@@ -239,7 +240,7 @@ def test_ahead_of_time_entries_count_as_compiled(monkeypatch, built, capsys):
     assert _cache.is_compiled(fn)
     assert not _cache.first_compile_notice(fn, "the env's step", 20)
     env = gym.make("FourWS-Curve-v0").unwrapped
-    assert env._step_info is fn
+    assert env.compiled_entries()["reset"] is fn and env.pending_compiles(rollout=True) == {}
     env.compile()  # (nothing to compile: returns)
     assert capsys.readouterr().err == ""
 
@@ -303,10 +304,10 @@ def test_envs_holding_ahead_of_time_entries_pickle_and_copy(monkeypatch, built, 
         act = np.full((n, 2), 0.2)
     for clone in (pickle.loads(pickle.dumps(env)), copy.deepcopy(env)):
         np.testing.assert_array_equal(clone.step(act)[0], copy.deepcopy(env).step(act)[0])
-        entry = clone._step_info if n == 0 else clone._entry
-        assert entry is (env._step_info if n == 0 else env._entry)
+        assert clone.compiled_entries() == env.compiled_entries()  # (chosen anew: the same)
         if threads > 1:  # (its own pool, over its own arrays)
-            assert clone._pool is not env._pool and clone._parts[0][0][0].base is clone._BB
+            ours, theirs = clone._stepper, env._stepper
+            assert ours._pool is not theirs._pool and ours._parts[0][0][0].base is clone._BB
 
 
 def test_threads_on_the_ahead_of_time_step_give_one_threads_bits(monkeypatch, built):
@@ -318,8 +319,10 @@ def test_threads_on_the_ahead_of_time_step_give_one_threads_bits(monkeypatch, bu
         vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=100, num_threads=threads,
                            vectorization_mode="vector_entry_point").unwrapped  # fmt: skip
         if threads > 1:  # 4 blocks: runs of 2, 1 and 1 (the last one 4 cars)
-            assert [(lo, hi) for _, lo, hi in vec._parts] == [(0, 64), (64, 96), (96, 100)]
-            assert vec._pool is not None and vec._entry is aot.entry(core.env_step_blocks)
+            parts, pool = vec._stepper._parts, vec._stepper._pool
+            assert [(lo, hi) for _, lo, hi in parts] == [(0, 64), (64, 96), (96, 100)]
+            assert pool is not None and vec.compiled_entries()["simd"] is aot.entry(
+                core.env_step_blocks)  # fmt: skip
         obs, _ = vec.reset(seed=9)
         rng = np.random.default_rng(9)
         hist = [obs]

@@ -1,4 +1,4 @@
-"""numba's cache of the package (fourws_gym._cache): importing the package compiles and
+"""numba's cache of the package (fourws_gym.compiled.cache): importing the package compiles and
 deletes nothing; the stale-cache guard acts at the first compile, in the directory numba
 caches in (NUMBA_CACHE_DIR included); with no writable cache anywhere it compiles in memory.
 
@@ -15,7 +15,7 @@ import pytest
 from numba.core.caching import UserProvidedCacheLocator
 
 import fourws_gym
-from fourws_gym import _cache
+from fourws_gym.compiled import cache as _cache
 
 PKG = Path(fourws_gym.__file__).resolve().parent
 #: One Magic Formula wheel of the reference car, through the kernel (kernel.py inlines the
@@ -62,7 +62,8 @@ def test_importing_the_package_compiles_and_deletes_nothing(copy, tmp_path):
 import json, sys
 from numba.core.dispatcher import Dispatcher
 import fourws_gym
-from fourws_gym import _cache, fastmath, kernel, tires
+from fourws_gym import fastmath, kernel, tires
+from fourws_gym.compiled import cache as _cache
 from fourws_gym.envs import core, path
 mods = (fastmath, tires, kernel, core, path)
 every = [v for m in mods for v in vars(m).values() if isinstance(v, Dispatcher)]
@@ -114,7 +115,7 @@ def test_with_no_writable_cache_the_package_compiles_in_memory(copy, tmp_path):
     env = {"NUMBA_CACHE_LOCATOR_CLASSES": "UserProvidedCacheLocator",
            "NUMBA_CACHE_DIR": "/proc/fourws-gym-cache"}  # fmt: skip
     assert not Path("/proc/fourws-gym-cache").exists()
-    code = WHEEL + "from fourws_gym import _cache\nprint(_cache.cache_dirs())\n"
+    code = WHEEL + "from fourws_gym.compiled import cache\nprint(cache.cache_dirs())\n"
     done = _run(code, copy, **env)
     force, dirs = done.stdout.splitlines()
     assert abs(float(force)) > 100.0 and dirs == "{}"

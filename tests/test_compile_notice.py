@@ -7,7 +7,7 @@ import numba as nb
 import numpy as np
 
 import fourws_gym  # noqa: F401  (registers the envs)
-from fourws_gym import _cache
+from fourws_gym.compiled import cache as _cache
 from fourws_gym.envs import core
 
 
@@ -31,12 +31,13 @@ def test_a_compiled_or_cached_entry_is_silent(capsys, numba_only):
     env.reset(seed=0)
     env.step(np.zeros(2, np.float32))
     capsys.readouterr()
-    assert env._step_info is core.env_step_info_mf
-    assert not _cache.first_compile_notice(env._step_info, "the env's step", 20)
+    step = env.compiled_entries()["reset"]
+    assert step is core.env_step_info_mf
+    assert not _cache.first_compile_notice(step, "the env's step", 20)
     gym.make("FourWS-Curve-v0")  # the env's own check, on its entry
     assert capsys.readouterr().err == ""
     # where the notice looks: the index file numba wrote (or loaded) for the entry
-    assert os.path.exists(env._step_info._cache._cache_file._index_path)
+    assert os.path.exists(step._cache._cache_file._index_path)
 
 
 @nb.njit(cache=True)
@@ -56,4 +57,5 @@ def test_is_compiled_and_quiet(capsys, numba_only):
     assert "compiling the test's function" in capsys.readouterr().err
     env = gym.make("FourWS-Curve-v0").unwrapped
     env.reset(seed=0)
-    assert _cache.is_compiled(env._step_info)
+    assert _cache.is_compiled(env.compiled_entries()["reset"])
+    assert env.pending_compiles() == {}

@@ -9,8 +9,8 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import fourws_gym  # noqa: F401  (registers the envs)
-from fourws_gym import aot
 from fourws_gym import kernel as K
+from fourws_gym.compiled import aot
 from fourws_gym.envs import core
 
 IDS = ["FourWS-Curve-v0", "FourWS-CurveRandom-v0"]
@@ -354,20 +354,20 @@ def test_entry_picks_the_magic_formula_kernel_and_both_give_the_same_bits():
     """A Model III vehicle with Magic Formula tyres runs on the entries compiled for it alone
     (the kernel's MODEL_III_MF: no other model's or tyre's code); any other vehicle on the
     generic ones. On an MF vehicle both entries give the same bits, step after step."""
-    env = gym.make("FourWS-Curve-v0").unwrapped
-    # (through fourws_gym.aot: the ahead-of-time compiled form where the install built it)
-    assert env._step_info is aot.entry(core.env_step_info_mf)
-    assert core.entry("env_run", env._C, env._P) is aot.entry(core.env_run_mf)
-    assert core.entry("env_step_batch", env._C, env._P) is aot.entry(core.env_step_batch_mf)
+    def entries(**kw):  # the single env's and the car-by-car vector env's
+        env = gym.make("FourWS-Curve-v0", **kw).unwrapped
+        vec = gym.make_vec("FourWS-Curve-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                           simd=False, **kw).unwrapped  # fmt: skip
+        return {**env.compiled_entries(rollout=True), **vec.compiled_entries()}
+
+    # (through fourws_gym.compiled.aot: the ahead-of-time form where the install built it)
+    mf = {"reset": core.env_step_info_mf, "rollout": core.env_run_mf,
+          "cars": core.env_step_batch_mf}  # fmt: skip
+    assert entries() == {part: aot.entry(fn) for part, fn in mf.items()}
+    generic = {"reset": core.env_step_info, "rollout": core.env_run, "cars": core.env_step_batch}
     for kw in ({"model": "II"}, {"tire": "calspan"}, {"tire": "linear"}):
-        other = gym.make("FourWS-Curve-v0", **kw).unwrapped
-        assert other._step_info is aot.entry(core.env_step_info), kw
-        assert core.entry("env_run", other._C, other._P) is aot.entry(core.env_run), kw
-        assert core.entry("env_step_batch", other._C, other._P) is aot.entry(
-            core.env_step_batch
-        ), kw
-    with pytest.raises(ValueError, match="entry must be one of"):
-        core.entry("env_step", env._C, env._P)
+        assert entries(**kw) == {part: aot.entry(fn) for part, fn in generic.items()}, kw
+    env = gym.make("FourWS-Curve-v0").unwrapped
     rows, obs = {}, {}
     for name in ("env_step_info", "env_step_info_mf"):
         env.reset(seed=3)

@@ -93,7 +93,7 @@ def test_single_env_equals_vector_env_with_hidden_mu(simd):
     n = K.BLOCK // 2 + 4
     vec = gym.make_vec(SPLIT, num_envs=n, vectorization_mode="vector_entry_point",
                        simd=simd, observe_mu=False)  # fmt: skip
-    assert vec.unwrapped._simd is simd  # (the path under test)
+    assert vec.unwrapped.simd is simd  # (the path under test)
     single = gym.make(SPLIT, observe_mu=False)
     acts = _actions(7, n)
     obs, _ = vec.reset(seed=0)

@@ -1,4 +1,4 @@
-"""The ahead-of-time build's integrity (fourws_gym.aot): a module is loaded only where its
+"""The ahead-of-time build's integrity (fourws_gym.compiled.aot): a module is loaded only where its
 content hash is the one its record gives, and a record that is not one is refused with a
 reason; either way numba's dispatchers serve, and one line on stderr says why.
 
@@ -19,7 +19,7 @@ import pytest
 from test_aot import build_dir  # noqa: F401  (the fixture: modules built from these sources)
 
 import fourws_gym  # noqa: F401  (registers the envs)
-from fourws_gym import aot
+from fourws_gym.compiled import aot
 from fourws_gym.envs import core
 
 SUFFIX = aot.EXTENSION_SUFFIXES[0]
@@ -162,14 +162,14 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import fourws_gym
-from fourws_gym import aot
+from fourws_gym.compiled import aot
 aot.STAMP = Path(sys.argv[1]) / aot.STAMP.name
 print(aot.status())
 env = gym.make("FourWS-CurveRandom-v0")
 env.reset(seed=1)
 for _ in range(20):
     obs = env.step(np.full(2, 0.3, np.float32))[0]
-print(type(env.unwrapped._step_info).__name__, bool(np.isfinite(obs).all()))
+print(type(env.unwrapped.compiled_entries()["reset"]).__name__, bool(np.isfinite(obs).all()))
 """
 
 

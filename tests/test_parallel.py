@@ -72,14 +72,14 @@ def test_chunks_keep_the_serial_order_and_split_only_classical_runs():
 
 
 def test_the_compile_plan_compiles_each_entry_once(monkeypatch):
-    from fourws_gym import _cache
+    from fourws_gym.compiled import stepper
     from fourws_gym.envs import core
 
     agents = E.expand_controllers(["2ws", "box"])
     scs = E.test_scenarios(20, E.TEST_SEED)
     chunks = E.episode_chunks(agents, E.nominal_scenario(), scs, plants=("calspan", "heavy"),
                               block=20)  # fmt: skip
-    monkeypatch.setattr(_cache, "is_compiled", lambda dispatcher: False)  # an empty cache
+    monkeypatch.setattr(stepper, "is_compiled", lambda dispatcher: False)  # an empty cache
     # every entry once, largest first: the cars' reset (Magic Formula, any tyre), the test
     # set's SIMD step (20 cars), the car-by-car steps (the nominal car alone; the calspan
     # plant's 20 cars), the gain scan's rollout. The heavy plant's entries are planned already.
@@ -90,13 +90,13 @@ def test_the_compile_plan_compiles_each_entry_once(monkeypatch):
         ("cars", "FourWS-CurveRandom-v0", calspan, 20), ("rollout", None, {}, 1),
     ]  # fmt: skip
     assert E.compile_plan(chunks, scan=False)[-1][0] == "cars"
-    monkeypatch.setattr(_cache, "is_compiled", lambda dispatcher: True)  # all cached
+    monkeypatch.setattr(stepper, "is_compiled", lambda dispatcher: True)  # all cached
     assert E.compile_plan(chunks) == []
     monkeypatch.undo()
     for task in E.compile_plan(E.episode_chunks(agents, E.nominal_scenario(), scs, block=20)):
         E.compile_task(task)
     assert E.compile_plan(E.episode_chunks(agents, E.nominal_scenario(), scs, block=20)) == []
-    assert _cache.is_compiled(core.env_step_blocks) and _cache.is_compiled(core.env_step_info_mf)
+    assert stepper.is_compiled(core.env_step_blocks) and stepper.is_compiled(core.env_step_info_mf)
 
 
 def test_compile_gives_the_signature_a_run_uses(numba_only):

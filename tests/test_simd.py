@@ -122,7 +122,7 @@ def test_vector_env_simd_equals_car_by_car(env_id):
     SIMD blocks give the car-by-car step's observations, rewards, flags, info and rows."""
     n = K.BLOCK + 5  # two blocks, the second with unused columns
     simd, cars = _vec(env_id, n), _vec(env_id, n, simd=False)
-    assert simd.unwrapped._simd and not cars.unwrapped._simd
+    assert simd.unwrapped.simd and not cars.unwrapped.simd
     a, b = _rollout(simd, 4, 120, n), _rollout(cars, 4, 120, n)
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x, y)
@@ -196,7 +196,7 @@ def test_simd_step_shapes_and_dtypes():
 def test_other_configurations_take_the_single_car_step(kw):
     n = 3
     env = _vec("FourWS-CurveRandom-v0", n, **kw)
-    assert not env.unwrapped._simd
+    assert not env.unwrapped.simd
     obs, _ = env.reset(seed=1)
     for _ in range(5):
         obs, *_ = env.step(np.full((n, 2), 0.3, np.float32))
@@ -210,10 +210,10 @@ def test_other_configurations_take_the_single_car_step(kw):
 def test_small_vector_envs_step_car_by_car_unless_asked():
     """Under half a block of cars the default is the car-by-car step (a block's lanes cost
     about two cars); simd=True or threads take the blocks."""
-    assert not _vec("FourWS-CurveRandom-v0", K.BLOCK // 2 - 1).unwrapped._simd
-    assert _vec("FourWS-CurveRandom-v0", K.BLOCK // 2).unwrapped._simd
-    assert _vec("FourWS-CurveRandom-v0", 1, simd=True).unwrapped._simd
-    assert _vec("FourWS-CurveRandom-v0", 1, num_threads=2).unwrapped._simd
+    assert not _vec("FourWS-CurveRandom-v0", K.BLOCK // 2 - 1).unwrapped.simd
+    assert _vec("FourWS-CurveRandom-v0", K.BLOCK // 2).unwrapped.simd
+    assert _vec("FourWS-CurveRandom-v0", 1, simd=True).unwrapped.simd
+    assert _vec("FourWS-CurveRandom-v0", 1, num_threads=2).unwrapped.simd
 
 
 def test_simd_and_threads_arguments_are_checked():
@@ -262,8 +262,8 @@ def test_sb3_adapter_takes_the_simd_path():
     n = K.BLOCK
     fast = NativeVecEnv("FourWS-CurveRandom-v0", n_envs=n, seed=3, num_threads=2)
     cars = NativeVecEnv("FourWS-CurveRandom-v0", n_envs=n, seed=3, simd=False)
-    assert fast.venv.unwrapped._simd and fast.venv.unwrapped.num_threads == 2
-    assert not cars.venv.unwrapped._simd
+    assert fast.venv.unwrapped.simd and fast.venv.unwrapped.num_threads == 2
+    assert not cars.venv.unwrapped.simd
     np.testing.assert_array_equal(fast.reset(), cars.reset())
     rng = np.random.default_rng(0)
     for _ in range(60):

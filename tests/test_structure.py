@@ -6,7 +6,7 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-from fourws_gym import _cache
+from fourws_gym.compiled import cache as _cache
 
 ROOT = Path(__file__).resolve().parents[1]
 PROJECT = ("fourws_gym", "agents", "experiments")
@@ -56,7 +56,7 @@ def _is_module(path: Path, node: ast.ImportFrom, name: str) -> bool:
 
 
 #: numba's own dispatcher: where its cache index is (no public accessor).
-_ALLOWED = {"fourws_gym/_cache.py": {"._cache"}}
+_ALLOWED = {"fourws_gym/compiled/cache.py": {"._cache"}}
 
 
 def test_no_module_reads_another_modules_underscore_attributes():
@@ -101,8 +101,8 @@ def _import_graph() -> dict[str, set[str]]:
 
 def test_no_import_circle_among_the_project_modules():
     graph = _import_graph()
-    assert "fourws_gym.envs.core" not in graph["fourws_gym.aot"]
-    assert "fourws_gym.envs.layout" in graph["fourws_gym.aot"]  # (numba-free)
+    assert "fourws_gym.envs.core" not in graph["fourws_gym.compiled.aot"]
+    assert "fourws_gym.envs.layout" in graph["fourws_gym.compiled.aot"]  # (numba-free)
 
     def cycle_from(node, stack, seen):
         for nxt in graph[node]:
@@ -136,7 +136,7 @@ def test_the_cache_dependencies_are_read_from_the_imports():
     assert {"fastmath.py", "tires.py", "fields.py"} <= set(deps["kernel.py"])
     core = set(deps["envs/core.py"])
     assert {"kernel.py", "tires.py", "fastmath.py", "envs/path.py", "envs/layout.py"} <= core
-    assert not core & {"aot.py", "_cache.py"}  # (the machinery holds no compiled code)
+    assert not {d for d in core if d.startswith("compiled/")}  # (the machinery: no compiled code)
     # every dependency's dependencies are there too (the closure)
     for name, ds in deps.items():
         for d in ds:
@@ -150,7 +150,7 @@ def test_the_build_leaves_numba_as_it_was():
     import numba.pycc.compiler as pycc_compiler
     from numba.core.codegen import AOTCPUCodegen
 
-    from fourws_gym import aot
+    from fourws_gym.compiled import aot
 
     before = (AOTCPUCodegen._customize_tm_features, pycc_compiler.Flags)
     try:

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 import fourws_gym  # noqa: F401  (registers the envs)
-from fourws_gym import aot
 from fourws_gym import kernel as K
 from fourws_gym import tires as T
+from fourws_gym.compiled import aot
 from fourws_gym.envs import core
 from fourws_gym.params import VehicleParams
 

@@ -175,11 +175,11 @@ def compile_plan(chunks: list[Chunk], scan: bool = True) -> list[tuple]:
     of each other: on two workers, the first run's compile takes about half as long. Empty
     where everything is cached."""
     from agents.tuning import CurveRollout
-    from fourws_gym import _cache
+    from fourws_gym.compiled import stepper
 
     tasks: dict = {}  # entry -> task
     seen: set = set()
-    with _cache.quiet():  # (the envs are built to ask which entries they run)
+    with stepper.quiet():  # (the envs are built to ask which entries they run)
         for c in chunks:
             kw = {**c.agent.env_kwargs, **(chunk_plant(c) or {})}
             n = len(c.scenarios)
@@ -189,14 +189,14 @@ def compile_plan(chunks: list[Chunk], scan: bool = True) -> list[tuple]:
             seen.add(key)
             vec = gym.make_vec(c.env_id, num_envs=n, vectorization_mode="vector_entry_point",
                                **kw).unwrapped  # fmt: skip
-            for part, entry in vec.compiled_entries().items():
-                if entry not in tasks and not _cache.is_compiled(entry):
+            for part, entry in vec.pending_compiles().items():
+                if entry not in tasks:
                     tasks[entry] = (part, c.env_id, kw, n)
             vec.close()
         if scan:
-            run = CurveRollout(randomize=True).env.compiled_entries(rollout=True)["rollout"]
-            if not _cache.is_compiled(run):
-                tasks[run] = ("rollout", None, {}, 1)
+            pending = CurveRollout(randomize=True).env.pending_compiles(rollout=True)
+            if "rollout" in pending:
+                tasks[pending["rollout"]] = ("rollout", None, {}, 1)
     return sorted(tasks.values(), key=lambda t: -_COMPILE_SECONDS[t[0]])
 
 

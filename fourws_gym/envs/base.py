@@ -17,7 +17,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 
 from .. import kernel as K
-from .._cache import first_compile_notice
+from ..compiled.stepper import Stepper
 from . import core
 from .config import EnvConfig
 from .course import Course
@@ -231,38 +231,17 @@ def env_doc(description, starting_state, episode_end, arguments, version_history
     )
 
 
-class HoldsEntries:
-    """Pickling (and copying) of an object that holds compiled entries in the attributes
-    :attr:`entry_attrs`: they are left out and fetched anew (:meth:`fetch_entries`), since an
-    ahead-of-time compiled function (:mod:`fourws_gym.aot`) does not pickle."""
-
-    entry_attrs: tuple[str, ...] = ()
-
-    def fetch_entries(self) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        for name in self.entry_attrs:
-            del state[name]
-        return state
-
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-        self.fetch_entries()
-
-
-class CarBuffers(HoldsEntries):
+class CarBuffers:
     """The packed arrays of one env (single or batched): configuration ``C``, vehicle ``P``,
-    rows ``B`` (N, N_B), course arrays (N, N_ROWS, capacity), work arrays."""
+    rows ``B`` (N, N_B), course arrays (N, N_ROWS, capacity), work arrays, and the
+    :class:`~fourws_gym.compiled.stepper.Stepper` that steps them (``cars``, ``simd``,
+    ``num_threads``, ``vehicle``: its arguments for a vector env)."""
 
-    def __init__(self, scenario: Scenario, n: int):
+    def __init__(self, scenario: Scenario, n: int, **stepper):
         cfg = scenario.config
         self.scenario = scenario
         self.P = K.pack_params(scenario.vehicle, n_newton=cfg.vehicle.n_newton)
         self.C = cfg.pack(scenario.vehicle)
-        self.fetch_entries()
-        first_compile_notice(self.step_info, "the env's step", 20)
         self.BB = np.zeros((n, core.N_B))
         self.capacity = scenario.max_course().capacity()
         self.PATHS = np.zeros((n, N_ROWS, self.capacity))
@@ -271,17 +250,8 @@ class CarBuffers(HoldsEntries):
         self.OBS = np.zeros((n, core.N_OBS), dtype=np.float32)
         self.built: list[tuple | None] = [None] * n  # course key each car's array holds
         self.courses: list[Course | None] = [None] * n
-
-    entry_attrs = ("step_info",)
-
-    def fetch_entries(self) -> None:
-        self.step_info = core.entry("env_step_info", self.C, self.P)  # compiled for the vehicle
-
-    def compile(self) -> None:
-        """Compile the cars' entry (reset and step: :attr:`step_info`) for this machine, or
-        load it from numba's cache, without driving a car: what the first reset does."""
-        core.compile_entry(self.step_info, self.BB[0], self.C, self.PATHS[0], self.P, self.W,
-                           self.out, self.OBS[0], 0.0, 0.0, True)  # fmt: skip
+        self.stepper = Stepper(self.C, self.P, self.BB, self.PATHS, self.W, self.out,
+                               self.OBS, **stepper)  # fmt: skip
 
     def reset_car(self, i: int, scenario: dict) -> None:
         """Put car ``i`` at the start of ``scenario``, observe, run the driver."""
@@ -301,7 +271,7 @@ class CarBuffers(HoldsEntries):
         B[core.B_U], B[core.B_MU] = scenario["speed"], scenario["mu"]
         B[core.B_NPATH], B[core.B_NBRK], B[core.B_SEND] = n_path, n_break, s_end
         B[core.B_WBAND] = math.inf
-        self.step_info(B, self.C, PATH, self.P, self.W, self.out, self.OBS[i], 0.0, 0.0, True)
+        self.stepper.car(B, self.C, PATH, self.P, self.W, self.out, self.OBS[i], 0.0, 0.0, True)
 
 
 def make_config(scenario_class: type[Scenario], config, kwargs: dict) -> EnvConfig:
@@ -316,7 +286,7 @@ def observation_space():
     return spaces.Box(-core.OBS_CLIP, core.OBS_CLIP, (core.N_OBS,), dtype=np.float32)
 
 
-class FourWSEnv(HoldsEntries, gym.Env):
+class FourWSEnv(gym.Env):
     """A four-wheel-steering car on a course (the base of every scenario's env; see the
     scenario's class, :class:`fourws_gym.envs.curve.FourWSCurveEnv` for instance)."""
 
@@ -340,7 +310,7 @@ class FourWSEnv(HoldsEntries, gym.Env):
         self.metadata = dict(self.metadata, render_fps=int(round(1.0 / cfg.vehicle.control_period)))
         self._buf = buf = CarBuffers(self._scn, 1)
         self._P, self._C, self._W, self._out = buf.P, buf.C, buf.W, buf.out
-        self.fetch_entries()
+        self._stepper = buf.stepper
         self._B, self._PATH, self._obs = buf.BB[0], buf.PATHS[0], buf.OBS[0]
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_space = observation_space()
@@ -350,13 +320,8 @@ class FourWSEnv(HoldsEntries, gym.Env):
         self._scenario: dict | None = None
         self._needs_reset = True
 
-    entry_attrs = ("_step_info",)  # (the buffers' entry: HoldsEntries)
-
-    def fetch_entries(self) -> None:
-        self._step_info = self._buf.step_info
-
     def __getstate__(self):  # the renderer's matplotlib canvas does not pickle: drop it
-        state = super().__getstate__()
+        state = self.__dict__.copy()
         state["_renderer"] = None
         return state
 
@@ -365,23 +330,24 @@ class FourWSEnv(HoldsEntries, gym.Env):
         the first reset would do; a no-op once done), without driving the car: to pay the
         first run's compile ahead, e.g. in another process (``fourws compare`` shares its
         envs' compiles out over its workers)."""
-        self._buf.compile()
+        self._stepper.compile("reset")
 
     def compiled_entries(self, rollout: bool = False) -> dict:
         """The compiled entries this env runs, by part: ``"reset"`` (its reset and step) and,
-        with ``rollout``, ``"rollout"`` (:meth:`rollout`'s compiled loop); for
-        :func:`fourws_gym._cache.is_compiled` and the evaluation's compile plan."""
-        out = {"reset": self._step_info}
-        if rollout:
-            out["rollout"] = core.entry("env_run", self._C, self._P)
-        return out
+        with ``rollout``, ``"rollout"`` (:meth:`rollout`'s compiled loop)
+        (:meth:`fourws_gym.compiled.stepper.Stepper.entries`)."""
+        return self._stepper.entries(rollout)
+
+    def pending_compiles(self, rollout: bool = False) -> dict:
+        """The entries of :meth:`compiled_entries` that would compile on their first call
+        (:meth:`fourws_gym.compiled.stepper.Stepper.pending`): the evaluation's compile
+        plan."""
+        return self._stepper.pending(rollout)
 
     def compile_rollout(self) -> None:
         """Compile :meth:`rollout`'s loop for this machine, or load it from numba's cache,
         without running it (as :meth:`compile`)."""
-        run = self.compiled_entries(rollout=True)["rollout"]
-        core.compile_entry(run, self._B, self._C, self._PATH, self._P, self._W, self._out,
-                           self._obs, 0.0, 0.0, 1)  # fmt: skip
+        self._stepper.compile("rollout")
 
     def rollout(self, action, *, scenario: dict | None = None, seed: int = 0,
                 front_gains: tuple[float, float] | None = None, band_check: bool = True,
@@ -437,7 +403,7 @@ class FourWSEnv(HoldsEntries, gym.Env):
             fyx_min, fyx_sum, beta_max, n = math.inf, 0.0, 0.0, 0
             rows = []
             while True:
-                self._step_info(*args, False)
+                self._stepper.car(*args, False)
                 f = B[core.B_FYX]
                 fyx_min = min(fyx_min, f)
                 fyx_sum += f
@@ -448,9 +414,7 @@ class FourWSEnv(HoldsEntries, gym.Env):
                     break
             series = dict(zip(record, np.array(rows).T, strict=True))
         else:
-            n, fyx_min, fyx_sum, beta_max = core.entry("env_run", self._C, self._P)(
-                *args, max_steps
-            )
+            n, fyx_min, fyx_sum, beta_max = self._stepper.rollout(*args, max_steps)
         return RunSummary(
             steps=int(n), min_F_yx=float(fyx_min), sum_F_yx=float(fyx_sum),
             max_abs_beta=float(beta_max), sum_cost=float(B[core.B_COST]),
@@ -488,8 +452,8 @@ class FourWSEnv(HoldsEntries, gym.Env):
             )
         B = self._B
         a0, a1 = parse_action(action)
-        values = self._step_info(B, self._C, self._PATH, self._P, self._W, self._out,
-                                 self._obs, a0, a1, False)  # fmt: skip
+        values = self._stepper.car(B, self._C, self._PATH, self._P, self._W, self._out,
+                                   self._obs, a0, a1, False)  # fmt: skip
         info = step_info(values)
         reward, terminated, truncated = values[_REWARD], values[_TERM] > 0.5, values[_TRUNC] > 0.5
         if terminated or truncated:

@@ -13,10 +13,7 @@ from __future__ import annotations
 import math
 
 import numba as nb
-import numpy as np
-from numba.core.dispatcher import Dispatcher
 
-from .. import aot
 from .. import kernel as K
 from ..fastmath import NO_NRT
 from .layout import (  # noqa: F401  - the layout's names, as this module's
@@ -384,8 +381,9 @@ def _entry_pair(name: str, args: str, inner: str, doc: str, **options):
     ``return inner(model, args)`` with ``model = int(C[C_MODEL])`` (any model and tyre) and
     with the constant ``model = None`` (the kernel's ``MODEL_III_MF``: Model III with Magic
     Formula tyres alone, compiled without the other models' and tyres' code; on such a
-    vehicle the two give the same bits, ``tests/test_env.py``). :func:`entry` picks one.
-    Compiled as this module's (numba caches them with it)."""
+    vehicle the two give the same bits, ``tests/test_env.py``).
+    :class:`fourws_gym.compiled.stepper.Stepper` picks one. Compiled as this module's (numba
+    caches them with it)."""
     out = []
     for suffix, model, what in (("", "int(C[C_MODEL])", "Any model and tyre."),
                                 ("_mf", "None", "On the kernel's ``MODEL_III_MF``.")):  # fmt: skip
@@ -495,32 +493,3 @@ env_run, env_run_mf = _entry_pair(
     "env_run", "B, C, PATH, P, W, out, obs, act0, act1, max_steps", "_env_run",
     "env_step under a constant action until the episode ends or max_steps.",
 )  # fmt: skip
-
-
-def compile_entry(dispatcher, *args) -> None:
-    """Compile the entry ``dispatcher`` for the types of ``args`` (or load it from numba's
-    cache), as a call with them would, without running it: the envs' ``compile()``. An
-    ahead-of-time compiled entry (:mod:`fourws_gym.aot`) has nothing left to compile."""
-    if isinstance(dispatcher, Dispatcher):
-        dispatcher.compile(tuple(nb.typeof(a) for a in args))
-
-
-#: The entries with an ``_mf`` form (:func:`entry`): name -> (generic, ``_mf``).
-_ENTRIES = {
-    "env_step_info": (env_step_info, env_step_info_mf),
-    "env_step_batch": (env_step_batch, env_step_batch_mf),
-    "env_run": (env_run, env_run_mf),
-}
-ENTRIES = tuple(_ENTRIES)
-
-
-def entry(name: str, C: np.ndarray, P: np.ndarray):
-    """The compiled entry ``name`` (one of :data:`ENTRIES`) for the vehicle of ``C``, ``P``:
-    its ``_mf`` form where :func:`fourws_gym.kernel.magic_formula_only` holds (compiled
-    without the other models' and tyres' code), else the generic one. On such a vehicle the
-    two give the same bits (``tests/test_env.py``). Its ahead-of-time compiled form where
-    the install built one for this process (:func:`fourws_gym.aot.entry`: the same bits)."""
-    if name not in ENTRIES:
-        raise ValueError(f"entry must be one of {ENTRIES}, got {name!r}")
-    generic, mf = _ENTRIES[name]
-    return aot.entry(mf if K.magic_formula_only(int(C[C_MODEL]), P) else generic)

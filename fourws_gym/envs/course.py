@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import aot
 from ..checks import num
-from .path import N_ROWS, PBAND, PKB, PMU, PSB, PY, TAIL, build_path, kappa_at, segment_at
+from ..compiled import stepper
+from .path import N_ROWS, PBAND, PKB, PMU, PSB, PY, TAIL, kappa_at, segment_at
 
 DS = 0.5  # m: the sampling step of every course
 
@@ -147,7 +147,7 @@ class Course:
         PATH[PSB, :nb], PATH[PKB, :nb] = SB, KB
         PATH[PBAND, : nb - 1], PATH[PMU, : nb - 1] = band, mu
         PATH[PBAND, nb - 1], PATH[PMU, nb - 1] = band[-1], mu[-1]
-        return aot.entry(build_path)(PATH, SB, KB, DS)
+        return stepper.build_path(PATH, SB, KB, DS)
 
     def sample(self) -> np.ndarray:
         """The course array, shape (N_ROWS, capacity); samples in the first columns."""
@@ -244,7 +244,7 @@ def s_curve(length, offset, ramp=0.125, band=None) -> tuple[Segment, ...]:
         ds = length / 4000.0
         P = np.zeros((N_ROWS, int(math.ceil((length + TAIL) / ds)) + 2))
         SB, KB = c.breakpoints()
-        build_path(P, SB, KB, ds)
+        stepper.build_path(P, SB, KB, ds)
         return P[PY, int(round(length / ds))]
 
     k0, y0 = 0.0, 0.0  # secant steps on the peak curvature from y(0) = 0

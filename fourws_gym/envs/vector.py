@@ -7,32 +7,25 @@ registered id. Observations, rewards and flags equal those of N single envs (tes
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import gymnasium as gym
-import numba
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .. import aot
-from .. import kernel as K
-from .._cache import first_compile_notice
 from ..checks import boolean, integer
 from . import core
 from .base import (
     CarBuffers,
     FourWSEnv,
-    HoldsEntries,
     make_config,
     observation_space,
     step_info,
 )
 
 
-class FourWSVectorEnv(HoldsEntries, VectorEnv):
+class FourWSVectorEnv(VectorEnv):
     """N independent cars of one scenario (see its single env, e.g.
     :class:`~fourws_gym.envs.curve.FourWSCurveEnv`, for the task).
 
@@ -52,11 +45,11 @@ class FourWSVectorEnv(HoldsEntries, VectorEnv):
     takes the SIMD path where it applies and the env has at least BLOCK / 2 cars (or
     ``num_threads`` > 1): a block's lanes cost about as much as two cars stepped one by one.
     ``num_threads`` > 1 shares the blocks out over that many threads, the same results
-    again: with the install's ahead-of-time compiled step (:mod:`fourws_gym.aot`), which
-    releases the GIL, each thread steps a contiguous run of blocks (this thread and
-    ``num_threads - 1`` of a thread pool); without it, numba's threaded entry (at most
-    ``numba.config.NUMBA_NUM_THREADS`` threads, the CPU count by default), which compiles
-    on first use.
+    again (:class:`fourws_gym.compiled.stepper.Stepper` chooses the entries: with the
+    install's ahead-of-time compiled step, which releases the GIL, each thread steps a
+    contiguous run of blocks; without it, numba's threaded entry, at most
+    ``numba.config.NUMBA_NUM_THREADS`` threads, the CPU count by default, which compiles on
+    first use).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -101,16 +94,15 @@ class FourWSVectorEnv(HoldsEntries, VectorEnv):
         self.config = cfg = make_config(sc, config, kwargs)
         self.params = cfg.vehicle.build()
         self._scn = sc(cfg, self.params)
-        self._buf = buf = CarBuffers(self._scn, num_envs)
+        p = self.params
+        vehicle = (f"model {cfg.vehicle.model!r}, tyres {type(p.tire_front).__name__} / "
+                   f"{type(p.tire_rear).__name__} (fast_paths: {p.tire_front.fast_paths} / "
+                   f"{p.tire_rear.fast_paths}), n_newton {cfg.vehicle.n_newton}")  # fmt: skip
+        self._buf = buf = CarBuffers(self._scn, num_envs, cars=True, simd=simd,
+                                     num_threads=num_threads, vehicle=vehicle)  # fmt: skip
+        self._stepper = buf.stepper
         self._BB, self._PATHS, self._OBS = buf.BB, buf.PATHS, buf.OBS
-        self._P, self._C, self._W, self._out = buf.P, buf.C, buf.W, buf.out
-        self._simd = self._blocks_for(simd, num_threads)
         self.num_threads = num_threads
-        self.fetch_entries()  # (the cars reset through buf's entry)
-        if self._simd:
-            first_compile_notice(self._entry, "the vector env's SIMD step", 10)
-        else:
-            first_compile_notice(self._entry, "the vector env's step", 20)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._act = np.zeros((num_envs, 2))  # (the actions, as the compiled step reads them)
         self._needs_reset = np.zeros(num_envs, dtype=bool)
@@ -121,65 +113,13 @@ class FourWSVectorEnv(HoldsEntries, VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
 
-    entry_attrs = ("_entry", "_pool", "_parts")
-
-    def fetch_entries(self) -> None:
-        """The compiled entry of the step: the SIMD blocks' (on one thread or several), or
-        the car-by-car one; ahead-of-time compiled where :mod:`fourws_gym.aot` has it. On
-        several threads: the ahead-of-time step, which releases the GIL, on each thread's
-        share of the blocks (``_parts``: contiguous runs of blocks, their cars' rows), or
-        without it numba's threaded entry."""
-        self._pool = self._parts = None
-        if not self._simd:
-            self._entry = core.entry("env_step_batch", self._C, self._P)
-            return
-        self._entry = aot.entry(core.env_step_blocks)
-        if self.num_threads == 1:
-            return
-        if self._entry is core.env_step_blocks:  # (no ahead-of-time build: numba's threads)
-            self._entry = core.env_step_blocks_threads
-            return
-        n_blocks = self._ZZ.shape[0]
-        self._parts = []
-        for run in np.array_split(np.arange(n_blocks), min(self.num_threads, n_blocks)):
-            b0, b1 = int(run[0]), int(run[-1]) + 1
-            lo, hi = b0 * K.BLOCK, min(b1 * K.BLOCK, self.num_envs)
-            self._parts.append(((self._BB[lo:hi], self._C, self._PATHS[lo:hi], self._P,
-                                 self._ZZ[b0:b1], self._OUTS[b0:b1], self._OBS[lo:hi]),
-                                lo, hi))  # fmt: skip
-        self._pool = ThreadPoolExecutor(len(self._parts) - 1) if len(self._parts) > 1 else None
+    @property
+    def simd(self) -> bool:
+        """Whether the cars run in the SIMD kernel's blocks (else one by one)."""
+        return self._stepper.simd
 
     def close_extras(self, **kwargs):
-        if self._pool is not None:
-            self._pool.shutdown()
-
-    def _blocks_for(self, simd, num_threads) -> bool:
-        """Whether the cars run in the SIMD kernel's blocks (allocated here), or one by one."""
-        model = int(self._C[core.C_MODEL])
-        supported = K.batch_supported(model, self._P)
-        if simd and not supported:
-            raise ValueError(
-                "simd=True runs Model III with Magic Formula tyres on both axles and "
-                f"n_newton=1; this env has model {self.config.vehicle.model!r}, tyres "
-                f"{type(self.params.tire_front).__name__} / "
-                f"{type(self.params.tire_rear).__name__} (fast_paths: "
-                f"{self.params.tire_front.fast_paths} / {self.params.tire_rear.fast_paths}), "
-                f"n_newton {self.config.vehicle.n_newton}"
-            )
-        if simd is None:  # (a block's SIMD lanes cost about two cars of the car-by-car step)
-            simd = supported and (self.num_envs >= K.BLOCK // 2 or num_threads > 1)
-        if num_threads > 1 and not simd:
-            raise ValueError(
-                f"num_threads={num_threads} needs the SIMD path (simd=True: Model III, Magic "
-                "Formula tyres, n_newton=1); this env runs its cars one by one"
-            )
-        if simd:
-            n_blocks = -(-self.num_envs // K.BLOCK)
-            self._ZZ = np.zeros((n_blocks, K.BLOCK_LEN))
-            for name, value in (("U", 20.0), ("mu", 1.0)):  # the unused columns: a benign car
-                self._ZZ[:, K.BLOCK_ROW[name] : K.BLOCK_ROW[name] + K.BLOCK] = value
-            self._OUTS = np.zeros((n_blocks, K.N_OUT))
-        return bool(simd)
+        self._stepper.close()
 
     def _reset_car(self, i, scenario=None):
         self._buf.reset_car(i, self._scn.draw(self._rngs[i]) if scenario is None else scenario)
@@ -242,22 +182,19 @@ class FourWSVectorEnv(HoldsEntries, VectorEnv):
         """Compile the env's step (its SIMD or car-by-car entry) and, with ``reset``, the
         cars' reset (the single env's entry) for this machine now, or load them from numba's
         cache, without driving a car: :meth:`FourWSEnv.compile`'s."""
-        if reset:
-            self._buf.compile()
-        a = np.zeros((self.num_envs, 2))
-        if not self._simd:
-            args = (self._W, self._out, self._OBS, a)
-        else:
-            args = (self._ZZ, self._OUTS, self._OBS, a)
-            args += () if self.num_threads == 1 else (self.num_threads,)
-        core.compile_entry(self._entry, self._BB, self._C, self._PATHS, self._P, *args)
+        stepper = self._stepper
+        stepper.compile(*(("reset",) if reset else ()), stepper.batch_part)
 
     def compiled_entries(self) -> dict:
         """The compiled entries this env runs, by part: ``"reset"`` (the cars' reset, the
         single env's entry) and ``"simd"`` or ``"cars"`` (the batched step, through the SIMD
-        kernel or car by car); for :func:`fourws_gym._cache.is_compiled` and the
-        evaluation's compile plan."""
-        return {"reset": self._buf.step_info, ("simd" if self._simd else "cars"): self._entry}
+        kernel or car by car) (:meth:`fourws_gym.compiled.stepper.Stepper.entries`)."""
+        return self._stepper.entries()
+
+    def pending_compiles(self) -> dict:
+        """The entries of :meth:`compiled_entries` that would compile on their first call:
+        the evaluation's compile plan."""
+        return self._stepper.pending()
 
     def step(self, actions):
         if not self._was_reset:
@@ -276,25 +213,7 @@ class FourWSVectorEnv(HoldsEntries, VectorEnv):
         BB = self._BB
         same_step = self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
         resetting = self._needs_reset.copy()
-        if not self._simd:
-            self._entry(BB, self._C, self._PATHS, self._P, self._W, self._out, self._OBS, a)
-        elif self.num_threads == 1:
-            self._entry(BB, self._C, self._PATHS, self._P, self._ZZ, self._OUTS, self._OBS, a)
-        elif self._parts is not None:  # each thread its blocks (the entry releases the GIL)
-            (args, lo, hi), *rest = self._parts
-            runs = [self._pool.submit(self._entry, *r, a[r_lo:r_hi]) for r, r_lo, r_hi in rest]
-            self._entry(*args, a[lo:hi])
-            for run in runs:
-                run.result()
-        else:  # (numba's thread count is per calling thread: set for this call)
-            before = numba.get_num_threads()
-            numba.set_num_threads(min(self.num_threads, numba.config.NUMBA_NUM_THREADS))
-            try:
-                core.env_step_blocks_threads(BB, self._C, self._PATHS, self._P, self._ZZ,
-                                             self._OUTS, self._OBS, a,
-                                             self.num_threads)  # fmt: skip
-            finally:
-                numba.set_num_threads(before)
+        self._stepper.step_cars(a)
         self._steps += 1
         rewards = BB[:, core.B_REWARD].copy()
         terminated = BB[:, core.B_TERM] > 0.5

@@ -5,7 +5,7 @@ numba compiles a kernel on its first call (``cache=True`` keeps the machine code
 processes), so a fresh install would wait for the compiler before its first ``env.step``
 (``docs/PERFORMANCE.md`` gives the times).
 The install (``pip install -e .``: ``setup.py`` runs this file) compiles the entries of
-:data:`EXPORTS` ahead of time with numba's ``pycc`` into ``fourws_gym/_aot*.so``, for this
+:data:`EXPORTS` ahead of time with numba's ``pycc`` into ``fourws_gym/compiled/_aot*.so``, for this
 machine's CPU (on a CPU with AVX-512, the SIMD step a second time in 512-bit vectors:
 :data:`WIDE`), and writes beside it what it was built from (``_aot.json``: the compiled
 modules' source hashes, the numba, llvmlite, numpy and Python versions, the CPU name and
@@ -45,10 +45,10 @@ import sys
 from importlib.machinery import EXTENSION_SUFFIXES
 from pathlib import Path
 
-_ROOT = Path(__file__).resolve().parent
+_HERE = Path(__file__).resolve().parent
 #: The record of what the extension modules were built from, beside them.
-STAMP = _ROOT / "_aot.json"
-#: The extension module of every export (``fourws_gym._aot``), built with the JIT's exact
+STAMP = _HERE / "_aot.json"
+#: The extension module of every export (``fourws_gym.compiled._aot``), built with the JIT's exact
 #: CPU features.
 MODULE = "_aot"
 #: The second module, on a CPU with AVX-512: the SIMD step alone (:data:`WIDE_EXPORTS`),
@@ -80,7 +80,7 @@ def _signatures() -> dict:
     callers pass (its own buffers; ``tests/test_aot.py`` checks them on real calls)."""
     from numba import types as t
 
-    from .envs.layout import INFO_FIELDS
+    from ..envs.layout import INFO_FIELDS
 
     f8, f4, i8 = t.float64, t.float32, t.int64
 
@@ -113,7 +113,7 @@ def record() -> dict:
     import numba
     import numpy
 
-    from ._cache import digests
+    from .cache import digests
 
     cfg = numba.config
     return {
@@ -273,9 +273,9 @@ def build(out_dir: str | os.PathLike, name: str = MODULE) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with _pycc_settings() as CC:
-        from . import _cache
+        from . import cache
 
-        _cache.prepare()  # (what the JIT's first compile does: the Magic Formula's signature)
+        cache.prepare()  # (what the JIT's first compile does: the Magic Formula's signature)
         sigs = _signatures()
         cc = CC(name)
         cc.target_cpu = "host"
@@ -323,14 +323,14 @@ def _pycc_settings():
 
 
 def main(argv: list[str]) -> int:
-    """``python fourws_gym/aot.py OUT_DIR``: :data:`MODULE`, then on a CPU with AVX-512
+    """``python fourws_gym/compiled/aot.py OUT_DIR``: :data:`MODULE`, then on a CPU with AVX-512
     :data:`WIDE` (in a process of its own: ``--wide``), then their record, without importing
     the package's envs (the build environment has numba and numpy alone); nothing where
     ``OUT_DIR`` holds a build from these sources with this compiler, for this CPU."""
     wide = argv[:1] == ["--wide"]
     argv = argv[1:] if wide else argv
     if len(argv) != 1:
-        print("usage: python fourws_gym/aot.py [--wide] OUT_DIR", file=sys.stderr)
+        print("usage: python fourws_gym/compiled/aot.py [--wide] OUT_DIR", file=sys.stderr)
         return 2
     import subprocess
     import time
@@ -374,11 +374,13 @@ if __name__ == "__main__":
     # imports gymnasium): the package and its envs as bare namespaces over their folders.
     import types
 
-    for name, folder in (("fourws_gym", _ROOT), ("fourws_gym.envs", _ROOT / "envs")):
+    root = _HERE.parent
+    for name, folder in (("fourws_gym", root), ("fourws_gym.envs", root / "envs"),
+                         ("fourws_gym.compiled", _HERE)):  # fmt: skip
         mod = types.ModuleType(name)
         mod.__path__ = [str(folder)]
         sys.modules[name] = mod
-    from fourws_gym import _cache, aot
+    from fourws_gym.compiled import aot, cache
 
-    with _cache.quiet():  # (no first-compile notices: the build says what it builds)
+    with cache.quiet():  # (no first-compile notices: the build says what it builds)
         sys.exit(aot.main(sys.argv[1:]))

@@ -35,10 +35,11 @@ import sys
 import threading
 from pathlib import Path
 
-_ROOT = Path(__file__).resolve().parent
-#: The modules that choose and cache compiled code and hold none: not a compiled module's
-#: dependency (an edit of them recompiles nothing).
-_MACHINERY = frozenset({"_cache.py", "aot.py"})
+_ROOT = Path(__file__).resolve().parents[1]
+#: The modules that choose and cache compiled code and hold none (this package,
+#: :mod:`fourws_gym.compiled`): not a compiled module's dependency (an edit of them
+#: recompiles nothing).
+_MACHINERY = frozenset(f"compiled/{p.name}" for p in Path(__file__).parent.glob("*.py"))
 #: The record of the source hashes of the code cached in a cache directory, in it.
 STAMP_NAME = "numba_sources.json"
 

@@ -1,0 +1,232 @@
+"""The stepper: which compiled entry steps an env's cars, chosen once per env.
+
+A :class:`Stepper` holds one env's entries, each in the form that fits its vehicle and this
+machine:
+
+- the Magic Formula form of an entry where :func:`fourws_gym.kernel.magic_formula_only`
+  holds (compiled without the other models' and tyres' code), else the generic one; on such
+  a vehicle the two give the same bits (``tests/test_env.py``);
+- the ahead-of-time compiled form where the install built one for this process
+  (:func:`fourws_gym.compiled.aot.entry`: the same bits), else numba's dispatcher, which
+  compiles on its first call;
+- for a vector env, the SIMD blocks (:func:`fourws_gym.kernel.step_block`) on one thread or
+  several, or the cars one by one.
+
+It also compiles ahead (:meth:`Stepper.compile`), answers which entries would still compile
+(:meth:`Stepper.pending`), prints the first-compile notices, sets numba's thread count for
+its threaded entry, and pickles without its entries (an ahead-of-time compiled function does
+not pickle: they are chosen anew). :func:`build_path` and :func:`integrate` are the course
+builder's and :func:`fourws_gym.simulate`'s entries.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+
+import numba
+import numpy as np
+from numba.core.dispatcher import Dispatcher
+
+from .. import kernel as K
+from ..envs import core, path
+from . import aot, cache
+
+#: The entries with a Magic Formula form, by part: (generic, Magic Formula form).
+_FORMS = {
+    "reset": (core.env_step_info, core.env_step_info_mf),
+    "rollout": (core.env_run, core.env_run_mf),
+    "cars": (core.env_step_batch, core.env_step_batch_mf),
+}
+#: What each part's first compile is called in its notice, and about how long it takes (s).
+_NOTICE = {"reset": ("the env's step", 20), "simd": ("the vector env's SIMD step", 10),
+           "cars": ("the vector env's step", 20)}  # fmt: skip
+
+is_compiled = cache.is_compiled
+quiet = cache.quiet
+status = aot.status
+
+
+def build_path(PATH, SB, KB, ds) -> int:
+    """:func:`fourws_gym.envs.path.build_path` (ahead-of-time compiled where built): sample
+    the course of breakpoints ``SB``, ``KB`` into ``PATH``; returns the number of samples."""
+    return aot.entry(path.build_path)(PATH, SB, KB, ds)
+
+
+def integrate(*args) -> None:
+    """:func:`fourws_gym.kernel.integrate` (ahead-of-time compiled where built)."""
+    aot.entry(K.integrate)(*args)
+
+
+def _compile(entry, *args) -> None:
+    """Compile ``entry`` for the types of ``args`` (or load it from numba's cache), as a
+    call with them would, without running it; an ahead-of-time compiled entry has nothing
+    left to compile."""
+    if isinstance(entry, Dispatcher):
+        entry.compile(tuple(numba.typeof(a) for a in args))
+
+
+class Stepper:
+    """The compiled entries of one env's cars: configuration ``C``, vehicle ``P``, rows ``BB``
+    (N, N_B), course arrays ``PATHS`` (N, N_ROWS, capacity), work arrays ``W``, ``out`` and
+    observations ``OBS`` (N, N_OBS) (the env's buffers, stepped in place).
+
+    :attr:`car` steps (or with ``reset`` observes) one car and returns its info block;
+    :attr:`rollout` runs one car under a constant action. With ``cars`` (a vector env),
+    :meth:`step_cars` steps every car: ``simd`` True runs the SIMD blocks (Model III, Magic
+    Formula tyres, n_newton=1: :func:`fourws_gym.kernel.batch_supported`), False one car at
+    a time, None (default) the SIMD blocks where they apply and there are at least BLOCK / 2
+    cars (a block's lanes cost about as much as two cars stepped one by one) or
+    ``num_threads`` > 1. ``num_threads`` > 1 shares the blocks out over that many threads:
+    with the ahead-of-time compiled step, which releases the GIL, each thread steps a
+    contiguous run of blocks (this thread and ``num_threads - 1`` of a thread pool);
+    without it, numba's threaded entry (at most ``numba.config.NUMBA_NUM_THREADS`` threads),
+    with numba's thread count set for each call. ``vehicle`` describes the vehicle in the
+    errors (simd=True where the blocks do not apply)."""
+
+    def __init__(self, C, P, BB, PATHS, W, out, OBS, *, cars: bool = False,
+                 simd: bool | None = None, num_threads: int = 1, vehicle: str = ""):  # fmt: skip
+        self.C, self.P, self.BB, self.PATHS, self.W, self.out, self.OBS = (
+            C, P, BB, PATHS, W, out, OBS
+        )  # fmt: skip
+        self.cars = cars
+        self.num_threads = num_threads
+        self.simd = self._simd_for(simd, num_threads, vehicle) if cars else False
+        self._select()
+        cache.first_compile_notice(self.car, *_NOTICE["reset"])
+        if cars:
+            cache.first_compile_notice(self._batch, *_NOTICE[self.batch_part])
+
+    @property
+    def batch_part(self) -> str:
+        """The part that steps the cars: ``"simd"`` (the SIMD blocks) or ``"cars"``."""
+        return "simd" if self.simd else "cars"
+
+    def _simd_for(self, simd, num_threads, vehicle) -> bool:
+        """Whether the cars run in the SIMD kernel's blocks (allocated here), or one by one."""
+        supported = K.batch_supported(int(self.C[core.C_MODEL]), self.P)
+        if simd and not supported:
+            raise ValueError("simd=True runs Model III with Magic Formula tyres on both axles "
+                             f"and n_newton=1; this env has {vehicle}")  # fmt: skip
+        if simd is None:
+            simd = supported and (self.BB.shape[0] >= K.BLOCK // 2 or num_threads > 1)
+        if num_threads > 1 and not simd:
+            raise ValueError(
+                f"num_threads={num_threads} needs the SIMD path (simd=True: Model III, Magic "
+                "Formula tyres, n_newton=1); this env runs its cars one by one"
+            )
+        if simd:
+            n_blocks = -(-self.BB.shape[0] // K.BLOCK)
+            self.ZZ = np.zeros((n_blocks, K.BLOCK_LEN))
+            for name, value in (("U", 20.0), ("mu", 1.0)):  # the unused columns: a benign car
+                self.ZZ[:, K.BLOCK_ROW[name] : K.BLOCK_ROW[name] + K.BLOCK] = value
+            self.OUTS = np.zeros((n_blocks, K.N_OUT))
+        return bool(simd)
+
+    def _form(self, part: str):
+        generic, mf = _FORMS[part]
+        return aot.entry(mf if K.magic_formula_only(int(self.C[core.C_MODEL]), self.P)
+                         else generic)  # fmt: skip
+
+    def _select(self) -> None:
+        """Choose the entries (at construction and after unpickling)."""
+        self.car = self._form("reset")
+        self.rollout = self._form("rollout")
+        self._batch = self._pool = self._parts = None
+        self._threads = False
+        if not self.cars:
+            return
+        if not self.simd:
+            self._batch = self._form("cars")
+            return
+        self._batch = aot.entry(core.env_step_blocks)
+        if self.num_threads == 1:
+            return
+        if self._batch is core.env_step_blocks:  # (no ahead-of-time build: numba's threads)
+            self._batch, self._threads = core.env_step_blocks_threads, True
+            return
+        n_blocks = self.ZZ.shape[0]
+        n = self.BB.shape[0]
+        self._parts = []
+        for run in np.array_split(np.arange(n_blocks), min(self.num_threads, n_blocks)):
+            b0, b1 = int(run[0]), int(run[-1]) + 1
+            lo, hi = b0 * K.BLOCK, min(b1 * K.BLOCK, n)
+            self._parts.append(((self.BB[lo:hi], self.C, self.PATHS[lo:hi], self.P,
+                                 self.ZZ[b0:b1], self.OUTS[b0:b1], self.OBS[lo:hi]),
+                                lo, hi))  # fmt: skip
+        self._pool = ThreadPoolExecutor(len(self._parts) - 1) if len(self._parts) > 1 else None
+
+    def step_cars(self, ACT) -> None:
+        """One control period of every car under the actions ``ACT`` (N, 2), a C-ordered
+        float64 array (the ahead-of-time form reads it as that, unchecked)."""
+        args = (self.BB, self.C, self.PATHS, self.P)
+        if not self.simd:
+            self._batch(*args, self.W, self.out, self.OBS, ACT)
+        elif self.num_threads == 1:
+            self._batch(*args, self.ZZ, self.OUTS, self.OBS, ACT)
+        elif self._parts is not None:  # each thread its blocks (the entry releases the GIL)
+            (first, lo, hi), *rest = self._parts
+            runs = [self._pool.submit(self._batch, *r, ACT[r_lo:r_hi]) for r, r_lo, r_hi in rest]
+            self._batch(*first, ACT[lo:hi])
+            for run in runs:
+                run.result()
+        else:  # (numba's thread count is per calling thread: set for this call)
+            before = numba.get_num_threads()
+            numba.set_num_threads(min(self.num_threads, numba.config.NUMBA_NUM_THREADS))
+            try:
+                self._batch(*args, self.ZZ, self.OUTS, self.OBS, ACT, self.num_threads)
+            finally:
+                numba.set_num_threads(before)
+
+    def entries(self, rollout: bool = False) -> dict:
+        """The compiled entries this stepper runs, by part: ``"reset"`` (a car's reset and
+        step, :attr:`car`), for a vector env ``"simd"`` or ``"cars"`` (:meth:`step_cars`)
+        and, with ``rollout``, ``"rollout"`` (:attr:`rollout`)."""
+        out = {"reset": self.car}
+        if self.cars:
+            out[self.batch_part] = self._batch
+        if rollout:
+            out["rollout"] = self.rollout
+        return out
+
+    def pending(self, rollout: bool = False) -> dict:
+        """The entries of :meth:`entries` that would compile on their first call (no machine
+        code in this process, nor in numba's cache, nor ahead of time)."""
+        return {k: e for k, e in self.entries(rollout).items() if not is_compiled(e)}
+
+    def compile(self, *parts: str) -> None:
+        """Compile the entries of ``parts`` (of :meth:`entries`' keys, with ``"rollout"``;
+        none: ``"reset"``) for this machine now, or load them from numba's cache, without
+        driving a car (a no-op once done)."""
+        car = (self.BB[0], self.C, self.PATHS[0], self.P, self.W, self.out, self.OBS[0], 0.0,
+               0.0)  # fmt: skip
+        known = set(self.entries(rollout=True))
+        for part in parts or ("reset",):
+            if part not in known:
+                raise ValueError(f"part must be one of {sorted(known)}, got {part!r}")
+            if part == "reset":
+                _compile(self.car, *car, True)
+            elif part == "rollout":
+                _compile(self.rollout, *car, 1)
+            else:
+                a = np.zeros((self.BB.shape[0], 2))
+                args = (self.BB, self.C, self.PATHS, self.P)
+                if not self.simd:
+                    _compile(self._batch, *args, self.W, self.out, self.OBS, a)
+                else:
+                    extra = (self.num_threads,) if self._threads else ()
+                    _compile(self._batch, *args, self.ZZ, self.OUTS, self.OBS, a, *extra)
+
+    def close(self) -> None:
+        """Shut the thread pool down (where there is one)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        for name in ("car", "rollout", "_batch", "_pool", "_parts"):
+            del state[name]
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._select()
