@@ -13,7 +13,6 @@ and the guard against stale cached code runs just before the first compile: the 
 :mod:`fourws_gym.compiled` chooses which machine code runs.
 """
 
-from .compiled import cache  # noqa: F401  (first: hooks numba's caching of the package)
 from .envs import register_envs
 from .params import VehicleParams
 from .simulate import SimResult, derivatives, simulate

@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numba.core.cpu as _cpu
+
+from .compiled.cache import njit
 
 #: LLVM fast-math flags of the compiled physics (no "nnan"/"ninf": NaN must propagate).
 #: No "reassoc" either: every expression is evaluated in the order it is written, so that
@@ -36,7 +37,7 @@ FM_SUM = FM | {"reassoc"}
 NO_NRT = {"_nrt": False} if hasattr(_cpu.CPUTargetOptions, "_nrt") else {}
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=False, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=False, forceinline=True, **NO_NRT)
 def mul(a, b):
     """``a * b`` rounded on its own, never fused into an FMA (compiled without fast-math,
     set explicitly: numba's callees inherit their caller's flags where they set none).
@@ -47,7 +48,7 @@ def mul(a, b):
     return a * b
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=FM_SUM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=FM_SUM, forceinline=True, **NO_NRT)
 def acc(s, x):
     """``s + x`` that LLVM may reassociate: the accumulation of a reduction that the
     compiler vectorises (the wheel loop's axle sums: exact terms, two of them non-zero,
@@ -78,7 +79,7 @@ _DP1, _DP2, _DP3 = 7.85398125648498535156e-1, 3.77489470793079817668e-8, 2.69515
 _FOPI = 1.27323954473516268615  # 4 / pi
 
 
-@nb.njit(cache=True, fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
+@njit(fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
 def fatan(x):
     """arctan(x), all finite x; NaN propagates.
 
@@ -107,7 +108,7 @@ def fatan(x):
     return math.copysign(r, x)
 
 
-@nb.njit(cache=True, fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
+@njit(fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
 def fsincos(x):
     """(sin x, cos x) for |x| < 1e8 (Cephes' reduction holds to ~1e9); NaN propagates.
 
@@ -136,7 +137,7 @@ def fsincos(x):
     return (-s if x < 0.0 else s), c
 
 
-@nb.njit(cache=True, fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
+@njit(fastmath=FM, error_model="numpy", forceinline=True, **NO_NRT)
 def fcos(x):
     """cos x as :func:`fsincos`, with a short path for |x| <= pi/4 (a body roll angle):
     there the polynomial applies to x itself, without the reduction's latency."""

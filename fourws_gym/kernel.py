@@ -1,13 +1,14 @@
 """The compiled physics kernel: right-hand sides of Models I, II, III and classical RK4.
 
-One definition of the equations (:func:`rhs`) serves the single-vehicle step, the batched
-step and the fixed-step integrator behind :func:`fourws_gym.simulate`. Everything here is
-numba ``njit(cache=True)``; parameters come pre-derived in one float64 vector built once
-by :func:`pack_params`, so a step allocates nothing and re-derives nothing. Model III's
-four wheels are one loop over a wheel table in that vector (:func:`_wheel`), branch-free
-and with only reductions, which the compiler turns into 4-lane SIMD: the wheels' chains of
-divisions and arctangents run side by side. The hot functions run without numba's
-reference counting (``fastmath.NO_NRT``).
+One definition of the equations (:func:`rhs`) serves the single-vehicle step, the
+batched step and the fixed-step integrator behind :func:`fourws_gym.simulate`.
+Everything here is compiled by numba and cached (the package's ``njit``:
+:mod:`fourws_gym.compiled.cache`); parameters come pre-derived in one float64 vector
+built once by :func:`pack_params`, so a step allocates nothing and re-derives nothing.
+Model III's four wheels are one loop over a wheel table in that vector (:func:`_wheel`),
+branch-free and with only reductions, which the compiler turns into 4-lane SIMD: the
+wheels' chains of divisions and arctangents run side by side. The hot functions run
+without numba's reference counting (``fastmath.NO_NRT``).
 
 State vector (ISO 8855, MODEL.md §1), indices in :data:`STATE_FIELDS`:
 ``V`` lateral velocity, ``p`` roll rate, ``r`` yaw rate, ``phi`` roll angle, ``X, Y, psi``
@@ -33,6 +34,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from .compiled.cache import njit
 from .fastmath import FM as _FM
 from .fastmath import NO_NRT, acc, fatan, fcos, fsincos, mul
 from .fields import index
@@ -149,7 +151,7 @@ _f8, _i8, _vec = nb.float64, nb.int64, nb.float64[::1]
 #: compiled, :data:`MODEL_III_MF`), or a run-time flag (any tyre, by its code).
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu):
     """Wheel ``j`` of Model III at the lateral acceleration ``ay``.
 
@@ -173,7 +175,7 @@ def _wheel(P, j, generic, V, r, U, df, dr, ay, wf, wr, mu):
     return alpha, dfz, F, (dfz * dF if fz > 0.0 else 0.0)
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _axle_add(P, j, F, g, ff, fr, xf, xr, gf, gr, yf, yr):
     """Wheel ``j``'s force ``F`` and sensitivity ``g`` added to the axle sums (F_front,
     F_rear, right - left F_front, right - left F_rear, and the same four of g). The masks
@@ -187,7 +189,7 @@ def _axle_add(P, j, F, g, ff, fr, xf, xr, gf, gr, yf, yr):
             acc(yf, front * side * g), acc(yr, rear * side * g))  # fmt: skip
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu):
     """Axle sums (:func:`_axle_add`) over the four wheels of :func:`_wheel`. A loop over
     the wheels with only reductions (no stores), which the compiler turns into 4-lane SIMD.
@@ -213,7 +215,7 @@ def _wheel_sums(P, generic, V, r, U, df, dr, ay, wf, wr, mu):
     return ff, fr, xf, xr, gf, gr, yf, yr
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _wheel_row(P, j, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu):
     """Wheel ``j``'s outputs at the resolved a_y: slip angle, force (first order in
     a_y - a_y*), load clamped at lift-off, and whether it lifted."""
@@ -222,7 +224,7 @@ def _wheel_row(P, j, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu):
     return alpha, F + mul(g, dlt), max(fz, 0.0), fz <= 0.0
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _pick(s, j, x):
     """The four sums ``s`` with ``x`` added to sum ``j`` and -0.0 to the others: each sum,
     started at -0.0, ends as its one wheel's value, exactly (x + -0.0 = x for every x), in
@@ -231,7 +233,7 @@ def _pick(s, j, x):
             acc(s[2], x if j == 2 else -0.0), acc(s[3], x if j == 3 else -0.0))  # fmt: skip
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, **NO_NRT)
 def _wheel_outputs(P, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu, out):
     """Per-wheel outputs at the resolved a_y (once per env step: not inlined). The wheel
     loop of :func:`_wheel_sums` (4 SIMD lanes), with only reductions: each output a sum
@@ -252,7 +254,7 @@ def _wheel_outputs(P, generic, V, r, U, df, dr, ay_lin, ay, dlt, wf, wr, mu, out
     return lifted
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _solve_roll(P, ff, fr, gf, gr, cdf, cdr, ay_lin, smx):
     """Eqs (19, 20) with Sum F_y = s0 + s1 (a_y - a_y*) from the axle sums (eq 23 and its
     a_y sensitivity), solved for (a_y, dp/dt)."""
@@ -265,7 +267,7 @@ def _solve_roll(P, ff, fr, gf, gr, cdf, cdr, ay_lin, smx):
     return (rhs1 * Ixs + mul(mh, smx)) * inv_det, ((m - s1) * smx + mul(mh, rhs1)) * inv_det
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, **NO_NRT)
 def _newton_more(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     """Newton steps 2..n_newton from the a_y of step 1 (not inlined: the default runs one
     step)."""
@@ -279,7 +281,7 @@ def _newton_more(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     return ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     """The weight-transfer loop of Model III (module doc): ``n_newton`` Newton steps on
     a_y from ``ay``. Returns (a_y, dp/dt, a_y* of the last step, the wheel sums there).
@@ -292,7 +294,7 @@ def _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     return ay, dp, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, **NO_NRT)
 def _newton_generic(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     """:func:`_newton` for tyres other than the Magic Formula (a call: keeps rhs small), with
     ``generic`` the run-time flag read from ``P`` (the wheel functions' generic form)."""
@@ -300,13 +302,13 @@ def _newton_generic(P, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx):
     return _newton(P, generic, V, r, U, df, dr, cdf, cdr, ay, wf, wr, mu, smx)
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _roll_moment(P, phi, p):
     """Sum M_x, eq (24) (= the right side of eq 12)."""
     return (P[P_MSGH] - P[P_KROLL]) * phi - mul(P[P_DROLL], p)
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _transfer(P, p, phi):
     """Model III before its wheels: (Sum M_x, the front and rear lateral load transfer per
     unit a_y, the Newton start a_y*)."""
@@ -319,7 +321,7 @@ def _transfer(P, p, phi):
     return smx, wf, wr, -smx * P[P_INV_MH]
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _resolved(P, ay, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr, cdf, sdf, cdr, sdr):
     """Model III's forces at the resolved a_y (first order in a_y - a_y*): (a_y - a_y*,
     Sum F_y, Sum M_z, F_yx)."""
@@ -335,7 +337,7 @@ def _resolved(P, ay, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr, cdf, sdf, cdr, sdr)
     return dlt, sfy, smz, fyx
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _derivatives(model, P, V, p, r, psi, U, ay, dp, smz):
     """The state's time derivative (STATE_FIELDS order) from a_y, dp/dt and Sum M_z
     (``model`` as :func:`rhs`'s):
@@ -345,7 +347,7 @@ def _derivatives(model, P, V, p, r, psi, U, ay, dp, smz):
             U * cpsi - mul(V, spsi), U * spsi + mul(V, cpsi), r)  # fmt: skip
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _outputs(P, V, p, r, U, ay, fyx, sfy, smz, smx, dV, dp, dr_, lifted, out, o, st):
     """The outputs every model writes (OUTPUT_FIELDS but the wheels'), output k at
     ``out[o + k * st]`` (a car's own array: 0, 1; a block's rows: its column, BLOCK)."""
@@ -363,7 +365,7 @@ def _outputs(P, V, p, r, U, ay, fyx, sfy, smz, smx, dV, dp, dr_, lifted, out, o,
     out[o + O_DR * st] = dr_
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _model3(P, generic, V, p, r, phi, U, df, dr, cdf, sdf, cdr, sdr, mu, out, full):
     """Model III: four wheels, lateral load transfer per unit a_y (:func:`_transfer`); wheel
     slip angles (26)-(29), loads (39)-(42) (W_L = 0: A_x = 0 at constant U, eq 30), forces;
@@ -397,7 +399,7 @@ def _model3(P, generic, V, p, r, phi, U, df, dr, cdf, sdf, cdr, sdr, mu, out, fu
 #: type of its own: each stage would compile this large function anew).
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, **NO_NRT)
 def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out, full):
     """Time derivative at the state ``x + c * W[k_in]``, written to ``W[k_out]`` (the RK4
     stages need no temporary state vector or array views); with ``full`` non-zero, also the
@@ -475,7 +477,7 @@ def rhs(model, x, W, k_in, c, k_out, df, dr, cdf, sdf, cdr, sdr, U, mu, P, out, 
     _outputs(P, V, p, r, U, ay, fyx, sfy, smz, smx, dV, dp, dr_, lifted, out, 0, 1)
 
 
-@nb.njit(inline="always", cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@njit(inline="always", error_model="numpy", fastmath=_FM, **NO_NRT)
 def rhs_at(model, x, df, dr, U, mu, P, W, out):
     """:func:`rhs` at ``x`` itself (derivative in ``W[0]``), steer trigonometry done here."""
     sf, cf = fsincos(df)
@@ -483,7 +485,7 @@ def rhs_at(model, x, df, dr, U, mu, P, W, out):
     rhs(model, x, W, 0.0, 0.0, 0.0, df, dr, cf, sf, cr, sr, U, mu, P, out, 1.0)
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _rk4_update(x, h, k1, k2, k3, k4):
     """Classical RK4's update of one state variable ``x`` from its four stage slopes. (A
     function with the kernel's own flags: rk4_step's body is inlined by numba into callers
@@ -491,7 +493,7 @@ def _rk4_update(x, h, k1, k2, k3, k4):
     return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-@nb.njit(inline="always", cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@njit(inline="always", error_model="numpy", fastmath=_FM, **NO_NRT)
 def rk4_step(model, x, df0, dfm, df1, dr0, drm, dr1, U, mu, P, h, W, out):
     """One classical RK4 step of size ``h``, in place on ``x``.
 
@@ -515,7 +517,7 @@ def rk4_step(model, x, df0, dfm, df1, dr0, drm, dr1, U, mu, P, h, W, out):
         x[i] = _rk4_update(x[i], h, W[0, i], W[1, i], W[2, i], W[3, i])
 
 
-@nb.njit(inline="always", cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@njit(inline="always", error_model="numpy", fastmath=_FM, **NO_NRT)
 def step(model, x, df, dr, U, mu, P, h, n_sub, W, out):
     """``n_sub`` RK4 steps of size ``h`` with steer held (one env control period).
 
@@ -526,7 +528,7 @@ def step(model, x, df, dr, U, mu, P, h, n_sub, W, out):
     rhs_at(model, x, df, dr, U, mu, P, W, out)
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, **NO_NRT)
 def step_batch(model, X, DF, DR, U, MU, P, h, n_sub, W, OUT):
     """:func:`step` for N vehicles: rows of ``X`` (N, N_STATE), ``OUT`` (N, N_OUT)."""
     for i in range(X.shape[0]):
@@ -579,7 +581,7 @@ def batch_supported(model: int, P: np.ndarray) -> bool:
     return magic_formula_only(model, P) and P[P_NNEWTON] == 1
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _block_wheels(Z, P):
     """Model III's state-dependent part up to its Newton step for the cars of block ``Z``,
     at the states in its rows ``at_*``: the transfer (:func:`_transfer`), then the axle sums
@@ -605,7 +607,7 @@ def _block_wheels(Z, P):
                 Z[_ZS + k * _B + i] = s[k]
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _block_resolve(Z, P, i):
     """Car ``i``'s Newton step and forces from the rows :func:`_block_wheels` filled:
     (a_y, dp/dt, a - a_y*, Sum F_y, Sum M_z, F_yx)."""
@@ -620,7 +622,7 @@ def _block_resolve(Z, P, i):
     return ay, dp, dlt, sfy, smz, fyx
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, **NO_NRT)
 def _stage_block(Z, c, P):
     """One RK4 stage for the cars of block ``Z``: :func:`rhs` of Model III (Magic Formula,
     one Newton step) at the states ``x + c * k``, ``k`` the slopes in the rows ``k4`` (those
@@ -640,7 +642,7 @@ def _stage_block(Z, c, P):
             Z[_ZK4 + s * _B + i] = d[s]
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, **NO_NRT)
 def _outputs_block(Z, P):
     """The outputs of :func:`rhs` (``full``) at the states of block ``Z``, into its rows of
     OUTPUT_FIELDS (the slopes there go to the rows ``k4``)."""
@@ -673,13 +675,13 @@ def _outputs_block(Z, P):
                 Z[_ZOUT + O_LIFT * _B + i] = 1.0
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _copy_k4(Z, dst):
     for m in range(N_STATE * _B):
         Z[dst + m] = Z[_ZK4 + m]
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, **NO_NRT)
 def step_block(Z, P, h, n_sub):
     """:func:`step` for the BLOCK cars of block ``Z`` side by side (a flat array of
     BLOCK_LEN, rows BLOCK_FIELDS; the caller fills the states and the inputs delta_f,
@@ -705,7 +707,7 @@ def step_block(Z, P, h, n_sub):
     _outputs_block(Z, P)
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM)
+@njit(error_model="numpy", fastmath=_FM)
 def integrate(model, x0, df0, dr0, DF, DR, U, mu, P, h, XS, OUTS):
     """Fixed-step RK4 from ``x0`` (steer ``df0, dr0`` at t = 0); ``DF``, ``DR`` (n, 3): steer
     at the start, middle and end of each step.

@@ -25,7 +25,7 @@ import numpy as np
 
 from .checks import boolean, num
 from .checks import finite_array as _check_finite
-from .compiled.cache import before_first_compile, first_compile_notice
+from .compiled.cache import before_first_compile, first_compile_notice, njit
 from .fastmath import FM as _FM
 from .fastmath import NO_NRT, fatan, fsincos, mul
 from .fields import index
@@ -61,7 +61,7 @@ _MF_SIG = nb.types.UniTuple(nb.float64, 2)(nb.float64[::1], nb.int64, nb.int64, 
                                            nb.float64, nb.float64)  # fmt: skip
 
 
-@nb.njit(cache=True, fastmath=_FM, error_model="numpy", forceinline=True, **NO_NRT)
+@njit(fastmath=_FM, error_model="numpy", forceinline=True, **NO_NRT)
 def mf52(coef, base, stride, alpha, fz, mu):
     """Magic Formula 5.2, pure lateral slip: (F_y, dF_y/dF_z) of one tyre, project sign.
 
@@ -124,7 +124,7 @@ before_first_compile(_compile_mf52)
 
 #: Compiled on first use (a vehicle with a tyre other than the Magic Formula, Model II, the
 #: tyre classes): the kernel's callers pass the offset as a run-time value.
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM, **NO_NRT)
+@njit(error_model="numpy", fastmath=_FM, **NO_NRT)
 def tire_eval(coef, off, alpha, fz, mu):
     """Lateral force of one tyre and its load sensitivity, in the project's sign.
 
@@ -168,7 +168,7 @@ def tire_eval(coef, off, alpha, fz, mu):
     return sgn * mup * fz * f, sgn * mup * (f + fz * df * dsig)
 
 
-@nb.njit(cache=True, error_model="numpy", fastmath=_FM)
+@njit(error_model="numpy", fastmath=_FM)
 def _tire_force_array(coef, alpha, fz, mu, out):
     for k in range(alpha.size):
         out[k] = tire_eval(coef, 0, alpha[k], fz[k], mu[k])[0]

@@ -124,3 +124,45 @@ def test_with_no_writable_cache_the_package_compiles_in_memory(copy, tmp_path):
                              "NUMBA_CACHE_DIR): compiling in memory, in every process\n") == 1
     assert not list(tmp_path.rglob("*.nbi")) and not list(tmp_path.rglob("*.nbc"))
     assert not Path("/proc/fourws-gym-cache").exists()
+
+
+#: A user's own cached function, in a module of its own, beside the package's.
+USER = """
+import json, sys
+import numba
+from numba.core.dispatcher import Dispatcher
+before = dict(vars(Dispatcher)), numba.njit
+import fourws_gym, fourws_gym.compiled.stepper, fourws_gym.envs.vector
+import fourws_gym.kernel as K
+P = K.pack_params(fourws_gym.VehicleParams.reference())
+K._wheel(P, 0, False, 0.5, 0.1, 20.0, 0.02, 0.0, 0.0, 100.0, 100.0, 1.0)  # (the package's)
+sys.path.insert(0, sys.argv[1])
+import user_code
+print(json.dumps({"unchanged": (dict(vars(Dispatcher)), numba.njit) == before,
+                  "value": user_code.twice(21.0),
+                  "hits": sum(user_code.twice.stats.cache_hits.values())}))
+"""
+
+
+def test_a_users_cached_function_caches_where_numba_puts_it(copy, tmp_path):
+    """Importing the package changes nothing of numba (its Dispatcher class is as numba
+    made it), and a user's own ``@njit(cache=True)`` function caches in numba's normal
+    place (no NUMBA_CACHE_DIR: the ``__pycache__`` beside its source), from where numba
+    alone loads it in the next process."""
+    user = tmp_path / "user"
+    user.mkdir()
+    (user / "user_code.py").write_text(
+        "import numba\n\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n")
+    base = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_CACHE")}
+    done = subprocess.run([sys.executable, "-c", USER, str(user)], cwd=copy.parent,
+                          env={**base, "FOURWS_AOT": "0", "PYTHONPATH": str(copy.parent)},
+                          capture_output=True, text=True, timeout=900)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout) == {"unchanged": True, "value": 42.0, "hits": 0}
+    assert len(list((user / "__pycache__").glob("user_code.twice-*.nbi"))) == 1
+    assert list((copy / "__pycache__").glob("kernel.*.nbi"))  # (the package's: its own place)
+    alone = ("import json, sys; sys.path.insert(0, sys.argv[1]); import user_code\n"
+             "user_code.twice(1.0); print(sum(user_code.twice.stats.cache_hits.values()))")
+    again = subprocess.run([sys.executable, "-c", alone, str(user)], env=base,
+                           capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert again.returncode == 0 and again.stdout.strip() == "1", again.stderr

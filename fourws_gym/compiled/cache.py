@@ -12,11 +12,11 @@ does so in the directory numba caches each module in, wherever that is (beside t
 under ``NUMBA_CACHE_DIR``, or numba's user-wide cache: numba's own locator says), and keeps
 the hashes of the code cached there beside it (:data:`STAMP_NAME`).
 
-Importing the package deletes and compiles nothing. Importing this module hooks numba's
-caching of the package's own compiled functions (:func:`install`; every other function's
-caching is numba's, untouched): before the first of them compiles, or loads from the
-cache, in a process (:func:`prepare`), the guard runs, then what the modules registered
-with :func:`before_first_compile` (the Magic Formula's one signature,
+Importing the package deletes and compiles nothing. The package's compiled functions are
+made with this module's :func:`njit` (numba's, with the package's caching; numba itself
+and every other function's caching are untouched): before the first of them compiles, or
+loads from the cache, in a process (:func:`prepare`), the guard runs, then what the
+modules registered with :func:`before_first_compile` (the Magic Formula's one signature,
 :mod:`fourws_gym.tires`). Where numba finds no writable cache directory for a module (a
 read-only install, and no writable ``NUMBA_CACHE_DIR`` or user cache), its functions
 compile in memory, in every process, and one line on stderr says so at the first compile.
@@ -34,6 +34,9 @@ import os
 import sys
 import threading
 from pathlib import Path
+
+import numba
+from numba.core.caching import NullCache
 
 _ROOT = Path(__file__).resolve().parents[1]
 #: The modules that choose and cache compiled code and hold none (this package,
@@ -140,7 +143,7 @@ def _cache_files(folder: str | os.PathLike, name: str):
         yield from Path(folder).glob(pattern)
 
 
-#: (module, numba's cache object) of each compiled function of the package (:func:`install`).
+#: (module, numba's cache object) of each compiled function of the package (:func:`njit`).
 _CACHES: list[tuple[str, object]] = []
 #: Modules compiled in memory (no writable cache directory), and why.
 _IN_MEMORY: dict[str, str] = {}
@@ -171,32 +174,28 @@ def _hook(cache, name: str) -> None:
     _CACHES.append((name, cache))
 
 
-def install() -> None:
-    """Hook numba's caching of the package's compiled functions (once per process; this
-    module does it on import, before any compiled module is imported): each one's cache runs
-    :func:`prepare` before its first use, and one that numba cannot cache (no writable cache
-    directory) compiles in memory instead of failing at its decorator."""
-    from numba.core.caching import NullCache
-    from numba.core.dispatcher import Dispatcher
+def njit(*, cache: bool = True, **options):
+    """numba's ``njit(**options)`` for the package's compiled functions (its decorator, with
+    keyword options alone). With ``cache`` (the default) the dispatcher caches its machine
+    code where numba's own locator says (beside the source, under ``NUMBA_CACHE_DIR`` or in
+    numba's user-wide cache), runs :func:`prepare` before its first compile or cache load,
+    and, where numba finds no writable cache directory, compiles in memory instead of
+    failing at the decorator. Only the dispatchers made here are touched: numba's classes,
+    and every other function's caching, stay numba's own."""
 
-    original = Dispatcher.enable_caching
-    if getattr(original, "fourws_gym", False):
-        return
+    def decorate(fn):
+        dispatcher = numba.njit(**options)(fn)
+        if cache:
+            name = _module_of(fn) or fn.__module__
+            try:
+                dispatcher.enable_caching()
+            except RuntimeError as e:  # (numba: "cannot cache function ...: no locator")
+                dispatcher._cache = NullCache()
+                _IN_MEMORY.setdefault(name, str(e))
+            _hook(dispatcher._cache, name)
+        return dispatcher
 
-    def enable_caching(self):
-        name = _module_of(self.py_func)
-        if name is None:
-            return original(self)
-        try:
-            original(self)
-        except RuntimeError as e:  # (numba: "cannot cache function ...: no locator available")
-            self._cache = NullCache()
-            _IN_MEMORY.setdefault(name, str(e))
-        _hook(self._cache, name)
-        return None
-
-    enable_caching.fourws_gym = True
-    Dispatcher.enable_caching = enable_caching
+    return decorate
 
 
 def before_first_compile(fn) -> None:
@@ -323,6 +322,3 @@ def first_compile_notice(dispatcher, what: str, seconds: int) -> bool:
     print(f"fourws-gym: compiling {what} for this machine (first run only; about {seconds} s "
           "on 2 cores)...", file=sys.stderr, flush=True)  # fmt: skip
     return True
-
-
-install()

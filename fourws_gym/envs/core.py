@@ -15,6 +15,7 @@ import math
 import numba as nb
 
 from .. import kernel as K
+from ..compiled.cache import njit
 from ..fastmath import NO_NRT
 from .layout import (  # noqa: F401  - the layout's names, as this module's
     B_ACT0,
@@ -139,19 +140,19 @@ _rewards = _generated(reward_source(), "_rewards")
 _info = _generated(info_source(), "_info")
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+@njit(error_model="numpy", **NO_NRT)
 def _clip(v, lo, hi):
     return lo if v < lo else (hi if v > hi else v)
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+@njit(error_model="numpy", **NO_NRT)
 def _breaks(B, PATH):
     """The course's breakpoints (arc lengths, curvatures): views of ``PATH``."""
     n = int(B[B_NBRK])
     return PATH[PSB, :n], PATH[PKB, :n]
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+@njit(error_model="numpy", **NO_NRT)
 def _at_car(B, C, PATH):
     """Band half-width and road friction at the car's arc length (its segment's values)."""
     k = segment_at(B[B_S], _breaks(B, PATH)[0])
@@ -159,7 +160,7 @@ def _at_car(B, C, PATH):
     B[B_MUROAD] = B[B_MU] * C[C_MUROAD] * PATH[PMU, k]
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+@njit(error_model="numpy", **NO_NRT)
 def _driver(B, C, PATH, out):
     """The steering-wheel angle theta_s and its rate for the next control period.
 
@@ -224,7 +225,7 @@ def _driver(B, C, PATH, out):
     B[B_DTHETA] = dtheta
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+@njit(error_model="numpy", **NO_NRT)
 def _observe(B, C, PATH, obs):
     SB, KB = _breaks(B, PATH)
     s = B[B_S]
@@ -245,7 +246,7 @@ def _observe(B, C, PATH, obs):
         i += 1
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+@njit(error_model="numpy", **NO_NRT)
 def _follow_path(B, C, PATH, out, x):
     """The car at state ``x`` on the path: its arc length, lateral and heading errors and
     the road where it is, then the driver's steering wheel and front angle for the next
@@ -264,7 +265,7 @@ def _follow_path(B, C, PATH, out, x):
 #: it needs (each compiled function links, optimises and generates the machine code of
 #: every function it calls: three entries cost three copies, most of a cold start).
 #: ``model`` is the kernel's: ``int(C[C_MODEL])``, or the constant None (K.MODEL_III_MF).
-@nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
+@njit(inline="always", error_model="numpy", **NO_NRT)
 def env_observe(model, B, C, PATH, P, W, out, obs):
     """Project the car on the path, run the driver, and write the observation (reset)."""
     x = B[B_STATE : B_STATE + K.N_STATE]
@@ -274,7 +275,7 @@ def env_observe(model, B, C, PATH, P, W, out, obs):
     _observe(B, C, PATH, obs)
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+@njit(error_model="numpy", **NO_NRT)
 def _rear_steer(B, C, act0, act1):
     """The rear wheel angle of this control period under the action (``act0``, ``act1``):
     the command (eq 44, or delta_r directly) through the actuator's limits."""
@@ -298,7 +299,7 @@ def _rear_steer(B, C, act0, act1):
     return dr
 
 
-@nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
+@njit(inline="always", error_model="numpy", **NO_NRT)
 def env_step(model, B, C, PATH, P, W, out, obs, act0, act1):
     """One control period of one car under the action (``act0``, ``act1``)."""
     dr = _rear_steer(B, C, act0, act1)
@@ -310,7 +311,7 @@ def env_step(model, B, C, PATH, P, W, out, obs, act0, act1):
     _env_after(B, C, PATH, out, obs)
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+@njit(error_model="numpy", **NO_NRT)
 def _env_after(B, C, PATH, out, obs):
     """The rest of :func:`env_step` once the vehicle has moved (its outputs in ``out``):
     the path errors, the driver, the reward, the episode's end, the observation."""
@@ -367,7 +368,7 @@ def _env_after(B, C, PATH, out, obs):
     _observe(B, C, PATH, obs)
 
 
-@nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
+@njit(inline="always", error_model="numpy", **NO_NRT)
 def _env_car(model, B, C, PATH, P, W, out, obs, act0, act1, reset):
     if reset:
         env_observe(model, B, C, PATH, P, W, out, obs)
@@ -391,7 +392,7 @@ def _entry_pair(name: str, args: str, inner: str, doc: str, **options):
                f"    return {inner}({model}, {args})\n")  # fmt: skip
         ns: dict = {}
         exec(compile(src, __file__, "exec"), globals(), ns)  # noqa: S102 - the template above
-        out.append(nb.njit(cache=True, **options, **NO_NRT)(ns[name + suffix]))
+        out.append(njit(**options, **NO_NRT)(ns[name + suffix]))
     return tuple(out)
 
 
@@ -406,7 +407,7 @@ env_step_info, env_step_info_mf = _entry_pair(
 )  # fmt: skip
 
 
-@nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
+@njit(inline="always", error_model="numpy", **NO_NRT)
 def _env_batch(model, BB, C, PATHS, P, W, out, OBS, ACT):
     for i in range(BB.shape[0]):
         env_step(model, BB[i], C, PATHS[i], P, W, out, OBS[i], ACT[i, 0], ACT[i, 1])
@@ -426,7 +427,7 @@ _ZX, _ZDF, _ZDR = K.BLOCK_ROW["V"], K.BLOCK_ROW["delta_f"], K.BLOCK_ROW["delta_r
 _ZU, _ZMU, _ZOUT = K.BLOCK_ROW["U"], K.BLOCK_ROW["mu"], K.BLOCK_ROW[K.OUTPUT_FIELDS[0]]
 
 
-@nb.njit(cache=True, error_model="numpy", **NO_NRT)
+@njit(error_model="numpy", **NO_NRT)
 def _env_block(BB, C, PATHS, P, Z, out, OBS, ACT, lo):
     """:func:`env_step` for cars ``lo`` .. ``lo + BLOCK - 1`` (those that exist) through one
     block of the SIMD kernel (:func:`fourws_gym.kernel.step_block`): the same functions
@@ -450,7 +451,7 @@ def _env_block(BB, C, PATHS, P, Z, out, OBS, ACT, lo):
         _env_after(B, C, PATHS[i], out, OBS[i])
 
 
-@nb.njit(cache=True, **NO_NRT)
+@njit(**NO_NRT)
 def env_step_blocks(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT):
     """:func:`env_step_batch` through the SIMD kernel, block by block, on one thread: ``ZZ``
     (n_blocks, kernel.BLOCK_LEN) the blocks' work arrays, ``OUTS`` (n_blocks, N_OUT) their
@@ -459,7 +460,7 @@ def env_step_blocks(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT):
         _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, b * _BS)
 
 
-@nb.njit(cache=True, parallel=True, **NO_NRT)
+@njit(parallel=True, **NO_NRT)
 def env_step_blocks_threads(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT, n_threads):
     """:func:`env_step_blocks` with the blocks shared out over ``n_threads`` threads (block
     b on thread b mod n_threads). Each car's arithmetic is that of one thread: the same
@@ -470,7 +471,7 @@ def env_step_blocks_threads(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT, n_threads):
             _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, b * _BS)
 
 
-@nb.njit(inline="always", cache=True, error_model="numpy", **NO_NRT)
+@njit(inline="always", error_model="numpy", **NO_NRT)
 def _env_run(model, B, C, PATH, P, W, out, obs, act0, act1, max_steps):
     fmin, fsum, bmax = math.inf, 0.0, 0.0
     n = 0

@@ -19,8 +19,7 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
-
+from ..compiled.cache import njit
 from ..fastmath import NO_NRT
 
 #: Rows of a course array ``PATH`` (shape (N_ROWS, capacity)): the samples, then the
@@ -33,7 +32,7 @@ N_ROWS = len(ROW_FIELDS)
 TAIL = 60.0  # m of path sampled beyond its end
 
 
-@nb.njit(cache=True, **NO_NRT)
+@njit(**NO_NRT)
 def kappa_at(s, SB, KB):
     """Curvature (1/m) at arc length ``s``: linear between breakpoints, constant outside."""
     n = SB.shape[0]
@@ -48,7 +47,7 @@ def kappa_at(s, SB, KB):
     return KB[n - 1]
 
 
-@nb.njit(cache=True, **NO_NRT)
+@njit(**NO_NRT)
 def dkappa_ds(s, SB, KB):
     """d kappa / d s at ``s`` (the clothoid's sharpness; zero on straights and arcs)."""
     n = SB.shape[0]
@@ -59,7 +58,7 @@ def dkappa_ds(s, SB, KB):
     return 0.0
 
 
-@nb.njit(cache=True, **NO_NRT)
+@njit(**NO_NRT)
 def segment_at(s, SB):
     """Index k of the segment [SB[k], SB[k + 1]) holding arc length ``s``, skipping
     segments of zero length (the first segment before the start, the last non-empty one
@@ -70,7 +69,7 @@ def segment_at(s, SB):
     return 0
 
 
-@nb.njit(cache=True)
+@njit()
 def _psi_at(s, SB, KB):
     """Heading (rad), the exact integral of the piecewise-linear curvature."""
     psi = 0.0
@@ -86,7 +85,7 @@ def _psi_at(s, SB, KB):
     return psi + KB[n - 1] * (s - SB[n - 1])
 
 
-@nb.njit(cache=True)
+@njit()
 def build_path(PATH, SB, KB, ds):
     """Sample the path into ``PATH`` (N_ROWS, capacity); returns the number of samples."""
     n = min(PATH.shape[1], int(math.ceil((SB[SB.shape[0] - 1] + TAIL) / ds)) + 1)
@@ -107,7 +106,7 @@ def build_path(PATH, SB, KB, ds):
     return n
 
 
-@nb.njit(cache=True, **NO_NRT)
+@njit(**NO_NRT)
 def project(PATH, n, ds, idx, px, py):
     """Project point (px, py) on the sampled path, searching from segment ``idx``.
 
