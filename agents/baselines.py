@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 
 from fourws_gym import zero_sideslip_ratio
-from fourws_gym.envs import core
+from fourws_gym.envs import task
 from fourws_gym.envs.config import EnvConfig
 
-_I = core.OBS_INDEX
-_S = core.OBS_SCALES
+_I = task.OBS_INDEX
+_S = task.OBS_SCALES
 
 
 def _config_of(env) -> tuple[EnvConfig, object]:
@@ -58,8 +58,8 @@ class RearSteerPolicy:
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         obs = np.asarray(observation, dtype=np.float64)
-        if obs.shape[-1] != core.N_OBS:
-            raise ValueError(f"observation must have {core.N_OBS} entries, got shape {obs.shape}")
+        if obs.shape[-1] != task.N_OBS:
+            raise ValueError(f"observation must have {task.N_OBS} entries, got shape {obs.shape}")
         return self.actions(obs, *self.gains(obs)), state
 
     def actions(self, obs, k1r, k2r) -> np.ndarray:

@@ -8,8 +8,9 @@ the steadier figure), then the first step of the vector env and of the lane chan
 that of the vector env's SIMD blocks (32 cars) and of their 2-thread form.
 
 Two cold starts: with the entries the install compiled ahead of time
-(:mod:`fourws_gym.compiled.aot`; what a user gets), and with numba alone (``FOURWS_AOT=0``: every entry compiles on its first
-call, as where the ahead-of-time build is absent or stale).
+(:mod:`fourws_gym.compiled.aot`; what a user gets), and with numba alone (``FOURWS_AOT=0``:
+every entry compiles on its first call, as where the ahead-of-time build is absent or
+stale).
 """
 
 from __future__ import annotations

@@ -32,7 +32,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import fourws_gym  # noqa: E402, F401
-from fourws_gym.envs import core  # noqa: E402
+from fourws_gym.envs import task  # noqa: E402
 from fourws_gym.envs.config import G  # noqa: E402
 
 MODELS = ("I", "II", "III")
@@ -124,7 +124,7 @@ class Soak:
             self.check(f"{where} step {t}", obs, rew, info, vec.observation_space)
             done = term | trunc
             for code in info["termination"][done].astype(int):
-                self.episodes[core.REASONS[code] or "truncated"] += 1
+                self.episodes[task.REASONS[code] or "truncated"] += 1
         self.steps["vector"] += n_envs * n_steps
         vec.close()
 

@@ -565,7 +565,7 @@ _ZDF, _ZDR, _ZCDF, _ZSDF = (BLOCK_ROW[k] for k in ("delta_f", "delta_r", "cos_de
                                                    "sin_delta_f"))  # fmt: skip
 _ZCDR, _ZSDR, _ZU, _ZMU = (BLOCK_ROW[k] for k in ("cos_delta_r", "sin_delta_r", "U", "mu"))
 _ZOUT = BLOCK_ROW[OUTPUT_FIELDS[0]]
-_B = BLOCK
+_BS = BLOCK  # (the block size: lanes per SIMD block)
 
 
 def magic_formula_only(model: int, P: np.ndarray) -> bool:
@@ -590,21 +590,21 @@ def _block_wheels(Z, P):
     Each loop runs over the cars (the innermost loop, which LLVM vectorises: its body is
     branch-free); the wheel loop is outside, so that one wheel's code (not four) is in the
     compiled loop."""
-    for i in range(_B):
-        smx, wf, wr, ay = _transfer(P, Z[_ZAT + S_P * _B + i], Z[_ZAT + S_PHI * _B + i])
+    for i in range(_BS):
+        smx, wf, wr, ay = _transfer(P, Z[_ZAT + S_P * _BS + i], Z[_ZAT + S_PHI * _BS + i])
         Z[_ZSMX + i], Z[_ZWF + i], Z[_ZWR + i], Z[_ZAYL + i] = smx, wf, wr, ay
         for k in range(8):
-            Z[_ZS + k * _B + i] = 0.0
+            Z[_ZS + k * _BS + i] = 0.0
     for j in range(4):
-        for i in range(_B):
-            F, g = _wheel(P, j, None, Z[_ZAT + S_V * _B + i], Z[_ZAT + S_R * _B + i],
+        for i in range(_BS):
+            F, g = _wheel(P, j, None, Z[_ZAT + S_V * _BS + i], Z[_ZAT + S_R * _BS + i],
                           Z[_ZU + i], Z[_ZDF + i], Z[_ZDR + i], Z[_ZAYL + i], Z[_ZWF + i],
                           Z[_ZWR + i], Z[_ZMU + i])[2:]  # fmt: skip
-            s = _axle_add(P, j, F, g, Z[_ZS + i], Z[_ZS + _B + i], Z[_ZS + 2 * _B + i],
-                          Z[_ZS + 3 * _B + i], Z[_ZS + 4 * _B + i], Z[_ZS + 5 * _B + i],
-                          Z[_ZS + 6 * _B + i], Z[_ZS + 7 * _B + i])  # fmt: skip
+            s = _axle_add(P, j, F, g, Z[_ZS + i], Z[_ZS + _BS + i], Z[_ZS + 2 * _BS + i],
+                          Z[_ZS + 3 * _BS + i], Z[_ZS + 4 * _BS + i], Z[_ZS + 5 * _BS + i],
+                          Z[_ZS + 6 * _BS + i], Z[_ZS + 7 * _BS + i])  # fmt: skip
             for k in range(8):
-                Z[_ZS + k * _B + i] = s[k]
+                Z[_ZS + k * _BS + i] = s[k]
 
 
 @njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
@@ -612,9 +612,9 @@ def _block_resolve(Z, P, i):
     """Car ``i``'s Newton step and forces from the rows :func:`_block_wheels` filled:
     (a_y, dp/dt, a - a_y*, Sum F_y, Sum M_z, F_yx)."""
     cdf, sdf, cdr, sdr = Z[_ZCDF + i], Z[_ZSDF + i], Z[_ZCDR + i], Z[_ZSDR + i]
-    ff, fr, xf, xr = Z[_ZS + i], Z[_ZS + _B + i], Z[_ZS + 2 * _B + i], Z[_ZS + 3 * _B + i]
-    gf, gr, yf, yr = (Z[_ZS + 4 * _B + i], Z[_ZS + 5 * _B + i], Z[_ZS + 6 * _B + i],
-                      Z[_ZS + 7 * _B + i])  # fmt: skip
+    ff, fr, xf, xr = Z[_ZS + i], Z[_ZS + _BS + i], Z[_ZS + 2 * _BS + i], Z[_ZS + 3 * _BS + i]
+    gf, gr, yf, yr = (Z[_ZS + 4 * _BS + i], Z[_ZS + 5 * _BS + i], Z[_ZS + 6 * _BS + i],
+                      Z[_ZS + 7 * _BS + i])  # fmt: skip
     ay_lin = Z[_ZAYL + i]
     ay, dp = _solve_roll(P, ff, fr, gf, gr, cdf, cdr, ay_lin, Z[_ZSMX + i])
     dlt, sfy, smz, fyx = _resolved(P, ay, ay_lin, ff, fr, xf, xr, gf, gr, yf, yr, cdf, sdf, cdr,
@@ -628,56 +628,56 @@ def _stage_block(Z, c, P):
     one Newton step) at the states ``x + c * k``, ``k`` the slopes in the rows ``k4`` (those
     of the stage before), written to the rows ``k4``."""
     shift = c != 0.0  # (as rhs: the slopes are never read otherwise)
-    for i in range(_B):
+    for i in range(_BS):
         for s in (S_V, S_P, S_R, S_PHI, S_PSI):
-            x = Z[_ZX + s * _B + i]
-            Z[_ZAT + s * _B + i] = x + c * Z[_ZK4 + s * _B + i] if shift else x
+            x = Z[_ZX + s * _BS + i]
+            Z[_ZAT + s * _BS + i] = x + c * Z[_ZK4 + s * _BS + i] if shift else x
     _block_wheels(Z, P)
-    for i in range(_B):
+    for i in range(_BS):
         ay, dp, dlt, sfy, smz, fyx = _block_resolve(Z, P, i)
-        d = _derivatives(None, P, Z[_ZAT + S_V * _B + i], Z[_ZAT + S_P * _B + i],
-                         Z[_ZAT + S_R * _B + i], Z[_ZAT + S_PSI * _B + i], Z[_ZU + i], ay, dp,
+        d = _derivatives(None, P, Z[_ZAT + S_V * _BS + i], Z[_ZAT + S_P * _BS + i],
+                         Z[_ZAT + S_R * _BS + i], Z[_ZAT + S_PSI * _BS + i], Z[_ZU + i], ay, dp,
                          smz)  # fmt: skip
         for s in range(N_STATE):
-            Z[_ZK4 + s * _B + i] = d[s]
+            Z[_ZK4 + s * _BS + i] = d[s]
 
 
 @njit(error_model="numpy", fastmath=_FM, **NO_NRT)
 def _outputs_block(Z, P):
     """The outputs of :func:`rhs` (``full``) at the states of block ``Z``, into its rows of
     OUTPUT_FIELDS (the slopes there go to the rows ``k4``)."""
-    for i in range(_B):
+    for i in range(_BS):
         for s in (S_V, S_P, S_R, S_PHI, S_PSI):
-            Z[_ZAT + s * _B + i] = Z[_ZX + s * _B + i]
+            Z[_ZAT + s * _BS + i] = Z[_ZX + s * _BS + i]
     _block_wheels(Z, P)
-    for i in range(_B):
+    for i in range(_BS):
         ay, dp, dlt, sfy, smz, fyx = _block_resolve(Z, P, i)
-        V, p, r = Z[_ZX + S_V * _B + i], Z[_ZX + S_P * _B + i], Z[_ZX + S_R * _B + i]
+        V, p, r = Z[_ZX + S_V * _BS + i], Z[_ZX + S_P * _BS + i], Z[_ZX + S_R * _BS + i]
         U = Z[_ZU + i]
-        d = _derivatives(None, P, V, p, r, Z[_ZX + S_PSI * _B + i], U, ay, dp, smz)
+        d = _derivatives(None, P, V, p, r, Z[_ZX + S_PSI * _BS + i], U, ay, dp, smz)
         for s in range(N_STATE):
-            Z[_ZK4 + s * _B + i] = d[s]
+            Z[_ZK4 + s * _BS + i] = d[s]
         Z[_ZDLT + i] = dlt
-        Z[_ZOUT + O_AY * _B + i] = ay
+        Z[_ZOUT + O_AY * _BS + i] = ay
         _outputs(P, V, p, r, U, ay, fyx, sfy, smz, Z[_ZSMX + i], d[S_V], dp, d[S_R], False,
-                 Z, _ZOUT + i, _B)  # fmt: skip
+                 Z, _ZOUT + i, _BS)  # fmt: skip
     for j in range(4):  # per-wheel outputs at the resolved a_y, as _wheel_outputs
-        for i in range(_B):
+        for i in range(_BS):
             alpha, Fy, Fz, lift = _wheel_row(
-                P, j, None, Z[_ZX + S_V * _B + i], Z[_ZX + S_R * _B + i], Z[_ZU + i],
-                Z[_ZDF + i], Z[_ZDR + i], Z[_ZAYL + i], Z[_ZOUT + O_AY * _B + i], Z[_ZDLT + i],
+                P, j, None, Z[_ZX + S_V * _BS + i], Z[_ZX + S_R * _BS + i], Z[_ZU + i],
+                Z[_ZDF + i], Z[_ZDR + i], Z[_ZAYL + i], Z[_ZOUT + O_AY * _BS + i], Z[_ZDLT + i],
                 Z[_ZWF + i], Z[_ZWR + i], Z[_ZMU + i],
             )  # fmt: skip
-            Z[_ZOUT + (O_ALPHA + j) * _B + i] = alpha
-            Z[_ZOUT + (O_FY + j) * _B + i] = Fy
-            Z[_ZOUT + (O_FZ + j) * _B + i] = Fz
+            Z[_ZOUT + (O_ALPHA + j) * _BS + i] = alpha
+            Z[_ZOUT + (O_FY + j) * _BS + i] = Fy
+            Z[_ZOUT + (O_FZ + j) * _BS + i] = Fz
             if lift:
-                Z[_ZOUT + O_LIFT * _B + i] = 1.0
+                Z[_ZOUT + O_LIFT * _BS + i] = 1.0
 
 
 @njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
 def _copy_k4(Z, dst):
-    for m in range(N_STATE * _B):
+    for m in range(N_STATE * _BS):
         Z[dst + m] = Z[_ZK4 + m]
 
 
@@ -690,7 +690,7 @@ def step_block(Z, P, h, n_sub):
     The same equations in the same order as :func:`step`, through the functions they share,
     for Model III with Magic Formula tyres and one Newton step (:func:`batch_supported`):
     the same bits. Columns of unused cars must hold a finite state and inputs."""
-    for i in range(_B):  # the steer's trigonometry, as rk4_step (held over the step)
+    for i in range(_BS):  # the steer's trigonometry, as rk4_step (held over the step)
         Z[_ZSDF + i], Z[_ZCDF + i] = fsincos(Z[_ZDF + i])
         Z[_ZSDR + i], Z[_ZCDR + i] = fsincos(Z[_ZDR + i])
     for _ in range(n_sub):
@@ -701,7 +701,7 @@ def step_block(Z, P, h, n_sub):
         _stage_block(Z, 0.5 * h, P)
         _copy_k4(Z, _ZK3)
         _stage_block(Z, h, P)
-        for m in range(N_STATE * _B):  # (state variable m // BLOCK of car m % BLOCK)
+        for m in range(N_STATE * _BS):  # (state variable m // BLOCK of car m % BLOCK)
             Z[_ZX + m] = _rk4_update(Z[_ZX + m], h, Z[_ZK1 + m], Z[_ZK2 + m], Z[_ZK3 + m],
                                      Z[_ZK4 + m])  # fmt: skip
     _outputs_block(Z, P)

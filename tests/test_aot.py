@@ -16,7 +16,7 @@ import fourws_gym as F
 from fourws_gym import kernel as K
 from fourws_gym.compiled import aot
 from fourws_gym.compiled import cache as _cache
-from fourws_gym.envs import core
+from fourws_gym.envs import task
 from fourws_gym.envs.path import N_ROWS
 
 
@@ -101,7 +101,7 @@ def test_the_single_env_gives_the_same_bits(monkeypatch, built, env_id, kw):
     np.testing.assert_array_equal(obs_a, obs_b)
     np.testing.assert_array_equal(out_a, out_b)
     if kw.get("observe_mu") is False:  # (the compiled observation reads C's observe_mu)
-        assert np.all(obs_a[:, core.OBS_INDEX["mu"]] == 1.0)
+        assert np.all(obs_a[:, task.OBS_INDEX["mu"]] == 1.0)
     assert np.abs(out_a[:, 4]).max() > 0.02  # (the cars turned)
 
 
@@ -228,15 +228,15 @@ def test_the_callers_pass_the_exports_argument_types(monkeypatch):
 
 
 def test_an_entry_not_exported_is_the_dispatcher_itself():
-    assert aot.entry(core.env_step_blocks_threads) is core.env_step_blocks_threads
+    assert aot.entry(task.env_step_blocks_threads) is task.env_step_blocks_threads
     assert aot.entry(K.step_batch) is K.step_batch
 
 
 def test_ahead_of_time_entries_count_as_compiled(monkeypatch, built, capsys):
     _use(monkeypatch, built)
-    fn = aot.entry(core.env_step_info_mf)
+    fn = aot.entry(task.env_step_info_mf)
     assert fn is built[-1].env_step_info_mf and aot.status().startswith("ahead-of-time compiled")
-    assert aot.entry(core.env_step_blocks) is built[0].env_step_blocks  # (the wide one's)
+    assert aot.entry(task.env_step_blocks) is built[0].env_step_blocks  # (the wide one's)
     assert _cache.is_compiled(fn)
     assert not _cache.first_compile_notice(fn, "the env's step", 20)
     env = gym.make("FourWS-Curve-v0").unwrapped
@@ -253,14 +253,14 @@ def test_a_build_for_anything_else_is_refused(monkeypatch, tmp_path):
         monkeypatch.setattr(aot, "_STATE", {})
         return aot.status()
 
-    assert "not built" in status() and aot.entry(core.env_run_mf) is core.env_run_mf
+    assert "not built" in status() and aot.entry(task.env_run_mf) is task.env_run_mf
     module = {aot.MODULE: {"file": f"{aot.MODULE}.so", "sha256": "0" * 64}}
     now = {**aot.record(), "modules": module}
     for key, value in (("sources", {**now["sources"], "kernel.py": "0" * 64}),
                        ("numba", "0.1"), ("cpu", "i486"), ("exports", "edited")):  # fmt: skip
         stamp.write_text(json.dumps({**now, key: value}))
         assert f"built from other {key} than this process's" in status(), key
-        assert aot.entry(core.env_step_info_mf) is core.env_step_info_mf
+        assert aot.entry(task.env_step_info_mf) is task.env_step_info_mf
     stamp.write_text("{not json")
     assert "invalid record _aot.json (not JSON: " in status()
     monkeypatch.setenv("FOURWS_AOT", "0")
@@ -322,7 +322,7 @@ def test_threads_on_the_ahead_of_time_step_give_one_threads_bits(monkeypatch, bu
             parts, pool = vec._stepper._parts, vec._stepper._pool
             assert [(lo, hi) for _, lo, hi in parts] == [(0, 64), (64, 96), (96, 100)]
             assert pool is not None and vec.compiled_entries()["simd"] is aot.entry(
-                core.env_step_blocks)  # fmt: skip
+                task.env_step_blocks)  # fmt: skip
         obs, _ = vec.reset(seed=9)
         rng = np.random.default_rng(9)
         hist = [obs]

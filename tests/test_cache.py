@@ -53,7 +53,7 @@ def _numba_dir(cache_dir, source):
 def test_importing_the_package_compiles_and_deletes_nothing(copy, tmp_path):
     cache = tmp_path / "cache"
     stale = {}
-    for name in ("tires.py", "kernel.py", "envs/core.py"):  # cached code of no sources' hash
+    for name in ("tires.py", "kernel.py", "envs/task.py"):  # cached code of no sources' hash
         folder = _numba_dir(cache, copy / name)
         folder.mkdir(parents=True, exist_ok=True)
         stale[name] = folder / f"{Path(name).stem}.planted-1.py311.nbi"
@@ -64,8 +64,8 @@ from numba.core.dispatcher import Dispatcher
 import fourws_gym
 from fourws_gym import fastmath, kernel, tires
 from fourws_gym.compiled import cache as _cache
-from fourws_gym.envs import core, path
-mods = (fastmath, tires, kernel, core, path)
+from fourws_gym.envs import path, task
+mods = (fastmath, tires, kernel, task, path)
 every = [v for m in mods for v in vars(m).values() if isinstance(v, Dispatcher)]
 print(json.dumps({"dispatchers": len(every), "compiled": [d.__name__ for d in every
                   if d.signatures], "dirs": _cache.cache_dirs()}))
@@ -75,7 +75,7 @@ print(json.dumps({"dispatchers": len(every), "compiled": [d.__name__ for d in ev
     assert all(f.exists() for f in stale.values())  # (import deleted nothing)
     assert out["dirs"] == {
         str(_numba_dir(cache, copy / "tires.py")): ["fastmath.py", "kernel.py", "tires.py"],
-        str(_numba_dir(cache, copy / "envs/core.py")): ["envs/core.py", "envs/path.py"],
+        str(_numba_dir(cache, copy / "envs/task.py")): ["envs/path.py", "envs/task.py"],
     }
     assert not list(copy.rglob("*.nbi"))  # (nothing beside the sources: numba's cache dir)
 

@@ -8,7 +8,7 @@ import numpy as np
 
 import fourws_gym  # noqa: F401  (registers the envs)
 from fourws_gym.compiled import cache as _cache
-from fourws_gym.envs import core
+from fourws_gym.envs import task
 
 
 @nb.njit(cache=True)
@@ -32,7 +32,7 @@ def test_a_compiled_or_cached_entry_is_silent(capsys, numba_only):
     env.step(np.zeros(2, np.float32))
     capsys.readouterr()
     step = env.compiled_entries()["reset"]
-    assert step is core.env_step_info_mf
+    assert step is task.env_step_info_mf
     assert not _cache.first_compile_notice(step, "the env's step", 20)
     gym.make("FourWS-Curve-v0")  # the env's own check, on its entry
     assert capsys.readouterr().err == ""

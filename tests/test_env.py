@@ -11,7 +11,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import fourws_gym  # noqa: F401  (registers the envs)
 from fourws_gym import kernel as K
 from fourws_gym.compiled import aot
-from fourws_gym.envs import core
+from fourws_gym.envs import task
 
 IDS = ["FourWS-Curve-v0", "FourWS-CurveRandom-v0"]
 
@@ -69,8 +69,8 @@ def test_path_resampled_only_when_the_scenario_changes():
     used.reset(options={"radius": 100.0, "direction": "left"})
     fresh = gym.make("FourWS-Curve-v0").unwrapped
     fresh.reset(seed=0)
-    n = int(fresh._B[core.B_NPATH])
-    assert int(used._B[core.B_NPATH]) == n
+    n = int(fresh._B[task.B_NPATH])
+    assert int(used._B[task.B_NPATH]) == n
     np.testing.assert_array_equal(used._PATH[:, :n], fresh._PATH[:, :n])
     for a in actions:
         o1, r1, *_ = used.step(a)
@@ -89,7 +89,7 @@ def test_no_nan_over_10000_random_steps():
     for a in actions:
         obs, r, te, tr, info = env.step(a)
         assert np.all(np.isfinite(obs)) and np.isfinite(r)
-        assert np.all(np.abs(obs) <= core.OBS_CLIP)
+        assert np.all(np.abs(obs) <= task.OBS_CLIP)
         if te or tr:
             for k in ("episode_rms_beta", "episode_drag_work", "episode_max_abs_e_y"):
                 assert np.isfinite(info[k])
@@ -343,11 +343,11 @@ def test_step_info_block_is_the_rows_info_fields():
     """The compiled step returns exactly the row's INFO_FIELDS, in order."""
     env = gym.make("FourWS-Curve-v0").unwrapped
     env.reset(seed=0)
-    values = core.env_step_info(env._B, env._C, env._PATH, env._P, env._W, env._out,
+    values = task.env_step_info(env._B, env._C, env._PATH, env._P, env._W, env._out,
                                 env._obs, 0.3, -0.2, False)  # fmt: skip
-    assert len(values) == len(core.INFO_FIELDS)
-    assert list(values) == env._B[core.B_INFO : core.B_INFO_END].tolist()
-    assert core.INFO_FIELDS[0] == "beta" and core.INFO_FIELDS[-1] == "t"
+    assert len(values) == len(task.INFO_FIELDS)
+    assert list(values) == env._B[task.B_INFO : task.B_INFO_END].tolist()
+    assert task.INFO_FIELDS[0] == "beta" and task.INFO_FIELDS[-1] == "t"
 
 
 def test_entry_picks_the_magic_formula_kernel_and_both_give_the_same_bits():
@@ -361,17 +361,17 @@ def test_entry_picks_the_magic_formula_kernel_and_both_give_the_same_bits():
         return {**env.compiled_entries(rollout=True), **vec.compiled_entries()}
 
     # (through fourws_gym.compiled.aot: the ahead-of-time form where the install built it)
-    mf = {"reset": core.env_step_info_mf, "rollout": core.env_run_mf,
-          "cars": core.env_step_batch_mf}  # fmt: skip
+    mf = {"reset": task.env_step_info_mf, "rollout": task.env_run_mf,
+          "cars": task.env_step_batch_mf}  # fmt: skip
     assert entries() == {part: aot.entry(fn) for part, fn in mf.items()}
-    generic = {"reset": core.env_step_info, "rollout": core.env_run, "cars": core.env_step_batch}
+    generic = {"reset": task.env_step_info, "rollout": task.env_run, "cars": task.env_step_batch}
     for kw in ({"model": "II"}, {"tire": "calspan"}, {"tire": "linear"}):
         assert entries(**kw) == {part: aot.entry(fn) for part, fn in generic.items()}, kw
     env = gym.make("FourWS-Curve-v0").unwrapped
     rows, obs = {}, {}
     for name in ("env_step_info", "env_step_info_mf"):
         env.reset(seed=3)
-        fn = getattr(core, name)
+        fn = getattr(task, name)
         fn(env._B, env._C, env._PATH, env._P, env._W, env._out, env._obs, 0.0, 0.0, True)
         rng = np.random.default_rng(0)
         hist, ohist = [], []
@@ -383,4 +383,4 @@ def test_entry_picks_the_magic_formula_kernel_and_both_give_the_same_bits():
         rows[name], obs[name] = np.array(hist), np.array(ohist)
     np.testing.assert_array_equal(rows["env_step_info"], rows["env_step_info_mf"])
     np.testing.assert_array_equal(obs["env_step_info"], obs["env_step_info_mf"])
-    assert np.abs(rows["env_step_info"][:, core.B_STATE + K.S_R]).max() > 0.05  # it turned
+    assert np.abs(rows["env_step_info"][:, task.B_STATE + K.S_R]).max() > 0.05  # it turned

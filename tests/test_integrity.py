@@ -20,7 +20,7 @@ from test_aot import build_dir  # noqa: F401  (the fixture: modules built from t
 
 import fourws_gym  # noqa: F401  (registers the envs)
 from fourws_gym.compiled import aot
-from fourws_gym.envs import core
+from fourws_gym.envs import task
 
 SUFFIX = aot.EXTENSION_SUFFIXES[0]
 
@@ -74,7 +74,7 @@ def test_a_record_that_is_not_one_is_refused(monkeypatch, tmp_path, capsys, reco
     status = _status(monkeypatch, tmp_path)
     assert status == f"{NOT_IN_USE}{why}; numba compiles them"
     assert capsys.readouterr().err == f"fourws-gym: {status}\n"  # (one line, once)
-    assert aot.entry(core.env_step_info_mf) is core.env_step_info_mf
+    assert aot.entry(task.env_step_info_mf) is task.env_step_info_mf
     assert aot.status() == status and capsys.readouterr().err == ""
     env = gym.make("FourWS-Curve-v0")  # the first step: numba's entry
     env.reset(seed=0)
@@ -113,7 +113,7 @@ def test_a_module_is_loaded_only_where_its_hash_is_its_records(monkeypatch, tmp_
         f"{recorded[:12]}..., the file {got[:12]}...): changed since the build; numba compiles "
         "them")  # fmt: skip
     assert capsys.readouterr().err.count("\n") == 1
-    assert aot.entry(core.env_step_batch_mf) is core.env_step_batch_mf
+    assert aot.entry(task.env_step_batch_mf) is task.env_step_batch_mf
     module.unlink()
     assert _status(monkeypatch, tmp_path) == (
         f"{NOT_IN_USE}{module.name} does not read (No such file or directory); numba "

@@ -73,7 +73,7 @@ def test_chunks_keep_the_serial_order_and_split_only_classical_runs():
 
 def test_the_compile_plan_compiles_each_entry_once(monkeypatch):
     from fourws_gym.compiled import stepper
-    from fourws_gym.envs import core
+    from fourws_gym.envs import task
 
     agents = E.expand_controllers(["2ws", "box"])
     scs = E.test_scenarios(20, E.TEST_SEED)
@@ -93,10 +93,10 @@ def test_the_compile_plan_compiles_each_entry_once(monkeypatch):
     monkeypatch.setattr(stepper, "is_compiled", lambda dispatcher: True)  # all cached
     assert E.compile_plan(chunks) == []
     monkeypatch.undo()
-    for task in E.compile_plan(E.episode_chunks(agents, E.nominal_scenario(), scs, block=20)):
-        E.compile_task(task)
+    for planned in E.compile_plan(E.episode_chunks(agents, E.nominal_scenario(), scs, block=20)):
+        E.compile_task(planned)
     assert E.compile_plan(E.episode_chunks(agents, E.nominal_scenario(), scs, block=20)) == []
-    assert stepper.is_compiled(core.env_step_blocks) and stepper.is_compiled(core.env_step_info_mf)
+    assert stepper.is_compiled(task.env_step_blocks) and stepper.is_compiled(task.env_step_info_mf)
 
 
 def test_compile_gives_the_signature_a_run_uses(numba_only):
@@ -104,7 +104,7 @@ def test_compile_gives_the_signature_a_run_uses(numba_only):
     import numpy as np
 
     from agents.tuning import CurveRollout
-    from fourws_gym.envs import core
+    from fourws_gym.envs import task
 
     env = gym.make("FourWS-Curve-v0").unwrapped
     vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=20,
@@ -114,8 +114,8 @@ def test_compile_gives_the_signature_a_run_uses(numba_only):
     roll = CurveRollout(randomize=True)
     for x in (env, vec, cars, roll):
         x.compile()
-    entries = (core.env_step_info_mf, core.env_step_blocks, core.env_step_batch_mf,
-               core.env_run_mf)  # fmt: skip
+    entries = (task.env_step_info_mf, task.env_step_blocks, task.env_step_batch_mf,
+               task.env_run_mf)  # fmt: skip
     before = [list(d.signatures) for d in entries]
     assert all(before)
     env.reset(seed=0)

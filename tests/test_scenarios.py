@@ -13,7 +13,7 @@ from episodes import drive
 from gymnasium.utils.env_checker import check_env
 
 import fourws_gym
-from fourws_gym.envs import ENVS, core
+from fourws_gym.envs import ENVS, task
 from fourws_gym.envs.base import EPISODE_KEYS, INFO_KEYS
 from fourws_gym.envs.config import EnvConfig
 from fourws_gym.envs.course import Course, Segment, arc, clothoid, curve_course, s_curve, straight
@@ -308,7 +308,7 @@ def test_cone_positions_are_on_the_ground_beside_the_path(lane_env):
 
     lane_env.reset(seed=0)
     course = lane_env.course
-    n = int(lane_env._B[core.B_NPATH])
+    n = int(lane_env._B[task.B_NPATH])
     xy = _cone_xy(lane_env._PATH, n, course)
     assert xy.shape == (18, 2)
     s0, off0 = course.cones[0]
@@ -320,15 +320,15 @@ def test_single_and_batched_info_read_the_same_fields():
     """The single env's generated info builder and the batched one agree field by field."""
     from fourws_gym.envs.base import car_info, step_info
 
-    values = [float(i) + 0.25 for i in range(len(core.INFO_FIELDS))]
-    values[core.INFO_FIELDS.index("reason")] = 2.0  # spin_out
+    values = [float(i) + 0.25 for i in range(len(task.INFO_FIELDS))]
+    values[task.INFO_FIELDS.index("reason")] = 2.0  # spin_out
     values = tuple(values)
     single = step_info(values)
     batched = car_info(step_info(np.array([values, values])), 1)
     assert single == batched
-    assert single["lateral_error"] == values[core.INFO_FIELDS.index("e_y")]
-    assert single["mu"] == values[core.INFO_FIELDS.index("mu_road")]
-    assert single["rewards"]["rate"] == values[core.INFO_FIELDS.index("rw_rate")]
+    assert single["lateral_error"] == values[task.INFO_FIELDS.index("e_y")]
+    assert single["mu"] == values[task.INFO_FIELDS.index("mu_road")]
+    assert single["rewards"]["rate"] == values[task.INFO_FIELDS.index("rw_rate")]
     assert single["termination"] == "spin_out"
 
 
@@ -337,8 +337,8 @@ def test_gains_to_action_inverts_the_compiled_step():
     env.reset(seed=0)
     a = env.config.actuator.gains_to_action(0.0123, -0.0456)
     env.step(np.array(a, dtype=np.float64))
-    assert env._B[core.B_K1R] == pytest.approx(0.0123, rel=1e-12)
-    assert env._B[core.B_K2R] == pytest.approx(-0.0456, rel=1e-12)
+    assert env._B[task.B_K1R] == pytest.approx(0.0123, rel=1e-12)
+    assert env._B[task.B_K2R] == pytest.approx(-0.0456, rel=1e-12)
 
 
 @pytest.mark.parametrize("env_id", [k for k in gym.registry if k.startswith("FourWS-")])

@@ -11,7 +11,7 @@ import pytest
 import fourws_gym  # noqa: F401
 from fourws_gym import VehicleParams
 from fourws_gym import kernel as K
-from fourws_gym.envs import ENVS, core
+from fourws_gym.envs import ENVS, task
 from fourws_gym.tires import MagicFormulaTire
 
 H, N_SUB = 0.005, 10
@@ -181,7 +181,7 @@ def test_simd_step_shapes_and_dtypes():
     env = _vec("FourWS-CurveRandom-v0", n, num_threads=2)
     obs, _ = env.reset(seed=0)
     obs, rew, term, trunc, info = env.step(np.zeros((n, 2), np.float32))
-    assert obs.shape == (n, core.N_OBS) and obs.dtype == np.float32
+    assert obs.shape == (n, task.N_OBS) and obs.dtype == np.float32
     assert rew.shape == (n,) and rew.dtype == np.float64
     assert term.dtype == bool and trunc.dtype == bool and term.shape == trunc.shape == (n,)
     assert info["beta"].shape == (n,) and info["termination"].dtype == np.int64

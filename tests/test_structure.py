@@ -101,7 +101,7 @@ def _import_graph() -> dict[str, set[str]]:
 
 def test_no_import_circle_among_the_project_modules():
     graph = _import_graph()
-    assert "fourws_gym.envs.core" not in graph["fourws_gym.compiled.aot"]
+    assert "fourws_gym.envs.task" not in graph["fourws_gym.compiled.aot"]
     assert "fourws_gym.envs.layout" in graph["fourws_gym.compiled.aot"]  # (numba-free)
 
     def cycle_from(node, stack, seen):
@@ -131,12 +131,12 @@ def test_the_layout_module_needs_no_numba():
 
 def test_the_cache_dependencies_are_read_from_the_imports():
     deps = _cache.depends()
-    assert set(deps) == {"fastmath.py", "tires.py", "kernel.py", "envs/path.py", "envs/core.py"}
+    assert set(deps) == {"fastmath.py", "tires.py", "kernel.py", "envs/path.py", "envs/task.py"}
     assert deps["fastmath.py"] == ()
     assert {"fastmath.py", "tires.py", "fields.py"} <= set(deps["kernel.py"])
-    core = set(deps["envs/core.py"])
-    assert {"kernel.py", "tires.py", "fastmath.py", "envs/path.py", "envs/layout.py"} <= core
-    assert not {d for d in core if d.startswith("compiled/")}  # (the machinery: no compiled code)
+    task = set(deps["envs/task.py"])
+    assert {"kernel.py", "tires.py", "fastmath.py", "envs/path.py", "envs/layout.py"} <= task
+    assert not {d for d in task if d.startswith("compiled/")}  # (the machinery: no compiled code)
     # every dependency's dependencies are there too (the closure)
     for name, ds in deps.items():
         for d in ds:

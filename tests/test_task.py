@@ -22,7 +22,7 @@ from agents.tuning import (
 from experiments import evaluate as E
 from experiments import metrics as M
 from fourws_gym import kernel as K
-from fourws_gym.envs import core
+from fourws_gym.envs import task
 from fourws_gym.envs.curve import FourWSCurveEnv
 
 
@@ -81,14 +81,14 @@ def _offset_response(speed, k1r):
     env.reset(seed=0)
     B = env._B
     B[K.S_Y] = 0.5
-    core.env_step_info(B, env._C, env._PATH, env._P, env._W, env._out, env._obs, 0.0, 0.0, True)
+    task.env_step_info(B, env._C, env._PATH, env._P, env._W, env._out, env._obs, 0.0, 0.0, True)
     lo, hi = env.config.actuator.k1r_range
     a0 = 2 * (k1r - lo) / (hi - lo) - 1
     ey = []
     for _ in range(int(250 / (speed * 0.05))):
-        core.env_step_info(B, env._C, env._PATH, env._P, env._W, env._out, env._obs, a0, 0.0,
+        task.env_step_info(B, env._C, env._PATH, env._P, env._W, env._out, env._obs, a0, 0.0,
                            False)  # fmt: skip
-        ey.append(B[core.B_EY])
+        ey.append(B[task.B_EY])
     return np.array(ey)
 
 
@@ -114,7 +114,7 @@ def test_steady_curvature_is_exact_whatever_the_rear_axle_does(roll):
             env.step(a)
         r = env.state["r"]
         assert r / 25.0 == pytest.approx(1 / 100.0, rel=2e-3)
-        assert abs(env._B[core.B_EY]) < 0.01
+        assert abs(env._B[task.B_EY]) < 0.01
 
 
 def _episode_return(env, act, scenario):
@@ -164,7 +164,7 @@ def test_termination_penalty_covers_the_whole_path_at_the_clip():
             break
     assert info["termination"] == "band_exit"
     wsum = cfg.reward.w_beta + cfg.reward.w_drag + cfg.reward.w_error + cfg.reward.w_rate
-    steps = env.course.length / (core.PROGRESS_FLOOR * 25.0 * 0.05)
+    steps = env.course.length / (task.PROGRESS_FLOOR * 25.0 * 0.05)
     terms = sum(info["rewards"].values())
     assert r == pytest.approx(terms - wsum * cfg.reward.term_clip * (1 + steps), rel=1e-12)
 
@@ -181,7 +181,7 @@ def test_env_cost_equals_the_metric_from_info():
         if te or tr:
             break
     j = M.task_cost(beta, fyx, **M.cost_weights(env.config))
-    assert env._B[core.B_COST] / env._B[core.B_NSTEPS] == pytest.approx(j, rel=1e-12)
+    assert env._B[task.B_COST] / env._B[task.B_NSTEPS] == pytest.approx(j, rel=1e-12)
 
 
 def test_oracle_beats_the_nominal_gains_on_its_own_scenario(roll, scenarios):
@@ -267,8 +267,8 @@ def test_robust_plants_change_the_physics():
         assert env.state["V"] != pytest.approx(base.state["V"], rel=1e-3), name
     low = FourWSCurveEnv(road_mu_factor=0.8)
     obs, _ = low.reset(seed=0)
-    assert obs[core.OBS_INDEX["mu"]] == pytest.approx(1.0)  # observed mu is the scenario's
-    assert math.isclose(low._C[core.C_MUROAD], 0.8)
+    assert obs[task.OBS_INDEX["mu"]] == pytest.approx(1.0)  # observed mu is the scenario's
+    assert math.isclose(low._C[task.C_MUROAD], 0.8)
 
 
 def _ep(controller, seed, sid, cost, completed=True, rms=0.01):

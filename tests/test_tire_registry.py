@@ -13,7 +13,7 @@ import fourws_gym  # noqa: F401  (registers the envs)
 from fourws_gym import kernel as K
 from fourws_gym import tires as T
 from fourws_gym.compiled import aot
-from fourws_gym.envs import core
+from fourws_gym.envs import task
 from fourws_gym.params import VehicleParams
 
 
@@ -70,7 +70,7 @@ def test_a_registered_tyre_is_a_choice_everywhere(registered):
     obs, reward, *_ = env.step(np.zeros(2))
     assert np.isfinite(obs).all() and np.isfinite(reward)
     # no fast paths: the generic entry, and the SIMD step refused, saying why
-    assert env.compiled_entries()["reset"] is aot.entry(core.env_step_info)
+    assert env.compiled_entries()["reset"] is aot.entry(task.env_step_info)
     assert not T.TIRES["stiff"].fast_paths
     with pytest.raises(ValueError, match=r"StiffLinearTire \(fast_paths: False / False\)"):
         gym.make_vec("FourWS-Curve-v0", num_envs=2, vectorization_mode="vector_entry_point",

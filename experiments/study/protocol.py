@@ -22,7 +22,7 @@ import fourws_gym  # noqa: F401  (registers the envs)
 from experiments import metrics as M
 from experiments.checks import usage_error
 from experiments.study.family import CURVE, FAMILIES, Family
-from fourws_gym.envs.core import OBS_INDEX, OBS_SCALES, REASONS
+from fourws_gym.envs.task import OBS_INDEX, OBS_SCALES, REASONS
 
 NOMINAL_ENV = CURVE.nominal_env
 RANDOM_ENV = CURVE.random_env
@@ -210,7 +210,7 @@ def run_episodes(
     """Run one deterministic episode per scenario (``None`` = the env's own default) in
     lockstep on the plant ``plant`` (extra env arguments); return (metrics, traces) per
     scenario. A plant-perturbed ``box-oracle`` is tuned on the nominal plant. With
-    ``traces``, ``obs_keys`` (names of ``core.OBS_FIELDS``, e.g. ``e_psi``) are traced
+    ``traces``, ``obs_keys`` (names of ``task.OBS_FIELDS``, e.g. ``e_psi``) are traced
     too, from each step's observation in physical units (float32 precision).
 
     The cars are the native vector env's (one batched step for all of them: the SIMD path

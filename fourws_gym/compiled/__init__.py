@@ -10,5 +10,5 @@
 
 The compiled code itself lives in :mod:`fourws_gym.kernel` (the physics),
 :mod:`fourws_gym.tires`, :mod:`fourws_gym.fastmath`, :mod:`fourws_gym.envs.path` and
-:mod:`fourws_gym.envs.core` (the task).
+:mod:`fourws_gym.envs.task` (the task).
 """

@@ -57,19 +57,19 @@ MODULE = "_aot"
 #: single-car step is 1.5-2x slower so). Per car the same operations in the same order, in
 #: wider lanes: the same bits (tests/test_aot.py).
 WIDE, WIDE_FEATURES = "_aot_wide", ",-prefer-256-bit"
-WIDE_EXPORTS = (("fourws_gym.envs.core", "env_step_blocks"),)
+WIDE_EXPORTS = (("fourws_gym.envs.task", "env_step_blocks"),)
 
 
 #: The exported entries, (module, function) -> the kind of its signature
 #: (:func:`_signatures`). Each is exported under its function's name.
 EXPORTS = {
-    ("fourws_gym.envs.core", "env_step_info"): "step_info",
-    ("fourws_gym.envs.core", "env_step_info_mf"): "step_info",
-    ("fourws_gym.envs.core", "env_step_batch"): "batch",
-    ("fourws_gym.envs.core", "env_step_batch_mf"): "batch",
-    ("fourws_gym.envs.core", "env_step_blocks"): "blocks",
-    ("fourws_gym.envs.core", "env_run"): "run",
-    ("fourws_gym.envs.core", "env_run_mf"): "run",
+    ("fourws_gym.envs.task", "env_step_info"): "step_info",
+    ("fourws_gym.envs.task", "env_step_info_mf"): "step_info",
+    ("fourws_gym.envs.task", "env_step_batch"): "batch",
+    ("fourws_gym.envs.task", "env_step_batch_mf"): "batch",
+    ("fourws_gym.envs.task", "env_step_blocks"): "blocks",
+    ("fourws_gym.envs.task", "env_run"): "run",
+    ("fourws_gym.envs.task", "env_run_mf"): "run",
     ("fourws_gym.envs.path", "build_path"): "path",
     ("fourws_gym.kernel", "integrate"): "integrate",
 }
@@ -87,7 +87,7 @@ def _signatures() -> dict:
     def arr(dtype, ndim):
         return t.Array(dtype, ndim, "C")
 
-    # B, C, PATH, P, W, out, obs (fourws_gym.envs.core: one car's rows and work arrays)
+    # B, C, PATH, P, W, out, obs (fourws_gym.envs.task: one car's rows and work arrays)
     car = (arr(f8, 1), arr(f8, 1), arr(f8, 2), arr(f8, 1), arr(f8, 2), arr(f8, 1), arr(f4, 1))
     cars = (arr(f8, 2), arr(f8, 1), arr(f8, 3), arr(f8, 1))  # BB, C, PATHS, P: a vector env
     run = t.Tuple((i8, f8, f8, f8))  # steps, min F_yx, sum F_yx, max |beta|

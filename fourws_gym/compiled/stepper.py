@@ -28,14 +28,14 @@ import numpy as np
 from numba.core.dispatcher import Dispatcher
 
 from .. import kernel as K
-from ..envs import core, path
+from ..envs import path, task
 from . import aot, cache
 
 #: The entries with a Magic Formula form, by part: (generic, Magic Formula form).
 _FORMS = {
-    "reset": (core.env_step_info, core.env_step_info_mf),
-    "rollout": (core.env_run, core.env_run_mf),
-    "cars": (core.env_step_batch, core.env_step_batch_mf),
+    "reset": (task.env_step_info, task.env_step_info_mf),
+    "rollout": (task.env_run, task.env_run_mf),
+    "cars": (task.env_step_batch, task.env_step_batch_mf),
 }
 #: What each part's first compile is called in its notice, and about how long it takes (s).
 _NOTICE = {"reset": ("the env's step", 20), "simd": ("the vector env's SIMD step", 10),
@@ -103,7 +103,7 @@ class Stepper:
 
     def _simd_for(self, simd, num_threads, vehicle) -> bool:
         """Whether the cars run in the SIMD kernel's blocks (allocated here), or one by one."""
-        supported = K.batch_supported(int(self.C[core.C_MODEL]), self.P)
+        supported = K.batch_supported(int(self.C[task.C_MODEL]), self.P)
         if simd and not supported:
             raise ValueError("simd=True runs Model III with Magic Formula tyres on both axles "
                              f"and n_newton=1; this env has {vehicle}")  # fmt: skip
@@ -124,7 +124,7 @@ class Stepper:
 
     def _form(self, part: str):
         generic, mf = _FORMS[part]
-        return aot.entry(mf if K.magic_formula_only(int(self.C[core.C_MODEL]), self.P)
+        return aot.entry(mf if K.magic_formula_only(int(self.C[task.C_MODEL]), self.P)
                          else generic)  # fmt: skip
 
     def _select(self) -> None:
@@ -138,11 +138,11 @@ class Stepper:
         if not self.simd:
             self._batch = self._form("cars")
             return
-        self._batch = aot.entry(core.env_step_blocks)
+        self._batch = aot.entry(task.env_step_blocks)
         if self.num_threads == 1:
             return
-        if self._batch is core.env_step_blocks:  # (no ahead-of-time build: numba's threads)
-            self._batch, self._threads = core.env_step_blocks_threads, True
+        if self._batch is task.env_step_blocks:  # (no ahead-of-time build: numba's threads)
+            self._batch, self._threads = task.env_step_blocks_threads, True
             return
         n_blocks = self.ZZ.shape[0]
         n = self.BB.shape[0]

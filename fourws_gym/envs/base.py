@@ -1,7 +1,7 @@
 """The env plumbing every scenario shares: one car (:class:`FourWSEnv`), its row and course
 buffers, the info builder, action parsing and the episode statistics.
 
-The compiled step (:mod:`fourws_gym.envs.core`) does the physics, driver, reward and
+The compiled step (:mod:`fourws_gym.envs.task`) does the physics, driver, reward and
 termination; this module turns its packed row into Gymnasium's API. A scenario file
 subclasses :class:`FourWSEnv`, sets ``scenario_class`` and writes the docstring.
 """
@@ -18,7 +18,7 @@ from gymnasium.utils import seeding
 
 from .. import kernel as K
 from ..compiled.stepper import Stepper
-from . import core
+from . import task
 from .config import EnvConfig
 from .course import Course
 from .layout import REWARD_NAMES, reward_doc
@@ -26,19 +26,19 @@ from .path import N_ROWS
 from .scenario import Scenario
 
 # --- the info of a step, one definition for the single env, the vector env and SB3 ----------
-_V = {name: i for i, name in enumerate(core.INFO_FIELDS)}
+_V = {name: i for i, name in enumerate(task.INFO_FIELDS)}
 #: info key of each field of the row's info block up to the reward terms (the rest is the
 #: reward, its terms and the flags); the physics first, so that one zip builds them
 _RENAME = {"e_y": "lateral_error", "band": "band_half_width", "mu_road": "mu"}
-_N_PHYS = core.B_RW0 - core.B_INFO
-INFO_KEYS = {_RENAME.get(f, f): f for f in core.INFO_FIELDS[:_N_PHYS] if f != "lift_off"}
-_PHYS_NAMES = tuple(_RENAME.get(f, f) for f in core.INFO_FIELDS[:_N_PHYS])
+_N_PHYS = task.B_RW0 - task.B_INFO
+INFO_KEYS = {_RENAME.get(f, f): f for f in task.INFO_FIELDS[:_N_PHYS] if f != "lift_off"}
+_PHYS_NAMES = tuple(_RENAME.get(f, f) for f in task.INFO_FIELDS[:_N_PHYS])
 #: ``info["rewards"]`` key of each reward term -> its field of the info block
 #: (:data:`fourws_gym.envs.layout.REWARD_TERMS`)
 REWARD_KEYS = {name: f"rw_{name}" for name in REWARD_NAMES}
 _REWARD_NAMES = REWARD_NAMES
-_RW0 = core.B_RW0 - core.B_INFO
-_RW1 = core.B_RW1 - core.B_INFO
+_RW0 = task.B_RW0 - task.B_INFO
+_RW1 = task.B_RW1 - task.B_INFO
 #: The episode's statistics so far, in every step's info: key -> field of the info block
 EPISODE_FIELDS = {"episode_rms_beta": "rms_beta", "episode_drag_work": "drag_work",
                   "episode_max_abs_e_y": "max_abs_ey", "episode_time": "t"}  # fmt: skip
@@ -53,10 +53,10 @@ def _public(scenario: dict) -> dict:
 
 
 def step_info(values) -> dict:
-    """``info`` of a step from the row's info block (``core.INFO_FIELDS`` along the last
+    """``info`` of a step from the row's info block (``task.INFO_FIELDS`` along the last
     axis): floats for one car (a sequence), arrays over the cars for a batch (an array of
     shape (N, len(INFO_FIELDS))). ``termination`` is the reason's name for one car, its
-    code (an index into ``core.REASONS``) for a batch."""
+    code (an index into ``task.REASONS``) for a batch."""
     if isinstance(values, np.ndarray):
         cols = values.T.copy()
         info = dict(zip(_PHYS_NAMES, cols[:_N_PHYS], strict=True))
@@ -76,7 +76,7 @@ def _make_single_info():
     rw = ", ".join(f"{k!r}: v[{_V[f]}]" for k, f in REWARD_KEYS.items())
     flags = f"'lift_off': v[{_LIFT_AT}] > 0.5, 'termination': REASONS[int(v[{_REASON_AT}])]"
     src = f"def single_info(v):\n    return {{{phys}, 'rewards': {{{rw}}}, {flags}}}"
-    ns = {"REASONS": core.REASONS}
+    ns = {"REASONS": task.REASONS}
     exec(src, ns)  # noqa: S102 - generated from the constant names above
     return ns["single_info"]
 
@@ -95,14 +95,14 @@ def car_info(info: dict, i: int) -> dict:
         if k in info:
             out[k] = float(info[k][i])
     out["lift_off"] = bool(info["lift_off"][i])
-    out["termination"] = core.REASONS[int(info["termination"][i])]
+    out["termination"] = task.REASONS[int(info["termination"][i])]
     return out
 
 
 def episode_stats(B) -> dict:
     """The statistics of row ``B``'s episode so far, as the compiled step keeps them: RMS beta
     (rad), drag work (J, the integral of max(0, -F_yx) U dt), max |e_y| (m), duration (s)."""
-    return {k: float(B[core.B_INFO + _V[f]]) for k, f in EPISODE_FIELDS.items()}
+    return {k: float(B[task.B_INFO + _V[f]]) for k, f in EPISODE_FIELDS.items()}
 
 
 @dataclass(frozen=True)
@@ -118,7 +118,7 @@ class RunSummary:
     worst_e_y: float  # ... and |e_y| there (m)
     truncated: bool  # the end of the path reached
     progress: float  # the share of the path driven, at most 1
-    termination: str  # why the episode ended (``core.REASONS``; "" if it did not)
+    termination: str  # why the episode ended (``task.REASONS``; "" if it did not)
     episode: dict  # :func:`episode_stats`
     series: dict | None  # the recorded row fields, one array per name (``record``)
 
@@ -242,12 +242,12 @@ class CarBuffers:
         self.scenario = scenario
         self.P = K.pack_params(scenario.vehicle, n_newton=cfg.vehicle.n_newton)
         self.C = cfg.pack(scenario.vehicle)
-        self.BB = np.zeros((n, core.N_B))
+        self.BB = np.zeros((n, task.N_B))
         self.capacity = scenario.max_course().capacity()
         self.PATHS = np.zeros((n, N_ROWS, self.capacity))
         self.W = np.zeros((5, K.N_STATE))
         self.out = np.empty(K.N_OUT)
-        self.OBS = np.zeros((n, core.N_OBS), dtype=np.float32)
+        self.OBS = np.zeros((n, task.N_OBS), dtype=np.float32)
         self.built: list[tuple | None] = [None] * n  # course key each car's array holds
         self.courses: list[Course | None] = [None] * n
         self.stepper = Stepper(self.C, self.P, self.BB, self.PATHS, self.W, self.out,
@@ -257,7 +257,7 @@ class CarBuffers:
         """Put car ``i`` at the start of ``scenario``, observe, run the driver."""
         B, PATH = self.BB[i], self.PATHS[i]
         key = self.scenario.course_key(scenario)
-        n_path, n_break, s_end = B[core.B_NPATH], B[core.B_NBRK], B[core.B_SEND]
+        n_path, n_break, s_end = B[task.B_NPATH], B[task.B_NBRK], B[task.B_SEND]
         if self.built[i] != key:
             course = self.scenario.course(scenario)
             if course.capacity() > self.capacity:
@@ -268,9 +268,9 @@ class CarBuffers:
             n_path, n_break, s_end = course.fill(PATH), course.n_break, course.length
             self.built[i], self.courses[i] = key, course
         B[:] = 0.0
-        B[core.B_U], B[core.B_MU] = scenario["speed"], scenario["mu"]
-        B[core.B_NPATH], B[core.B_NBRK], B[core.B_SEND] = n_path, n_break, s_end
-        B[core.B_WBAND] = math.inf
+        B[task.B_U], B[task.B_MU] = scenario["speed"], scenario["mu"]
+        B[task.B_NPATH], B[task.B_NBRK], B[task.B_SEND] = n_path, n_break, s_end
+        B[task.B_WBAND] = math.inf
         self.stepper.car(B, self.C, PATH, self.P, self.W, self.out, self.OBS[i], 0.0, 0.0, True)
 
 
@@ -283,7 +283,7 @@ def make_config(scenario_class: type[Scenario], config, kwargs: dict) -> EnvConf
 
 
 def observation_space():
-    return spaces.Box(-core.OBS_CLIP, core.OBS_CLIP, (core.N_OBS,), dtype=np.float32)
+    return spaces.Box(-task.OBS_CLIP, task.OBS_CLIP, (task.N_OBS,), dtype=np.float32)
 
 
 class FourWSEnv(gym.Env):
@@ -362,27 +362,27 @@ class FourWSEnv(gym.Env):
         (delta_f = k1f theta_s + k2f dtheta_s, eq 43) for this episode; ``band_check=False``
         drives the whole path even outside the band (no ``"band_exit"``), so that the worst
         |e_y| measures by how much a run leaves the band. The configuration is restored
-        afterwards. ``record`` names row fields (``core.B_INDEX``: ``"t"``, ``"s"``,
+        afterwards. ``record`` names row fields (``task.B_INDEX``: ``"t"``, ``"s"``,
         ``"beta"``, ``"X"``, ...) recorded after every step (a Python loop over the same
         compiled step) into :attr:`RunSummary.series`.
         """
         a0, a1 = parse_action(action)
-        unknown = [f for f in record if f not in core.B_INDEX]
+        unknown = [f for f in record if f not in task.B_INDEX]
         if unknown:
             raise ValueError(
-                f"record: unknown row field(s) {unknown}; known: {tuple(core.B_INDEX)}"
+                f"record: unknown row field(s) {unknown}; known: {tuple(task.B_INDEX)}"
             )
         if max_steps is not None and (isinstance(max_steps, bool) or max_steps is None
                                       or not isinstance(max_steps, int | np.integer)
                                       or max_steps < 1):  # fmt: skip
             raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
         C = self._C
-        keep = (core.C_K1F, core.C_K2F, core.C_BANDCHK)
+        keep = (task.C_K1F, task.C_K2F, task.C_BANDCHK)
         saved = [C[i] for i in keep]
         try:
             if front_gains is not None:
-                C[core.C_K1F], C[core.C_K2F] = (float(g) for g in front_gains)
-            C[core.C_BANDCHK] = 1.0 if band_check else 0.0
+                C[task.C_K1F], C[task.C_K2F] = (float(g) for g in front_gains)
+            C[task.C_BANDCHK] = 1.0 if band_check else 0.0
             self.reset(seed=seed, options=self._scn.nominal if scenario is None else scenario)
             return self._run(a0, a1, max_steps, record)
         finally:
@@ -393,35 +393,35 @@ class FourWSEnv(gym.Env):
     def _run(self, a0, a1, max_steps, record) -> RunSummary:
         B = self._B
         if max_steps is None:
-            U = B[core.B_U]
-            max_steps = 10 * int(B[core.B_SEND] / (U * self.config.vehicle.control_period) + 10)
+            U = B[task.B_U]
+            max_steps = 10 * int(B[task.B_SEND] / (U * self.config.vehicle.control_period) + 10)
         max_steps = int(max_steps)
         args = (B, self._C, self._PATH, self._P, self._W, self._out, self._obs, a0, a1)
         series = None
         if record:
-            idx = [core.B_INDEX[f] for f in record]
+            idx = [task.B_INDEX[f] for f in record]
             fyx_min, fyx_sum, beta_max, n = math.inf, 0.0, 0.0, 0
             rows = []
             while True:
                 self._stepper.car(*args, False)
-                f = B[core.B_FYX]
+                f = B[task.B_FYX]
                 fyx_min = min(fyx_min, f)
                 fyx_sum += f
-                beta_max = max(beta_max, abs(B[core.B_BETA]))
+                beta_max = max(beta_max, abs(B[task.B_BETA]))
                 n += 1
                 rows.append([B[i] for i in idx])
-                if B[core.B_TERM] > 0.5 or B[core.B_TRUNC] > 0.5 or n >= max_steps:
+                if B[task.B_TERM] > 0.5 or B[task.B_TRUNC] > 0.5 or n >= max_steps:
                     break
             series = dict(zip(record, np.array(rows).T, strict=True))
         else:
             n, fyx_min, fyx_sum, beta_max = self._stepper.rollout(*args, max_steps)
         return RunSummary(
             steps=int(n), min_F_yx=float(fyx_min), sum_F_yx=float(fyx_sum),
-            max_abs_beta=float(beta_max), sum_cost=float(B[core.B_COST]),
-            worst_band=float(B[core.B_WBAND]), worst_e_y=float(B[core.B_WEY]),
-            truncated=bool(B[core.B_TRUNC] > 0.5),
-            progress=min(1.0, float(B[core.B_S] / B[core.B_SEND])),
-            termination=core.REASONS[int(B[core.B_REASON])], episode=episode_stats(B),
+            max_abs_beta=float(beta_max), sum_cost=float(B[task.B_COST]),
+            worst_band=float(B[task.B_WBAND]), worst_e_y=float(B[task.B_WEY]),
+            truncated=bool(B[task.B_TRUNC] > 0.5),
+            progress=min(1.0, float(B[task.B_S] / B[task.B_SEND])),
+            termination=task.REASONS[int(B[task.B_REASON])], episode=episode_stats(B),
             series=series,
         )  # fmt: skip
 
@@ -466,7 +466,7 @@ class FourWSEnv(gym.Env):
 
     def _trace_point(self):
         B = self._B
-        return (B[K.S_X], B[K.S_Y], B[core.B_T], B[core.B_BETA], B[core.B_FYX])
+        return (B[K.S_X], B[K.S_Y], B[task.B_T], B[task.B_BETA], B[task.B_FYX])
 
     def render(self):
         if self.render_mode is None:
@@ -478,7 +478,7 @@ class FourWSEnv(gym.Env):
             from .render import CourseRenderer
 
             course = self._render_course = self.course
-            n = int(self._B[core.B_NPATH])
+            n = int(self._B[task.B_NPATH])
             s = np.arange(n) * course.ds
             p = self.params
             self._renderer = CourseRenderer(
@@ -496,8 +496,8 @@ class FourWSEnv(gym.Env):
         B = self._B
         tr = np.asarray(self._trace)
         frame = self._renderer.frame(
-            B[K.S_X], B[K.S_Y], B[K.S_PSI], B[core.B_DF], B[core.B_DR], B[core.B_BETA],
-            B[core.B_FYX], B[core.B_T], B[core.B_EY], tr[:, :2], history=tr[:, 2:],
+            B[K.S_X], B[K.S_Y], B[K.S_PSI], B[task.B_DF], B[task.B_DR], B[task.B_BETA],
+            B[task.B_FYX], B[task.B_T], B[task.B_EY], tr[:, :2], history=tr[:, 2:],
         )  # fmt: skip
         if self.render_mode == "human":
             self._renderer.show(frame)
@@ -537,7 +537,7 @@ class FourWSEnv(gym.Env):
     @property
     def arc_length(self) -> float:
         """The car's arc length s along the path (m): its projection on the path."""
-        return float(self._B[core.B_S])
+        return float(self._B[task.B_S])
 
     @property
     def state(self) -> dict:

@@ -1,7 +1,7 @@
 """The task's layouts, in one place and without numba: the car's row ``B``, the configuration
 vector ``C``, the observation, the termination reasons, and the reward terms.
 
-The compiled step (:mod:`fourws_gym.envs.core`), the envs' info builder
+The compiled step (:mod:`fourws_gym.envs.task`), the envs' info builder
 (:mod:`fourws_gym.envs.base`) and the configuration (:mod:`fourws_gym.envs.config`) read
 these names and nothing else. Each array has ONE tuple of field names and its constants are
 that tuple's positions (:func:`fourws_gym.fields.index`; ``tests/test_fields.py``).
@@ -10,7 +10,7 @@ Reward terms are declared once, in :data:`REWARD_TERMS`: each entry gives the te
 field (``rw_<name>``, in the info block), its weight and scale in ``C`` (``w_<name>``,
 ``<name>_scale``), its configuration fields (``RewardConfig``: ``w_<name>`` and the scale's
 own), its key in ``info["rewards"]``, its line of the envs' docstring table, and its value in
-the compiled step (an expression that :mod:`fourws_gym.envs.core` compiles in). Adding a
+the compiled step (an expression that :mod:`fourws_gym.envs.task` compiles in). Adding a
 term is one entry here; the ahead-of-time build and numba's cache follow this file's hash.
 """
 

@@ -15,7 +15,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..checks import boolean, integer
-from . import core
+from . import task
 from .base import (
     CarBuffers,
     FourWSEnv,
@@ -35,7 +35,7 @@ class FourWSVectorEnv(VectorEnv):
     observation in ``info["final_obs"]`` (what stable-baselines3's VecEnv expects).
 
     ``info`` has the single env's keys (:func:`fourws_gym.envs.base.step_info`) as arrays
-    over the cars (``termination`` as the reason's code, an index into ``core.REASONS``),
+    over the cars (``termination`` as the reason's code, an index into ``task.REASONS``),
     the episode statistics so far included.
 
     The cars run side by side in SIMD lanes (:func:`fourws_gym.kernel.step_block`, blocks of
@@ -215,9 +215,9 @@ class FourWSVectorEnv(VectorEnv):
         resetting = self._needs_reset.copy()
         self._stepper.step_cars(a)
         self._steps += 1
-        rewards = BB[:, core.B_REWARD].copy()
-        terminated = BB[:, core.B_TERM] > 0.5
-        truncated = BB[:, core.B_TRUNC] > 0.5
+        rewards = BB[:, task.B_REWARD].copy()
+        terminated = BB[:, task.B_TERM] > 0.5
+        truncated = BB[:, task.B_TRUNC] > 0.5
         if self.max_episode_steps is not None:
             truncated |= self._steps >= self.max_episode_steps  # as gymnasium's TimeLimit
         if not same_step and np.any(resetting):
@@ -228,7 +228,7 @@ class FourWSVectorEnv(VectorEnv):
             terminated[resetting] = False
             truncated[resetting] = False
         done = terminated | truncated
-        info = step_info(BB[:, core.B_INFO : core.B_INFO_END])
+        info = step_info(BB[:, task.B_INFO : task.B_INFO_END])
         info["termination"] = info["termination"] * done
         obs = self._OBS.copy()
         if same_step:
@@ -245,7 +245,7 @@ class FourWSVectorEnv(VectorEnv):
     @property
     def scenarios(self) -> dict[str, np.ndarray]:
         """Current speed U (m/s) and road friction mu of every car."""
-        return {"speed": self._BB[:, core.B_U].copy(), "mu": self._BB[:, core.B_MU].copy()}
+        return {"speed": self._BB[:, task.B_U].copy(), "mu": self._BB[:, task.B_MU].copy()}
 
     @property
     def courses(self) -> list:
