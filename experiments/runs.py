@@ -22,6 +22,7 @@ import yaml
 
 from experiments import atomic
 from experiments.checks import output_dir, read_text, usage_error
+from fourws_gym.envs.layout import REWARD_SHAPING_FIELDS
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "agents" / "pretrained"
@@ -30,8 +31,9 @@ PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "agents" / "pretrained
 #: (``experiments.evaluate.TEST_SEED``). The three never overlap.
 VALIDATION_SEED = 1_000_000
 TRAIN_SEED_STRIDE = 1000
-#: Env arguments that shape the reward only: the eval env leaves them at their defaults.
-REWARD_KEYS = ("w_beta", "w_drag", "w_error", "w_rate", "beta_scale_deg", "drag_scale", "term_clip")
+#: Env arguments that shape the reward only (every reward term's weight and fields, and the
+#: clip: ``fourws_gym.envs.layout``): the eval env leaves them at their defaults.
+REWARD_KEYS = tuple(name for name, _ in REWARD_SHAPING_FIELDS)
 ALGOS = ("ppo", "sac")
 BACKENDS = ("sb3", "sbx", "rllib")
 #: What a run writes into ``--out`` (glob patterns): a folder holding any of them is a

@@ -63,8 +63,9 @@ _PROBE = textwrap.dedent("""\
     import json, gymnasium as gym, numpy as np
     import fourws_gym
     from fourws_gym.envs.config import RewardConfig
+    from experiments.runs import REWARD_KEYS
     out = {"fields": [f for f in RewardConfig.__dataclass_fields__],
-           "file": fourws_gym.__file__}
+           "file": fourws_gym.__file__, "reward_keys": list(REWARD_KEYS)}
     for w in (0.0, 0.5):
         env = gym.make("FourWS-Curve-v0", w_yaw=w)
         env.reset(seed=0)
@@ -89,6 +90,8 @@ def test_a_new_reward_term_is_one_entry_in_the_layout(tmp_path):
     pkg = tmp_path / "fourws_gym"
     shutil.copytree(ROOT / "fourws_gym", pkg,
                     ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.pyd"))  # fmt: skip
+    shutil.copytree(ROOT / "experiments", tmp_path / "experiments",
+                    ignore=shutil.ignore_patterns("__pycache__"))  # (its REWARD_KEYS: derived)
     src = (pkg / "envs" / "layout.py").read_text()
     start = src.index("REWARD_TERMS = (")
     end = src.index(")  # fmt: skip", start)
@@ -100,6 +103,9 @@ def test_a_new_reward_term_is_one_entry_in_the_layout(tmp_path):
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert Path(out["file"]).is_relative_to(tmp_path)  # the copy, not the install
     assert "w_yaw" in out["fields"] and "yaw_scale" in out["fields"]
+    # the training's evaluation env leaves the new term's arguments at their defaults
+    assert {"w_yaw", "yaw_scale"} <= set(out["reward_keys"]) and "beta_max_deg" in out["fields"]
+    assert "beta_max_deg" not in out["reward_keys"]  # (the spin-out threshold: the task's)
     off, on = out["0.0"], out["0.5"]
     assert list(on["rewards"]) == ["beta", "drag", "error", "rate", "yaw"]
     assert off["rewards"]["yaw"] == 0.0 and off["r"] == on["r"]  # the weight moves no car
@@ -116,6 +122,16 @@ def test_the_worked_example_is_the_tested_entry():
     doc = (ROOT / "docs" / "EXTENDING.md").read_text()
     assert "## A reward term (1 file)" in doc
     assert YAW_TERM.strip().splitlines()[0].strip() in doc
+
+
+def test_the_training_s_reward_keys_are_the_layout_s_shaping_fields():
+    from experiments.runs import REWARD_KEYS, eval_env_kwargs
+
+    assert REWARD_KEYS == tuple(name for name, _ in layout.REWARD_SHAPING_FIELDS)
+    assert layout.REWARD_CONFIG_FIELDS[: len(REWARD_KEYS)] == layout.REWARD_SHAPING_FIELDS
+    assert [f for f, _ in layout.REWARD_CONFIG_FIELDS[len(REWARD_KEYS) :]] == ["beta_max_deg"]
+    kw = {"w_beta": 2.0, "error_scale": 3.0, "term_clip": 1.0, "beta_max_deg": 15.0, "mu": 0.8}
+    assert eval_env_kwargs(kw) == {"beta_max_deg": 15.0, "mu": 0.8}
 
 
 def test_info_keys_follow_the_layout():

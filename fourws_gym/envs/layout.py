@@ -70,14 +70,16 @@ REWARD_TERMS = (
                "(d delta_r / the actuator's largest step per period)^2"),
 )  # fmt: skip
 REWARD_NAMES = tuple(t.name for t in REWARD_TERMS)
-#: The configuration's reward fields with their defaults, in ``RewardConfig``'s order: the
-#: weights, the terms' own fields, then the clip of every term and the spin-out threshold.
-REWARD_CONFIG_FIELDS = (
+#: The reward section's fields that shape the reward, with their defaults: the weights, the
+#: terms' own fields, then the clip of every term.
+REWARD_SHAPING_FIELDS = (
     *((f"w_{t.name}", t.weight) for t in REWARD_TERMS),
     *(f for t in REWARD_TERMS for f in t.fields),
     ("term_clip", 4.0),
-    ("beta_max_deg", 20.0),
 )
+#: The configuration's reward fields with their defaults, in ``RewardConfig``'s order: the
+#: shaping fields, then the spin-out threshold (it ends an episode: the task, not a shaping).
+REWARD_CONFIG_FIELDS = (*REWARD_SHAPING_FIELDS, ("beta_max_deg", 20.0))
 
 # --- per-car row B -------------------------------------------------------------------------
 B_FIELDS = (
