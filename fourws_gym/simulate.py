@@ -63,6 +63,16 @@ def _positive_finite(name, value):
     return num(name, value, 0.0, lo_open=True)
 
 
+def _run_arguments(params, model, speed, mu) -> tuple[float, float]:
+    """The arguments :func:`simulate` and :func:`derivatives` share, checked: the vehicle,
+    the model's name, and the speed U (m/s) and road friction mu returned as floats."""
+    if not isinstance(params, VehicleParams):
+        raise TypeError(f"params must be a VehicleParams, got {type(params).__name__}")
+    if model not in K.MODELS:
+        raise ValueError(f"model must be one of {sorted(K.MODELS)}, got {model!r}")
+    return _positive_finite("speed", speed), _positive_finite("mu", mu)
+
+
 def _sample(name, signal, times):
     """Evaluate a steer input (constant or callable of time) at ``times``."""
     if callable(signal):
@@ -176,13 +186,8 @@ def simulate(
     x0 : initial state (V, p, r, phi, X, Y, psi), a sequence or a mapping by name, zeros
         by default.
     """
-    if not isinstance(params, VehicleParams):
-        raise TypeError(f"params must be a VehicleParams, got {type(params).__name__}")
-    if model not in K.MODELS:
-        raise ValueError(f"model must be one of {sorted(K.MODELS)}, got {model!r}")
-    U = _positive_finite("speed", speed)
+    U, mu = _run_arguments(params, model, speed, mu)
     h = _positive_finite("dt", dt)
-    mu = _positive_finite("mu", mu)
     h_max = max_stable_dt(params, U)
     if h > h_max:
         raise ValueError(
@@ -251,13 +256,8 @@ def derivatives(
     angles, loads and forces, traction force, lift-off flag), both by name. This is the
     compiled kernel's own right-hand side (the one RK4 integrates), for inspection.
     """
-    if not isinstance(params, VehicleParams):
-        raise TypeError(f"params must be a VehicleParams, got {type(params).__name__}")
-    if model not in K.MODELS:
-        raise ValueError(f"model must be one of {sorted(K.MODELS)}, got {model!r}")
+    U, mu = _run_arguments(params, model, speed, mu)
     x = _state("state", state)
-    U = _positive_finite("speed", speed)
-    mu = _positive_finite("mu", mu)
     df = _steer_value("delta_f", delta_f)
     dr = _steer_value("delta_r", delta_r)
     if isinstance(n_newton, bool):

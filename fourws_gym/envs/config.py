@@ -228,6 +228,33 @@ class CourseConfig(_Section):
 
 
 @dataclass(frozen=True)
+class LaneCourseConfig(CourseConfig):
+    """The fields of an ISO 3888 lane course (the lane change's and the obstacle
+    avoidance's: lanes 1, 3 and 5 joined by two S-curves): ``overlap`` (m) of each S-curve
+    into the lanes it joins, ``clothoid`` (m) the length of each of its clothoids,
+    ``run_up`` / ``run_out`` (m) of straight before lane 1 and after lane 5. A course sets
+    its bounds of the first two (:meth:`overlap_range`, :meth:`clothoid_max`)."""
+
+    overlap: float = 0.0
+    clothoid: float = 2.0
+    run_up: float = 20.0
+    run_out: float = 20.0
+
+    def overlap_range(self) -> tuple[float, float]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def clothoid_max(self) -> float:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def check(self):
+        super().check()
+        num("overlap", self.overlap, *self.overlap_range())
+        num("clothoid", self.clothoid, 0.1, self.clothoid_max())
+        num("run_up", self.run_up, 0.0)
+        num("run_out", self.run_out, 0.0)
+
+
+@dataclass(frozen=True)
 class RandomConfig(_Section):
     """Fields every scenario's randomisation section has: ``randomize`` draws each episode's
     speed and mu uniformly over the ranges (rejecting draws whose steady lateral acceleration

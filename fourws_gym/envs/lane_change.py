@@ -7,10 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import FourWSEnv, env_doc
-from .config import CourseConfig, RandomConfig, num
+from .config import LaneCourseConfig, RandomConfig, num
 from .course import Course, Segment, s_curve, split, straight
 from .path import PY
-from .scenario import Scenario
+from .scenario import LaneScenario
 
 #: ISO 3888-1 sections (m): lane 1, gap, lane 3, gap, lane 5; lane widths a + b * width.
 SECTION_LENGTHS = (15.0, 30.0, 25.0, 25.0, 15.0)
@@ -18,27 +18,26 @@ LANE_WIDTH = {1: (0.25, 1.1), 3: (0.25, 1.2), 5: (0.25, 1.3)}  # (a, b): a + b *
 
 
 @dataclass(frozen=True)
-class LaneChangeCourse(CourseConfig):
+class LaneChangeCourse(LaneCourseConfig):
     """The lane change: ``lane_offset`` (m, ISO 3888-1: 3.5) between the right-hand cones of
     lanes 1 and 3 (a left change); ``overlap`` (m) of each S-curve into the lanes it joins and
     ``clothoid`` (m) the length of each of its clothoids;
     ``run_up`` / ``run_out`` (m) of straight before lane 1 and after lane 5; ``band`` the
     half-width of the tolerance band off the lanes (m). Nominal speed 80 km/h."""
 
+    speed: float = 80.0 / 3.6
+    overlap: float = 4.0
+    lane_offset: float = 3.5
+
+    def overlap_range(self):
+        return 0.5, 7.5
+
+    def clothoid_max(self):
+        return 0.25 * (SECTION_LENGTHS[3] + 2 * self.overlap)
+
     def check(self):
         super().check()
         num("lane_offset", self.lane_offset, 0.5, 10.0)
-        num("overlap", self.overlap, 0.5, 7.5)
-        num("clothoid", self.clothoid, 0.1, 0.25 * (SECTION_LENGTHS[3] + 2 * self.overlap))
-        num("run_up", self.run_up, 0.0)
-        num("run_out", self.run_out, 0.0)
-
-    speed: float = 80.0 / 3.6
-    lane_offset: float = 3.5
-    overlap: float = 4.0
-    clothoid: float = 2.0
-    run_up: float = 20.0
-    run_out: float = 20.0
 
 
 @dataclass(frozen=True)
@@ -48,33 +47,14 @@ class LaneChangeRandom(RandomConfig):
     speed_range: tuple = (60.0 / 3.6, 90.0 / 3.6)
 
 
-class LaneChangeScenario(Scenario):
-    """The ISO 3888-1 course for the env's car (its width sets the lanes)."""
+class LaneChangeScenario(LaneScenario):
+    """The ISO 3888-1 course for the env's car (its width sets the lanes; the alert test
+    driver of :class:`~fourws_gym.envs.scenario.LaneScenario`)."""
 
     name = "lane_change"
+    title = "the lane change"
     course_config = LaneChangeCourse
     random_config = LaneChangeRandom
-    #: An alert test driver: a tighter error loop (2 rad/s instead of 1.3), a shorter
-    #: preview (0.25 s instead of 0.3) and lag (0.05 s instead of 0.1). With it the 2WS car
-    #: keeps within its lanes from 60 to 90 km/h at mu = 1 (at most 0.93 of the band); with
-    #: the curve's driver it touches lane 3's cones at every speed from 60 to 90 km/h.
-    defaults = {"driver_omega": 2.0, "preview_time": 0.25, "driver_lag": 0.05}
-
-    def __init__(self, config, vehicle):
-        width = getattr(vehicle, "width", None)
-        if width is None:
-            raise ValueError("the lane change needs the car's width: give the VehicleParams a "
-                             "width (m), or use a shipped vehicle")  # fmt: skip
-        self.width = float(width)
-        self._courses = {d: self._build(config.course, d) for d in (1, -1)}
-        self._kmax = max(np.max(np.abs(c.breakpoints()[1])) for c in self._courses.values())
-        super().__init__(config, vehicle)
-
-    def lateral_acc(self, scenario):
-        return scenario["speed"] ** 2 * self._kmax
-
-    def course(self, scenario) -> Course:
-        return self._courses[scenario["direction"]]
 
     def lanes(self, c: LaneChangeCourse, d: int):
         """(start s, end s, centre y, width) of lanes 1, 3 and 5 (m; y to the left)."""

@@ -8,12 +8,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..compiled import stepper
 from .base import FourWSEnv, env_doc
-from .config import CourseConfig, RandomConfig, direction_sign, num, pair, speed_and_mu
+from .config import LaneCourseConfig, RandomConfig, direction_sign, num, pair, speed_and_mu
 from .course import DS as P_DS
 from .course import Course, Segment, s_curve, split, straight
-from .path import N_ROWS, PPSI, PX, PY, TAIL, build_path
-from .scenario import Scenario
+from .path import N_ROWS, PPSI, PX, PY, TAIL
+from .scenario import LaneScenario
 
 #: ISO 3888-2:2011 sections (m): lane 1, gap, lane 3, gap, lane 5 (ground lengths).
 SECTION_LENGTHS = (12.0, 13.5, 11.0, 12.5, 12.0)
@@ -41,7 +42,7 @@ def lane_centres(b: float, d: int = 1) -> tuple[float, float, float]:
 
 
 @dataclass(frozen=True)
-class ObstacleCourse(CourseConfig):
+class ObstacleCourse(LaneCourseConfig):
     """The obstacle avoidance: ``cut`` the share of each lane's room, (width - b)/2, by
     which the path runs off the lane's centre line towards the manoeuvre (the inside of
     each change: it shortens the lateral travel, and the band keeps the rest); ``overlap``
@@ -50,21 +51,19 @@ class ObstacleCourse(CourseConfig):
     ``band`` the half-width of the tolerance band off the lanes (m). Nominal speed
     50 km/h."""
 
+    speed: float = 50.0 / 3.6
+    cut: float = 0.0
+
+    def overlap_range(self):
+        return 0.0, 0.5 * SECTION_LENGTHS[2]
+
+    def clothoid_max(self):
+        return 0.25 * SECTION_LENGTHS[3]
+
     def check(self):
         super().check()
         num("speed", self.speed, hi=MAX_SPEED)
         num("cut", self.cut, 0.0, 0.9)
-        num("overlap", self.overlap, 0.0, 0.5 * SECTION_LENGTHS[2])
-        num("clothoid", self.clothoid, 0.1, 0.25 * SECTION_LENGTHS[3])
-        num("run_up", self.run_up, 0.0)
-        num("run_out", self.run_out, 0.0)
-
-    speed: float = 50.0 / 3.6
-    cut: float = 0.0
-    overlap: float = 0.0
-    clothoid: float = 2.0
-    run_up: float = 20.0
-    run_out: float = 20.0
 
 
 @dataclass(frozen=True)
@@ -89,7 +88,7 @@ def _s_curve_over(x_length, offset, ramp) -> tuple[Segment, ...]:
         ds = length / 4000.0
         P = np.zeros((N_ROWS, int(math.ceil((length + TAIL) / ds)) + 2))
         SB, KB = c.breakpoints()
-        build_path(P, SB, KB, ds)
+        stepper.build_path(P, SB, KB, ds)
         x = P[PX, int(round(length / ds))]
         if abs(x - x_length) < 1e-9:
             break
@@ -103,24 +102,16 @@ def _samples(course: Course) -> tuple[np.ndarray, int]:
     return P, course.fill(P)
 
 
-class ObstacleScenario(Scenario):
+class ObstacleScenario(LaneScenario):
     """The ISO 3888-2 course for the env's car (its width sets the lanes)."""
 
     name = "obstacle"
+    title = "the obstacle avoidance"
     course_config = ObstacleCourse
     random_config = ObstacleRandom
-    #: The alert test driver of the ISO 3888-1 lane change (``lane_change.py``).
-    defaults = {"driver_omega": 2.0, "preview_time": 0.25, "driver_lag": 0.05}
 
     def __init__(self, config, vehicle):
-        width = getattr(vehicle, "width", None)
-        if width is None:
-            raise ValueError("the obstacle avoidance needs the car's width: give the "
-                             "VehicleParams a width (m), or use a shipped vehicle")  # fmt: skip
-        self.width = float(width)
         self.axles = (float(vehicle.a), -float(vehicle.b))  # CG to the axles (m, + ahead)
-        self._courses = {d: self._build(config.course, d) for d in (1, -1)}
-        self._kmax = max(np.max(np.abs(c.breakpoints()[1])) for c in self._courses.values())
         super().__init__(config, vehicle)
 
     def check(self, scenario, where=""):
@@ -146,12 +137,6 @@ class ObstacleScenario(Scenario):
         if rc.randomize_direction:
             d = 1 if rng.random() < 0.5 else -1
         return {**sc, "direction": d}
-
-    def lateral_acc(self, scenario):
-        return scenario["speed"] ** 2 * self._kmax
-
-    def course(self, scenario) -> Course:
-        return self._courses[scenario["direction"]]
 
     def lanes(self, c: ObstacleCourse, d: int):
         """(start x, end x, centre y, width) of lanes 1, 3 and 5 (m, on the ground; y to

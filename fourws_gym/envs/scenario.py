@@ -138,3 +138,38 @@ class Scenario:
 
     def course_key(self, scenario: dict[str, Any]) -> tuple:
         return tuple(scenario[k] for k in self.course_keys)
+
+
+class LaneScenario(Scenario):
+    """A scenario on an ISO 3888 lane course (the lane change, the obstacle avoidance): the
+    car's width sets the lanes, and the course of each side is built once, by the
+    subclass's ``_build`` from the course section and the side (+1 a change to the
+    left). ``title`` names the manoeuvre in the errors."""
+
+    title: ClassVar[str] = "the lane course"
+    #: An alert test driver: a tighter error loop (2 rad/s instead of 1.3), a shorter
+    #: preview (0.25 s instead of 0.3) and lag (0.05 s instead of 0.1). With it the 2WS car
+    #: keeps within the ISO 3888-1 lanes from 60 to 90 km/h at mu = 1 (at most 0.93 of the
+    #: band); with the curve's driver it touches lane 3's cones at every speed from 60 to
+    #: 90 km/h.
+    defaults = {"driver_omega": 2.0, "preview_time": 0.25, "driver_lag": 0.05}
+
+    def __init__(self, config: EnvConfig, vehicle):
+        width = getattr(vehicle, "width", None)
+        if width is None:
+            raise ValueError(f"{self.title} needs the car's width: give the VehicleParams a "
+                             "width (m), or use a shipped vehicle")  # fmt: skip
+        self.width = float(width)
+        self._courses = {d: self._build(config.course, d) for d in (1, -1)}
+        self._kmax = max(np.max(np.abs(c.breakpoints()[1])) for c in self._courses.values())
+        super().__init__(config, vehicle)
+
+    def _build(self, c: CourseConfig, d: int) -> Course:  # pragma: no cover - abstract
+        """The course of side ``d`` from the course section ``c``."""
+        raise NotImplementedError
+
+    def lateral_acc(self, scenario):
+        return scenario["speed"] ** 2 * self._kmax
+
+    def course(self, scenario) -> Course:
+        return self._courses[scenario["direction"]]
