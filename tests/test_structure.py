@@ -55,12 +55,20 @@ def _is_module(path: Path, node: ast.ImportFrom, name: str) -> bool:
     return (base / f"{name}.py").exists() or (base / name).is_dir()
 
 
-#: numba's own dispatcher: where its cache index is (no public accessor).
-_ALLOWED = {"fourws_gym/compiled/cache.py": {"._cache"}}
+#: Other libraries' underscore attributes that have no public form: numba's dispatcher's
+#: cache (where its index is, and the in-memory fallback), stable-baselines3's update count
+#: (set on a converted model) and its callback's step hook (``super()._on_step()``),
+#: RLlib's local learner; and the CLI's own argparse namespace's command.
+_ALLOWED = {"fourws_gym/compiled/cache.py": {"._cache"},
+            "experiments/backend_sbx.py": {"._n_updates"},
+            "experiments/train.py": {"._on_step"},
+            "experiments/train_rllib.py": {"._learner"},
+            "experiments/cli.py": {"._run"}}  # fmt: skip
 
 
 def test_no_module_reads_another_modules_underscore_attributes():
-    files = sorted((ROOT / "fourws_gym").rglob("*.py")) + sorted((ROOT / "agents").glob("*.py"))
+    files = [f for d in PROJECT for f in sorted((ROOT / d).rglob("*.py"))
+             if "__pycache__" not in f.parts]  # fmt: skip
     found = []
     for f in files:
         rel = str(f.relative_to(ROOT))
@@ -117,6 +125,34 @@ def test_no_import_circle_among_the_project_modules():
 
     for name in graph:
         assert cycle_from(name, [name], set()) is None
+
+
+def test_the_stepper_alone_chooses_the_compiled_entries():
+    """Which machine code runs is chosen in ``fourws_gym/compiled/`` alone: no other module
+    (but the task and the kernel, which define the entries) picks an entry's Magic Formula
+    form, asks for the ahead-of-time build's function, names the task's compiled entries or
+    sets numba's thread count."""
+    entries = {"magic_formula_only", "env_step_info", "env_step_info_mf", "env_step_batch",
+               "env_step_batch_mf", "env_step_blocks", "env_step_blocks_threads", "env_run",
+               "env_run_mf", "integrate", "build_path"}  # fmt: skip
+    owners = ("fourws_gym/compiled/", "fourws_gym/envs/task.py", "fourws_gym/kernel.py",
+              "fourws_gym/envs/path.py")  # fmt: skip
+    found = []
+    for d in PROJECT:
+        for f in sorted((ROOT / d).rglob("*.py")):
+            rel = f.relative_to(ROOT).as_posix()
+            if "__pycache__" in f.parts or rel.startswith(owners):
+                continue
+            for n in ast.walk(ast.parse(f.read_text())):
+                name = n.attr if isinstance(n, ast.Attribute) else getattr(n, "id", None)
+                base = getattr(getattr(n, "value", None), "id", None)
+                if isinstance(n, ast.alias):
+                    name = n.name
+                if (name in entries and base != "stepper") or (
+                        name == "entry" and base == "aot") or (
+                        name == "set_num_threads" and base in ("numba", "nb")):  # fmt: skip
+                    found.append(f"{rel}:{n.lineno if hasattr(n, 'lineno') else ''}: {name}")
+    assert found == []
 
 
 def test_the_layout_module_needs_no_numba():
