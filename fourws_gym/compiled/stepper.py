@@ -158,11 +158,10 @@ class Stepper:
     def step_cars(self, ACT) -> None:
         """One control period of every car under the actions ``ACT`` (N, 2), a C-ordered
         float64 array (the ahead-of-time form reads it as that, unchecked)."""
-        args = (self.BB, self.C, self.PATHS, self.P)
         if not self.simd:
-            self._batch(*args, self.W, self.out, self.OBS, ACT)
+            self._batch(self.BB, self.C, self.PATHS, self.P, self.W, self.out, self.OBS, ACT)
         elif self.num_threads == 1:
-            self._batch(*args, self.ZZ, self.OUTS, self.OBS, ACT)
+            self._batch(self.BB, self.C, self.PATHS, self.P, self.ZZ, self.OUTS, self.OBS, ACT)
         elif self._parts is not None:  # each thread its blocks (the entry releases the GIL)
             (first, lo, hi), *rest = self._parts
             runs = [self._pool.submit(self._batch, *r, ACT[r_lo:r_hi]) for r, r_lo, r_hi in rest]
@@ -173,7 +172,8 @@ class Stepper:
             before = numba.get_num_threads()
             numba.set_num_threads(min(self.num_threads, numba.config.NUMBA_NUM_THREADS))
             try:
-                self._batch(*args, self.ZZ, self.OUTS, self.OBS, ACT, self.num_threads)
+                self._batch(self.BB, self.C, self.PATHS, self.P, self.ZZ, self.OUTS, self.OBS,
+                            ACT, self.num_threads)  # fmt: skip
             finally:
                 numba.set_num_threads(before)
 
