@@ -311,6 +311,7 @@ class FourWSEnv(gym.Env):
         self._buf = buf = CarBuffers(self._scn, 1)
         self._P, self._C, self._W, self._out = buf.P, buf.C, buf.W, buf.out
         self._stepper = buf.stepper
+        self._step_info = buf.stepper.car  # (the stepper's choice, bound for the hot path)
         self._B, self._PATH, self._obs = buf.BB[0], buf.PATHS[0], buf.OBS[0]
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_space = observation_space()
@@ -323,7 +324,12 @@ class FourWSEnv(gym.Env):
     def __getstate__(self):  # the renderer's matplotlib canvas does not pickle: drop it
         state = self.__dict__.copy()
         state["_renderer"] = None
+        del state["_step_info"]  # (the stepper pickles without its entries: asked anew)
         return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._step_info = self._stepper.car
 
     def compile(self) -> None:
         """Compile the env's step for this machine now, or load it from numba's cache (what
@@ -403,7 +409,7 @@ class FourWSEnv(gym.Env):
             fyx_min, fyx_sum, beta_max, n = math.inf, 0.0, 0.0, 0
             rows = []
             while True:
-                self._stepper.car(*args, False)
+                self._step_info(*args, False)
                 f = B[task.B_FYX]
                 fyx_min = min(fyx_min, f)
                 fyx_sum += f
@@ -452,8 +458,8 @@ class FourWSEnv(gym.Env):
             )
         B = self._B
         a0, a1 = parse_action(action)
-        values = self._stepper.car(B, self._C, self._PATH, self._P, self._W, self._out,
-                                   self._obs, a0, a1, False)  # fmt: skip
+        values = self._step_info(B, self._C, self._PATH, self._P, self._W, self._out,
+                                 self._obs, a0, a1, False)  # fmt: skip
         info = step_info(values)
         reward, terminated, truncated = values[_REWARD], values[_TERM] > 0.5, values[_TRUNC] > 0.5
         if terminated or truncated:
