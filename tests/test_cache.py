@@ -1,4 +1,4 @@
-"""numba's cache of the package (fourws_gym._cache): importing the package compiles and
+"""numba's cache of the package (fourws_gym.compiled.cache): importing the package compiles and
 deletes nothing; the stale-cache guard acts at the first compile, in the directory numba
 caches in (NUMBA_CACHE_DIR included); with no writable cache anywhere it compiles in memory.
 
@@ -15,7 +15,7 @@ import pytest
 from numba.core.caching import UserProvidedCacheLocator
 
 import fourws_gym
-from fourws_gym import _cache
+from fourws_gym.compiled import cache as _cache
 
 PKG = Path(fourws_gym.__file__).resolve().parent
 #: One Magic Formula wheel of the reference car, through the kernel (kernel.py inlines the
@@ -53,7 +53,7 @@ def _numba_dir(cache_dir, source):
 def test_importing_the_package_compiles_and_deletes_nothing(copy, tmp_path):
     cache = tmp_path / "cache"
     stale = {}
-    for name in ("tires.py", "kernel.py", "envs/core.py"):  # cached code of no sources' hash
+    for name in ("tires.py", "kernel.py", "envs/task.py"):  # cached code of no sources' hash
         folder = _numba_dir(cache, copy / name)
         folder.mkdir(parents=True, exist_ok=True)
         stale[name] = folder / f"{Path(name).stem}.planted-1.py311.nbi"
@@ -62,9 +62,10 @@ def test_importing_the_package_compiles_and_deletes_nothing(copy, tmp_path):
 import json, sys
 from numba.core.dispatcher import Dispatcher
 import fourws_gym
-from fourws_gym import _cache, fastmath, kernel, tires
-from fourws_gym.envs import core, path
-mods = (fastmath, tires, kernel, core, path)
+from fourws_gym import fastmath, kernel, tires
+from fourws_gym.compiled import cache as _cache
+from fourws_gym.envs import path, task
+mods = (fastmath, tires, kernel, task, path)
 every = [v for m in mods for v in vars(m).values() if isinstance(v, Dispatcher)]
 print(json.dumps({"dispatchers": len(every), "compiled": [d.__name__ for d in every
                   if d.signatures], "dirs": _cache.cache_dirs()}))
@@ -74,7 +75,7 @@ print(json.dumps({"dispatchers": len(every), "compiled": [d.__name__ for d in ev
     assert all(f.exists() for f in stale.values())  # (import deleted nothing)
     assert out["dirs"] == {
         str(_numba_dir(cache, copy / "tires.py")): ["fastmath.py", "kernel.py", "tires.py"],
-        str(_numba_dir(cache, copy / "envs/core.py")): ["envs/core.py", "envs/path.py"],
+        str(_numba_dir(cache, copy / "envs/task.py")): ["envs/path.py", "envs/task.py"],
     }
     assert not list(copy.rglob("*.nbi"))  # (nothing beside the sources: numba's cache dir)
 
@@ -114,7 +115,7 @@ def test_with_no_writable_cache_the_package_compiles_in_memory(copy, tmp_path):
     env = {"NUMBA_CACHE_LOCATOR_CLASSES": "UserProvidedCacheLocator",
            "NUMBA_CACHE_DIR": "/proc/fourws-gym-cache"}  # fmt: skip
     assert not Path("/proc/fourws-gym-cache").exists()
-    code = WHEEL + "from fourws_gym import _cache\nprint(_cache.cache_dirs())\n"
+    code = WHEEL + "from fourws_gym.compiled import cache\nprint(cache.cache_dirs())\n"
     done = _run(code, copy, **env)
     force, dirs = done.stdout.splitlines()
     assert abs(float(force)) > 100.0 and dirs == "{}"
@@ -123,3 +124,45 @@ def test_with_no_writable_cache_the_package_compiles_in_memory(copy, tmp_path):
                              "NUMBA_CACHE_DIR): compiling in memory, in every process\n") == 1
     assert not list(tmp_path.rglob("*.nbi")) and not list(tmp_path.rglob("*.nbc"))
     assert not Path("/proc/fourws-gym-cache").exists()
+
+
+#: A user's own cached function, in a module of its own, beside the package's.
+USER = """
+import json, sys
+import numba
+from numba.core.dispatcher import Dispatcher
+before = dict(vars(Dispatcher)), numba.njit
+import fourws_gym, fourws_gym.compiled.stepper, fourws_gym.envs.vector
+import fourws_gym.kernel as K
+P = K.pack_params(fourws_gym.VehicleParams.reference())
+K._wheel(P, 0, False, 0.5, 0.1, 20.0, 0.02, 0.0, 0.0, 100.0, 100.0, 1.0)  # (the package's)
+sys.path.insert(0, sys.argv[1])
+import user_code
+print(json.dumps({"unchanged": (dict(vars(Dispatcher)), numba.njit) == before,
+                  "value": user_code.twice(21.0),
+                  "hits": sum(user_code.twice.stats.cache_hits.values())}))
+"""
+
+
+def test_a_users_cached_function_caches_where_numba_puts_it(copy, tmp_path):
+    """Importing the package changes nothing of numba (its Dispatcher class is as numba
+    made it), and a user's own ``@njit(cache=True)`` function caches in numba's normal
+    place (no NUMBA_CACHE_DIR: the ``__pycache__`` beside its source), from where numba
+    alone loads it in the next process."""
+    user = tmp_path / "user"
+    user.mkdir()
+    (user / "user_code.py").write_text(
+        "import numba\n\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2.0 * x\n")
+    base = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_CACHE")}
+    done = subprocess.run([sys.executable, "-c", USER, str(user)], cwd=copy.parent,
+                          env={**base, "FOURWS_AOT": "0", "PYTHONPATH": str(copy.parent)},
+                          capture_output=True, text=True, timeout=900)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout) == {"unchanged": True, "value": 42.0, "hits": 0}
+    assert len(list((user / "__pycache__").glob("user_code.twice-*.nbi"))) == 1
+    assert list((copy / "__pycache__").glob("kernel.*.nbi"))  # (the package's: its own place)
+    alone = ("import json, sys; sys.path.insert(0, sys.argv[1]); import user_code\n"
+             "user_code.twice(1.0); print(sum(user_code.twice.stats.cache_hits.values()))")
+    again = subprocess.run([sys.executable, "-c", alone, str(user)], env=base,
+                           capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert again.returncode == 0 and again.stdout.strip() == "1", again.stderr

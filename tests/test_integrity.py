@@ -1,4 +1,4 @@
-"""The ahead-of-time build's integrity (fourws_gym.aot): a module is loaded only where its
+"""The ahead-of-time build's integrity (fourws_gym.compiled.aot): a module is loaded only where its
 content hash is the one its record gives, and a record that is not one is refused with a
 reason; either way numba's dispatchers serve, and one line on stderr says why.
 
@@ -19,8 +19,8 @@ import pytest
 from test_aot import build_dir  # noqa: F401  (the fixture: modules built from these sources)
 
 import fourws_gym  # noqa: F401  (registers the envs)
-from fourws_gym import aot
-from fourws_gym.envs import core
+from fourws_gym.compiled import aot
+from fourws_gym.envs import task
 
 SUFFIX = aot.EXTENSION_SUFFIXES[0]
 
@@ -74,7 +74,7 @@ def test_a_record_that_is_not_one_is_refused(monkeypatch, tmp_path, capsys, reco
     status = _status(monkeypatch, tmp_path)
     assert status == f"{NOT_IN_USE}{why}; numba compiles them"
     assert capsys.readouterr().err == f"fourws-gym: {status}\n"  # (one line, once)
-    assert aot.entry(core.env_step_info_mf) is core.env_step_info_mf
+    assert aot.entry(task.env_step_info_mf) is task.env_step_info_mf
     assert aot.status() == status and capsys.readouterr().err == ""
     env = gym.make("FourWS-Curve-v0")  # the first step: numba's entry
     env.reset(seed=0)
@@ -113,7 +113,7 @@ def test_a_module_is_loaded_only_where_its_hash_is_its_records(monkeypatch, tmp_
         f"{recorded[:12]}..., the file {got[:12]}...): changed since the build; numba compiles "
         "them")  # fmt: skip
     assert capsys.readouterr().err.count("\n") == 1
-    assert aot.entry(core.env_step_batch_mf) is core.env_step_batch_mf
+    assert aot.entry(task.env_step_batch_mf) is task.env_step_batch_mf
     module.unlink()
     assert _status(monkeypatch, tmp_path) == (
         f"{NOT_IN_USE}{module.name} does not read (No such file or directory); numba "
@@ -162,14 +162,14 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import fourws_gym
-from fourws_gym import aot
+from fourws_gym.compiled import aot
 aot.STAMP = Path(sys.argv[1]) / aot.STAMP.name
 print(aot.status())
 env = gym.make("FourWS-CurveRandom-v0")
 env.reset(seed=1)
 for _ in range(20):
     obs = env.step(np.full(2, 0.3, np.float32))[0]
-print(type(env.unwrapped._step_info).__name__, bool(np.isfinite(obs).all()))
+print(type(env.unwrapped.compiled_entries()["reset"]).__name__, bool(np.isfinite(obs).all()))
 """
 
 
