@@ -25,8 +25,10 @@ not loaded, nor is any module of an invalid record (not a JSON object of the rec
 fields, with ``modules`` the name -> file and hash of each); the dispatchers serve instead,
 and one line on stderr says why.
 
-The exports release the GIL (numba's ``nogil``): the vector env's ``num_threads`` > 1
-runs the SIMD step on Python threads, each over its own blocks. Not exported: numba's
+Each export is compiled with its dispatcher's own options (``error_model``, ``fastmath``,
+numba's reference counting off where its ``njit`` turns it off), as the JIT compiles it, not
+with pycc's defaults. The SIMD step releases the GIL (:data:`NOGIL`): the vector env's
+``num_threads`` > 1 runs it on Python threads, each over its own blocks. Not exported: numba's
 threaded SIMD step (``parallel=True`` needs numba's threading layer, which ``pycc`` does
 not build in), which serves, compiled on its first call, where the build is not in use.
 
@@ -58,6 +60,10 @@ MODULE = "_aot"
 #: wider lanes: the same bits (tests/test_aot.py).
 WIDE, WIDE_FEATURES = "_aot_wide", ",-prefer-256-bit"
 WIDE_EXPORTS = (("fourws_gym.envs.core", "env_step_blocks"),)
+#: The exports that release the GIL (numba's ``nogil``): the SIMD step, which the vector env
+#: runs on several Python threads (``num_threads`` > 1). The others hold it, as their
+#: dispatchers do (a release and a take-back on every call of a single env's step).
+NOGIL = (("fourws_gym.envs.core", "env_step_blocks"),)
 
 
 #: The exported entries, (module, function) -> the kind of its signature
@@ -272,7 +278,7 @@ def build(out_dir: str | os.PathLike, name: str = MODULE) -> Path:
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    with _pycc_settings() as CC:
+    with _pycc_settings() as (CC, options):
         from . import _cache
 
         _cache.prepare()  # (what the JIT's first compile does: the Magic Formula's signature)
@@ -280,8 +286,9 @@ def build(out_dir: str | os.PathLike, name: str = MODULE) -> Path:
         cc = CC(name)
         cc.target_cpu = "host"
         for module, fn in WIDE_EXPORTS if name == WIDE else EXPORTS:
-            py = getattr(importlib.import_module(module), fn).py_func
-            cc.export(fn, sigs[EXPORTS[module, fn]])(py)
+            dispatcher = getattr(importlib.import_module(module), fn)
+            options[dispatcher.py_func] = dispatcher, (module, fn) in NOGIL
+            cc.export(fn, sigs[EXPORTS[module, fn]])(dispatcher.py_func)
         with tempfile.TemporaryDirectory() as tmp:
             cc.output_dir = tmp
             cc.compile()
@@ -291,14 +298,28 @@ def build(out_dir: str | os.PathLike, name: str = MODULE) -> Path:
     return target
 
 
+def export_flags(pycc_flags, dispatcher, nogil: bool):
+    """The compiler flags of the export of numba's ``dispatcher``: its own (those its JIT
+    compile uses: the error model, ``fastmath``, numba's reference counting off where its
+    ``njit`` turns it off), pycc's for the build itself (``pycc_flags``: no machine code
+    yet, the Python wrappers), and ``release_gil`` where ``nogil``."""
+    flags = type(pycc_flags)()
+    for name in ("no_compile", "no_cpython_wrapper", "no_cfunc_wrapper"):
+        setattr(flags, name, getattr(pycc_flags, name))
+    return dispatcher.targetdescr.options.parse_as_flags(
+        flags, dict(dispatcher.targetoptions, nogil=nogil))  # fmt: skip
+
+
 @contextlib.contextmanager
 def _pycc_settings():
-    """numba's ``pycc.CC``, set for the build while inside (numba's own settings restored
-    on the way out, so nothing outlives the build): the JIT's exact CPU features (pycc
-    targets the CPU model's default features; with the JIT's, both generate the same code,
-    the same bits), and the exports releasing the GIL (as ``nogil=True``: the vector env's
-    threads run the SIMD step's blocks side by side, ``num_threads`` > 1). numba has no
-    public switch for either."""
+    """numba's ``pycc.CC`` and a dict ``options``, set for the build while inside (numba's
+    own settings restored on the way out, so nothing outlives the build): the JIT's exact CPU
+    features (pycc targets the CPU model's default features), and each export compiled with
+    :func:`export_flags` (``options[py_func]`` is its dispatcher and whether it releases the
+    GIL: :func:`build` fills it) in place of pycc's one set of flags for all (the Python
+    error model, and numba's reference counting on: a meminfo allocated per array argument
+    and increfs in the entry). With both, the JIT and pycc generate the same code, the same
+    bits. numba has no public switch for either."""
     import warnings
 
     with warnings.catch_warnings():
@@ -307,19 +328,20 @@ def _pycc_settings():
         from numba.core.codegen import AOTCPUCodegen
         from numba.pycc import CC
 
-    features, flags = AOTCPUCodegen._customize_tm_features, pycc_compiler.Flags
+    features, compile_extra = AOTCPUCodegen._customize_tm_features, pycc_compiler.compile_extra
+    options: dict = {}
 
-    class ReleaseGIL(flags):  # (pycc's own flags, with numba's nogil=True)
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            self.release_gil = True
+    def compile_export(typingctx, targetctx, func, args, return_type, flags, locals, **kwargs):
+        return compile_extra(typingctx, targetctx, func, args, return_type,
+                             export_flags(flags, *options[func]), locals, **kwargs)  # fmt: skip
 
     AOTCPUCodegen._customize_tm_features = lambda self: self._get_host_cpu_features()
-    pycc_compiler.Flags = ReleaseGIL
+    pycc_compiler.compile_extra = compile_export
     try:
-        yield CC
+        yield CC, options
     finally:
-        AOTCPUCodegen._customize_tm_features, pycc_compiler.Flags = features, flags
+        AOTCPUCodegen._customize_tm_features = features
+        pycc_compiler.compile_extra = compile_extra
 
 
 def main(argv: list[str]) -> int:

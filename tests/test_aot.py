@@ -226,6 +226,29 @@ def test_the_callers_pass_the_exports_argument_types(monkeypatch):
         assert types == {sigs[names[name]].args}, name
 
 
+def test_each_export_is_compiled_with_its_dispatchers_flags():
+    """pycc compiles every export with the flags numba's JIT compiles its dispatcher with
+    (its error model, fastmath, reference counting: the same code), not pycc's one set for
+    all; only the SIMD step releases the GIL (the vector env's threads)."""
+    import importlib
+
+    from numba.core.compiler import Flags
+
+    pycc = Flags()  # (what pycc's build sets: no machine code yet, reference counting on)
+    pycc.no_compile, pycc.nrt = True, True
+    assert aot.NOGIL == (("fourws_gym.envs.core", "env_step_blocks"),)
+    for module, fn in aot.EXPORTS:
+        dispatcher = getattr(importlib.import_module(module), fn)
+        nogil = (module, fn) in aot.NOGIL
+        jit = dispatcher.targetdescr.options.parse_as_flags(Flags(), dispatcher.targetoptions)
+        got = aot.export_flags(pycc, dispatcher, nogil)
+        assert got.values() == dict(jit.values(), no_compile=True, release_gil=nogil), fn
+    step = aot.export_flags(pycc, core.env_step_info_mf, False)
+    assert step.error_model == "numpy" and not step.nrt and not step.release_gil
+    assert aot.export_flags(pycc, K.integrate, False).nrt  # (it allocates its work array)
+    assert aot.export_flags(pycc, core.env_step_blocks, True).release_gil
+
+
 def test_an_entry_not_exported_is_the_dispatcher_itself():
     assert aot.entry(core.env_step_blocks_threads) is core.env_step_blocks_threads
     assert aot.entry(K.step_batch) is K.step_batch

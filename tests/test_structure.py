@@ -152,12 +152,12 @@ def test_the_build_leaves_numba_as_it_was():
 
     from fourws_gym import aot
 
-    before = (AOTCPUCodegen._customize_tm_features, pycc_compiler.Flags)
+    before = (AOTCPUCodegen._customize_tm_features, pycc_compiler.compile_extra)
     try:
-        with aot._pycc_settings():
-            assert pycc_compiler.Flags is not before[1] and pycc_compiler.Flags().release_gil
+        with aot._pycc_settings() as (_, options):
+            assert pycc_compiler.compile_extra is not before[1] and options == {}
             assert AOTCPUCodegen._customize_tm_features is not before[0]
             raise KeyboardInterrupt
     except KeyboardInterrupt:
         pass
-    assert (AOTCPUCodegen._customize_tm_features, pycc_compiler.Flags) == before
+    assert (AOTCPUCodegen._customize_tm_features, pycc_compiler.compile_extra) == before
