@@ -3,6 +3,7 @@
 import pickle
 
 import gymnasium as gym
+import numba as nb
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
@@ -12,6 +13,7 @@ import fourws_gym  # noqa: F401  (registers the envs)
 from fourws_gym import aot
 from fourws_gym import kernel as K
 from fourws_gym.envs import core
+from fourws_gym.envs.base import direct_entry
 
 IDS = ["FourWS-Curve-v0", "FourWS-CurveRandom-v0"]
 
@@ -384,3 +386,30 @@ def test_entry_picks_the_magic_formula_kernel_and_both_give_the_same_bits():
     np.testing.assert_array_equal(rows["env_step_info"], rows["env_step_info_mf"])
     np.testing.assert_array_equal(obs["env_step_info"], obs["env_step_info_mf"])
     assert np.abs(rows["env_step_info"][:, core.B_STATE + K.S_R]).max() > 0.05  # it turned
+
+
+def test_the_step_calls_the_compiled_code_without_numbas_dispatch(monkeypatch):
+    """With numba's dispatchers (no ahead-of-time build), the first reset resolves the step's
+    entry to the machine code for the env's own buffers (the compiled overload's entry
+    point, as the dispatcher would call it), and step() steps exactly as the dispatcher."""
+    monkeypatch.setattr(aot, "_STATE", {"modules": [], "why": "off in this test"})
+    fast, slow = (gym.make("FourWS-Curve-v0").unwrapped for _ in range(2))
+    assert fast._step is fast._step_info is core.env_step_info_mf  # (before any reset)
+    fast.reset(seed=4)
+    slow.reset(seed=4)
+    args = (fast._B, fast._C, fast._PATH, fast._P, fast._W, fast._out, fast._obs, 0.0, 0.0,
+            False)  # fmt: skip
+    sig = tuple(nb.typeof(a) for a in args)
+    assert fast._step is core.env_step_info_mf.overloads[sig].entry_point
+    slow._step = slow._step_info  # (the dispatcher, typing its arguments on every call)
+    rng = np.random.default_rng(4)
+    for _ in range(150):
+        a = rng.uniform(-1, 1, 2).astype(np.float32)
+        (o1, r1, te1, tr1, i1), (o2, r2, te2, tr2, i2) = fast.step(a), slow.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert (r1, te1, tr1, i1) == (r2, te2, tr2, i2)
+    assert not (te1 or tr1) and i1["s"] > 50.0  # (driven, within one episode)
+    # arguments of other types than any compiled: the dispatcher itself (it types them)
+    other = (fast._B.astype(np.float32), *args[1:])
+    assert direct_entry(core.env_step_info_mf, *other) is core.env_step_info_mf
+    assert direct_entry(print, *args) is print  # (an ahead-of-time function as it is)

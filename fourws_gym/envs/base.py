@@ -12,9 +12,11 @@ import math
 from dataclasses import dataclass
 
 import gymnasium as gym
+import numba as nb
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
+from numba.core.dispatcher import Dispatcher
 
 from .. import kernel as K
 from .._cache import first_compile_notice
@@ -123,11 +125,16 @@ class RunSummary:
     series: dict | None  # the recorded row fields, one array per name (``record``)
 
 
+#: The dtypes of an action array read by ``tolist`` (the others of real kind, and any
+#: sequence, through ``np.asarray``: the same floats).
+_ACTION_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+
+
 def parse_action(action) -> tuple[float, float]:
     """The two action values as Python floats; ValueError unless 2 finite real numbers (an
     array of real dtype, or a sequence of ints and floats: no strings, dicts, booleans,
     complex or object values)."""
-    if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
+    if type(action) is np.ndarray and action.dtype in _ACTION_DTYPES and action.shape == (2,):
         a0, a1 = action.tolist()
     else:
         try:
@@ -252,6 +259,19 @@ class HoldsEntries:
         self.fetch_entries()
 
 
+def direct_entry(entry, *args):
+    """The compiled entry ``entry`` as a plain callable for arguments of the types of
+    ``args``: an ahead-of-time compiled function itself; for numba's dispatcher, the entry
+    point of its machine code for those types (the wrapper the dispatcher calls, without the
+    dispatcher's typing of every argument on every call), or the dispatcher where it has not
+    compiled them. The caller passes arguments of those types alone (its own buffers), as to
+    an ahead-of-time function."""
+    if not isinstance(entry, Dispatcher):
+        return entry
+    compiled = entry.overloads.get(tuple(nb.typeof(a) for a in args))
+    return entry if compiled is None else compiled.entry_point
+
+
 class CarBuffers(HoldsEntries):
     """The packed arrays of one env (single or batched): configuration ``C``, vehicle ``P``,
     rows ``B`` (N, N_B), course arrays (N, N_ROWS, capacity), work arrays."""
@@ -350,10 +370,11 @@ class FourWSEnv(HoldsEntries, gym.Env):
         self._scenario: dict | None = None
         self._needs_reset = True
 
-    entry_attrs = ("_step_info",)  # (the buffers' entry: HoldsEntries)
+    entry_attrs = ("_step_info", "_step")  # (the buffers' entry: HoldsEntries)
 
     def fetch_entries(self) -> None:
-        self._step_info = self._buf.step_info
+        # _step: the step's entry as reset() resolves it (direct_entry), _step_info until then
+        self._step_info = self._step = self._buf.step_info
 
     def __getstate__(self):  # the renderer's matplotlib canvas does not pickle: drop it
         state = super().__getstate__()
@@ -466,6 +487,9 @@ class FourWSEnv(HoldsEntries, gym.Env):
         super().reset(seed=seed)
         scenario = self._draw(self.np_random, options)
         self._buf.reset_car(0, scenario)
+        if self._step is self._step_info:  # (compiled now, by the reset's call)
+            self._step = direct_entry(self._step_info, self._B, self._C, self._PATH, self._P,
+                                      self._W, self._out, self._obs, 0.0, 0.0, False)  # fmt: skip
         self._scenario = scenario
         self._trace = [self._trace_point()]
         self._needs_reset = False
@@ -486,11 +510,10 @@ class FourWSEnv(HoldsEntries, gym.Env):
                 f"({'no reset yet' if self._scenario is None else 'terminated or truncated'}); "
                 "call reset() first"
             )
-        B = self._B
         a0, a1 = parse_action(action)
-        values = self._step_info(B, self._C, self._PATH, self._P, self._W, self._out,
-                                 self._obs, a0, a1, False)  # fmt: skip
-        info = step_info(values)
+        values = self._step(self._B, self._C, self._PATH, self._P, self._W, self._out,
+                            self._obs, a0, a1, False)  # fmt: skip
+        info = _single_info(values)
         reward, terminated, truncated = values[_REWARD], values[_TERM] > 0.5, values[_TRUNC] > 0.5
         if terminated or truncated:
             self._needs_reset = True
