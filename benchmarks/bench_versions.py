@@ -2,7 +2,7 @@
 alternating processes on the same machine.
 
 Run: ``python benchmarks/bench_versions.py CHECKOUT[=CACHE_DIR] ... [--rounds 5]
-[--make '{"driver": "kinematic"}']``, e.g.
+[--make '{"driver": "kinematic"}'] [--clock cpu]``, e.g.
 ``git worktree add /tmp/old 17db02d`` and then
 ``python benchmarks/bench_versions.py /tmp/old=/tmp/old_cache .`` (a checkout of another
 commit wants a numba cache of its own: ``NUMBA_CACHE_DIR``; its first run compiles).
@@ -12,9 +12,10 @@ checkout's ``fourws_gym`` and times ``gym.make("FourWS-Curve-v0")`` (random acti
 ahead) and ``gym.make("CartPole-v1")`` in alternating rounds of its own
 (:func:`bench_env.time_pair`'s method). Printed per checkout: the best of its processes'
 best µs per step, and the median of their FourWS / CartPole ratios (each ratio from one
-process: the figure to read on a shared machine). ``FOURWS_AOT`` and the other settings of
-the environment are passed on (``FOURWS_AOT=0``: numba's JIT where a checkout has an
-ahead-of-time build).
+process: the figure to read on a shared machine; ``--clock cpu`` times each round by the
+timing thread's CPU time, without the time it waited for a core). ``FOURWS_AOT`` and the
+other settings of the environment are passed on (``FOURWS_AOT=0``: numba's JIT where a
+checkout has an ahead-of-time build).
 """
 
 from __future__ import annotations
@@ -36,10 +37,10 @@ sys.path.insert(1, sys.argv[5])
 import gymnasium as gym
 import numpy as np
 import fourws_gym
-from timing import run_steps
+from timing import CLOCKS, run_steps
 
 def run(env, actions):
-    return run_steps(env, actions) / len(actions)
+    return run_steps(env, actions, CLOCKS[sys.argv[6]]) / len(actions)
 
 steps, rounds, kwargs = int(sys.argv[2]), int(sys.argv[3]), json.loads(sys.argv[4])
 rng = np.random.default_rng(0)
@@ -60,15 +61,17 @@ print(json.dumps({"package": fourws_gym.__file__, "cart": best_c * 1e6, "four": 
 """
 
 
-def measure(checkout: Path, cache: str | None, steps: int, rounds: int, kwargs: str) -> dict:
+def measure(checkout: Path, cache: str | None, steps: int, rounds: int, kwargs: str,
+            clock: str = "wall") -> dict:  # fmt: skip
     """One process's figures for ``checkout`` (numba's cache in ``cache`` where given;
-    ``kwargs`` the JSON of ``gym.make``'s keyword arguments)."""
+    ``kwargs`` the JSON of ``gym.make``'s keyword arguments; ``clock`` a key of
+    ``timing.CLOCKS``)."""
     env = dict(os.environ)
     if cache:
         env["NUMBA_CACHE_DIR"] = cache
     out = subprocess.run(
         [sys.executable, "-c", CHILD, str(checkout), str(steps), str(rounds), kwargs,
-         str(Path(__file__).resolve().parent)],
+         str(Path(__file__).resolve().parent), clock],
         capture_output=True, text=True, env=env, cwd=checkout, check=True,
     )  # fmt: skip
     result = json.loads(out.stdout.strip().splitlines()[-1])
@@ -86,6 +89,8 @@ def main() -> int:
     ap.add_argument("--inner", type=int, default=7, help="alternating rounds in a process")
     ap.add_argument("--make", default="{}", help='gym.make\'s keyword arguments, JSON: '
                     '\'{"driver": "kinematic"}\'')  # fmt: skip
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="time rounds by wall time or by the thread's CPU time")  # fmt: skip
     args = ap.parse_args()
     specs = []
     for spec in args.checkouts:
@@ -95,11 +100,11 @@ def main() -> int:
     from bench_env import cpu_model
 
     print(f"CPU: {cpu_model()}; FOURWS_AOT={os.environ.get('FOURWS_AOT', '1')}; "
-          f"FourWS-Curve-v0 with {json.loads(args.make)}")  # fmt: skip
+          f"FourWS-Curve-v0 with {json.loads(args.make)}; {args.clock} clock")  # fmt: skip
     runs: dict = {spec: [] for spec in specs}
     for _ in range(args.rounds):
         for spec in specs:
-            runs[spec].append(measure(*spec, args.steps, args.inner, args.make))
+            runs[spec].append(measure(*spec, args.steps, args.inner, args.make, args.clock))
     print(f"{'checkout':<40}{'FourWS us':>10}{'CartPole us':>12}{'ratio':>8}")
     for (path, _), rs in runs.items():
         four = min(r["four"] for r in rs)
