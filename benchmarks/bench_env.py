@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's package
 
-from timing import run_steps  # noqa: E402  (benchmarks/timing.py)
+from timing import CLOCKS, run_steps  # noqa: E402  (benchmarks/timing.py)
 
 import fourws_gym  # noqa: E402, F401
 from fourws_gym import aot  # noqa: E402
@@ -57,17 +57,18 @@ def cpu_model() -> str:
     return platform.processor() or "unknown CPU"
 
 
-def time_pair(cart, cart_actions, four, four_actions, rounds):
+def time_pair(cart, cart_actions, four, four_actions, rounds, clock=time.perf_counter):
     """Best us per step of each env over ``rounds`` alternating rounds (CartPole, FourWS,
-    CartPole, ...): the two see the same machine state, which on a shared machine drifts by
-    tens of percent over seconds. Returns (cart, four, median of the per-round ratios)."""
+    CartPole, ...) by ``clock``: the two see the same machine state, which on a shared
+    machine drifts by tens of percent over seconds. Returns (cart, four, median of the
+    per-round ratios)."""
     cart.reset(seed=0)
     four.reset(seed=0)
     best_c = best_f = float("inf")
     ratios = []
     for _ in range(rounds):
-        tc = run_steps(cart, cart_actions) / len(cart_actions)
-        tf = run_steps(four, four_actions) / len(four_actions)
+        tc = run_steps(cart, cart_actions, clock) / len(cart_actions)
+        tf = run_steps(four, four_actions, clock) / len(four_actions)
         best_c, best_f = min(best_c, tc), min(best_f, tf)
         ratios.append(tf / tc)
     return best_c * 1e6, best_f * 1e6, float(np.median(ratios))
@@ -115,6 +116,9 @@ def main():
     ap.add_argument("--vec-rounds", type=int, default=5, help="rounds per vector env size")
     ap.add_argument("--sizes", type=int, nargs="+", default=[64, 256, 1024, 4096])
     ap.add_argument("--skip-single", action="store_true", help="the vector envs only")
+    ap.add_argument("--clock", choices=tuple(CLOCKS), default="wall",
+                    help="the single env's rounds by wall time or by this thread's CPU time "
+                    "(the vector env's by wall time: its second thread)")  # fmt: skip
     args = ap.parse_args()
     nb.set_num_threads(1)  # (the two-thread form sets its own count for its steps)
     cpu = cpu_model()
@@ -150,8 +154,10 @@ def single(args):
     four_actions = list(rng.uniform(-1, 1, (args.steps, 2)).astype(np.float32))
     four.reset(seed=0)
     run_steps(four, four_actions[:100])  # compile / load the cache
-    t_cart, t_four, ratio = time_pair(cart, cart_actions, four, four_actions, args.rounds)
-    print(f"{'env.step (best of ' + str(args.rounds) + ' alternating rounds)':<40}{'us':>10}")
+    t_cart, t_four, ratio = time_pair(cart, cart_actions, four, four_actions, args.rounds,
+                                      CLOCKS[args.clock])  # fmt: skip
+    what = f"env.step (best of {args.rounds} alternating rounds, {args.clock} clock)"
+    print(f"{what:<40}{'us':>10}")
     print(f"{'CartPole-v1':<40}{t_cart:>10.2f}")
     print(f"{'FourWS-Curve-v0 (Model III, MF, 10 RK4)':<40}{t_four:>10.2f}")
     print(f"{'ratio of the bests':<40}{t_four / t_cart:>10.2f}")
