@@ -413,3 +413,19 @@ def test_the_step_calls_the_compiled_code_without_numbas_dispatch(monkeypatch):
     other = (fast._B.astype(np.float32), *args[1:])
     assert direct_entry(core.env_step_info_mf, *other) is core.env_step_info_mf
     assert direct_entry(print, *args) is print  # (an ahead-of-time function as it is)
+
+
+def test_an_action_of_any_real_dtype_or_byte_order_is_read_as_its_values():
+    """float32 and float64 arrays are read by tolist, other real dtypes, byte orders and
+    sequences through np.asarray: the same two floats, the same step."""
+    env = gym.make("FourWS-Curve-v0", action_mode="delta_r").unwrapped  # (read at once)
+    forms = [np.array([0.5, -0.25], dt) for dt in ("<f8", "<f4", "f2", ">f8", ">f4", "g")]
+    forms += [[0.5, -0.25], (np.float32(0.5), -0.25), np.array([0.5, -0.25])[::-1][::-1]]
+    steps = []
+    for a in forms:
+        env.reset(seed=1)
+        obs, r, te, tr, info = env.step(a)
+        steps.append((obs.tolist(), r, te, tr, info))
+    assert all(s == steps[0] for s in steps[1:])
+    env.reset(seed=1)
+    assert env.step(np.array([0.25, -0.25], np.float32))[4] != steps[0][4]  # (it reads a0)
