@@ -3,6 +3,7 @@
 import pickle
 
 import gymnasium as gym
+import numba as nb
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
@@ -384,3 +385,45 @@ def test_entry_picks_the_magic_formula_kernel_and_both_give_the_same_bits():
     np.testing.assert_array_equal(rows["env_step_info"], rows["env_step_info_mf"])
     np.testing.assert_array_equal(obs["env_step_info"], obs["env_step_info_mf"])
     assert np.abs(rows["env_step_info"][:, task.B_STATE + K.S_R]).max() > 0.05  # it turned
+
+
+def test_the_step_calls_the_compiled_code_without_numbas_dispatch(monkeypatch):
+    """With numba's dispatchers (no ahead-of-time build), the first reset resolves the step's
+    entry to the machine code for the env's own buffers (the compiled overload's entry
+    point, as the dispatcher would call it), and step() steps exactly as the dispatcher."""
+    monkeypatch.setattr(aot, "_STATE", {"modules": [], "why": "off in this test"})
+    fast, slow = (gym.make("FourWS-Curve-v0").unwrapped for _ in range(2))
+    assert fast._step is fast._step_info is task.env_step_info_mf  # (before any reset)
+    fast.reset(seed=4)
+    slow.reset(seed=4)
+    args = (fast._B, fast._C, fast._PATH, fast._P, fast._W, fast._out, fast._obs, 0.0, 0.0,
+            False)  # fmt: skip
+    sig = tuple(nb.typeof(a) for a in args)
+    assert fast._step is task.env_step_info_mf.overloads[sig].entry_point
+    slow._step = slow._step_info  # (the dispatcher, typing its arguments on every call)
+    rng = np.random.default_rng(4)
+    for _ in range(150):
+        a = rng.uniform(-1, 1, 2).astype(np.float32)
+        (o1, r1, te1, tr1, i1), (o2, r2, te2, tr2, i2) = fast.step(a), slow.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert (r1, te1, tr1, i1) == (r2, te2, tr2, i2)
+    assert not (te1 or tr1) and i1["s"] > 50.0  # (driven, within one episode)
+    # arguments of other types than any compiled: the dispatcher itself (it types them)
+    other = (fast._B.astype(np.float32), *args[1:])
+    assert fast._stepper.direct_car(other[0], fast._PATH, fast._obs) is task.env_step_info_mf
+
+
+def test_an_action_of_any_real_dtype_or_byte_order_is_read_as_its_values():
+    """float32 and float64 arrays are read by tolist, other real dtypes, byte orders and
+    sequences through np.asarray: the same two floats, the same step."""
+    env = gym.make("FourWS-Curve-v0", action_mode="delta_r").unwrapped  # (read at once)
+    forms = [np.array([0.5, -0.25], dt) for dt in ("<f8", "<f4", "f2", ">f8", ">f4", "g")]
+    forms += [[0.5, -0.25], (np.float32(0.5), -0.25), np.array([0.5, -0.25])[::-1][::-1]]
+    steps = []
+    for a in forms:
+        env.reset(seed=1)
+        obs, r, te, tr, info = env.step(a)
+        steps.append((obs.tolist(), r, te, tr, info))
+    assert all(s == steps[0] for s in steps[1:])
+    env.reset(seed=1)
+    assert env.step(np.array([0.25, -0.25], np.float32))[4] != steps[0][4]  # (it reads a0)

@@ -155,6 +155,20 @@ class Stepper:
                                 lo, hi))  # fmt: skip
         self._pool = ThreadPoolExecutor(len(self._parts) - 1) if len(self._parts) > 1 else None
 
+    def direct_car(self, B, PATH, obs):
+        """The single car's step (:attr:`car`) as a plain callable for the row ``B``, course
+        ``PATH`` and observation ``obs`` of car 0 with this stepper's buffers: the
+        ahead-of-time function itself; for numba's dispatcher, the entry point of the machine
+        code it compiled for these argument types (the wrapper the dispatcher calls, without
+        its typing of every argument on every call), or the dispatcher itself where it has
+        not compiled them yet. The caller passes arguments of these types alone."""
+        entry = self.car
+        if not isinstance(entry, Dispatcher):
+            return entry
+        args = (B, self.C, PATH, self.P, self.W, self.out, obs, 0.0, 0.0, False)
+        compiled = entry.overloads.get(tuple(numba.typeof(a) for a in args))
+        return entry if compiled is None else compiled.entry_point
+
     def step_cars(self, ACT) -> None:
         """One control period of every car under the actions ``ACT`` (N, 2), a C-ordered
         float64 array (the ahead-of-time form reads it as that, unchecked)."""

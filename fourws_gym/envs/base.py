@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 import gymnasium as gym
+import numba as nb
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -123,11 +124,16 @@ class RunSummary:
     series: dict | None  # the recorded row fields, one array per name (``record``)
 
 
+#: The dtypes of an action array read by ``tolist`` (the others of real kind, and any
+#: sequence, through ``np.asarray``: the same floats).
+_ACTION_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+
+
 def parse_action(action) -> tuple[float, float]:
     """The two action values as Python floats; ValueError unless 2 finite real numbers (an
     array of real dtype, or a sequence of ints and floats: no strings, dicts, booleans,
     complex or object values)."""
-    if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
+    if type(action) is np.ndarray and action.dtype in _ACTION_DTYPES and action.shape == (2,):
         a0, a1 = action.tolist()
     else:
         try:
@@ -312,6 +318,7 @@ class FourWSEnv(gym.Env):
         self._P, self._C, self._W, self._out = buf.P, buf.C, buf.W, buf.out
         self._stepper = buf.stepper
         self._step_info = buf.stepper.car  # (the stepper's choice, bound for the hot path)
+        self._step = self._step_info  # (its direct form once the first reset compiled it)
         self._B, self._PATH, self._obs = buf.BB[0], buf.PATHS[0], buf.OBS[0]
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_space = observation_space()
@@ -324,12 +331,12 @@ class FourWSEnv(gym.Env):
     def __getstate__(self):  # the renderer's matplotlib canvas does not pickle: drop it
         state = self.__dict__.copy()
         state["_renderer"] = None
-        del state["_step_info"]  # (the stepper pickles without its entries: asked anew)
+        del state["_step_info"], state["_step"]  # (the stepper pickles without its entries)
         return state
 
     def __setstate__(self, state):
         self.__dict__.update(state)
-        self._step_info = self._stepper.car
+        self._step_info = self._step = self._stepper.car
 
     def compile(self) -> None:
         """Compile the env's step for this machine now, or load it from numba's cache (what
@@ -436,6 +443,8 @@ class FourWSEnv(gym.Env):
         super().reset(seed=seed)
         scenario = self._draw(self.np_random, options)
         self._buf.reset_car(0, scenario)
+        if self._step is self._step_info:  # (compiled now, by the reset's call)
+            self._step = self._stepper.direct_car(self._B, self._PATH, self._obs)
         self._scenario = scenario
         self._trace = [self._trace_point()]
         self._needs_reset = False
@@ -456,11 +465,10 @@ class FourWSEnv(gym.Env):
                 f"({'no reset yet' if self._scenario is None else 'terminated or truncated'}); "
                 "call reset() first"
             )
-        B = self._B
         a0, a1 = parse_action(action)
-        values = self._step_info(B, self._C, self._PATH, self._P, self._W, self._out,
-                                 self._obs, a0, a1, False)  # fmt: skip
-        info = step_info(values)
+        values = self._step(self._B, self._C, self._PATH, self._P, self._W, self._out,
+                            self._obs, a0, a1, False)  # fmt: skip
+        info = _single_info(values)
         reward, terminated, truncated = values[_REWARD], values[_TERM] > 0.5, values[_TRUNC] > 0.5
         if terminated or truncated:
             self._needs_reset = True
