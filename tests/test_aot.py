@@ -237,17 +237,17 @@ def test_each_export_is_compiled_with_its_dispatchers_flags():
 
     pycc = Flags()  # (what pycc's build sets: no machine code yet, reference counting on)
     pycc.no_compile, pycc.nrt = True, True
-    assert aot.NOGIL == (("fourws_gym.envs.core", "env_step_blocks"),)
+    assert aot.NOGIL == (("fourws_gym.envs.task", "env_step_blocks"),)
     for module, fn in aot.EXPORTS:
         dispatcher = getattr(importlib.import_module(module), fn)
         nogil = (module, fn) in aot.NOGIL
         jit = dispatcher.targetdescr.options.parse_as_flags(Flags(), dispatcher.targetoptions)
         got = aot.export_flags(pycc, dispatcher, nogil)
         assert got.values() == dict(jit.values(), no_compile=True, release_gil=nogil), fn
-    step = aot.export_flags(pycc, core.env_step_info_mf, False)
+    step = aot.export_flags(pycc, task.env_step_info_mf, False)
     assert step.error_model == "numpy" and not step.nrt and not step.release_gil
     assert aot.export_flags(pycc, K.integrate, False).nrt  # (it allocates its work array)
-    assert aot.export_flags(pycc, core.env_step_blocks, True).release_gil
+    assert aot.export_flags(pycc, task.env_step_blocks, True).release_gil
 
 
 def test_an_entry_not_exported_is_the_dispatcher_itself():

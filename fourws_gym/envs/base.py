@@ -12,7 +12,6 @@ import math
 from dataclasses import dataclass
 
 import gymnasium as gym
-import numba as nb
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
