@@ -8,6 +8,8 @@ its recorded deterministic evaluation on the nominal scenario). Names::
 
     "box", "box-scheduled", "box-oracle",  classical controllers (agents.baselines)
     "2ws", "zero-sideslip"
+    "box-obstacle",                        tuned for the pass speed (agents.limit)
+    "box-scheduled-obstacle"
     "ppo", "sac"                           the shipped agent of seed 0
     "ppo:1", "sac_seed2", ...              another shipped seed
     "path/to/model.zip"                    any saved SB3 PPO / SAC model
@@ -34,6 +36,8 @@ from typing import Any
 import numpy as np
 
 CLASSICAL = ("box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip")
+#: Laws tuned for the pass speed on the ISO 3888-2 obstacle avoidance (:mod:`agents.limit`).
+LIMIT_TUNED = ("box-obstacle", "box-scheduled-obstacle")
 RL_ALGOS = ("ppo", "sac")
 DEFAULT_SEED = 0
 _NAME = re.compile(r"^(ppo|sac)(?:[:_]|_seed)?(\d+)?$")
@@ -54,7 +58,7 @@ def shipped_agents(algo: str | None = None) -> list[str]:
 
 
 def valid_names() -> list[str]:
-    return [*CLASSICAL, *RL_ALGOS, *shipped_agents()]
+    return [*CLASSICAL, *LIMIT_TUNED, *RL_ALGOS, *shipped_agents()]
 
 
 def _resolve_rl(name: str) -> Path | None:
@@ -124,7 +128,7 @@ def action_mode_of(meta: dict[str, Any]) -> str | None:
 
 def policy_env_kwargs(name: str | Path) -> dict[str, Any]:
     """Env arguments the controller needs (the action mode an RL agent was trained in)."""
-    if str(name) in CLASSICAL:
+    if str(name) in CLASSICAL or str(name) in LIMIT_TUNED:
         return {}
     mode = action_mode_of(agent_meta(name))
     return {"action_mode": mode} if mode else {}
@@ -342,7 +346,8 @@ def load_policy(name: str | Path, env=None):
 
     ``"box"`` (the shipped Box-Complex gains), ``"box-scheduled"`` (gains scheduled on U
     and mu), ``"box-oracle"`` (gains re-tuned on each scenario; it reads the env's
-    scenario), ``"2ws"``, ``"zero-sideslip"``, ``"ppo"`` /
+    scenario), ``"2ws"``, ``"zero-sideslip"``, ``"box-obstacle"`` and
+    ``"box-scheduled-obstacle"`` (tuned for the pass speed, :mod:`agents.limit`), ``"ppo"`` /
     ``"sac"`` (shipped seed 0), ``"ppo:<k>"`` / ``"ppo_seed<k>"`` (shipped seed k), the
     path of an SB3 ``.zip``, or an RLlib run folder (or its ``.pt2`` actor). The classical
     controllers need ``env`` (a FourWS-Curve env or
@@ -359,6 +364,10 @@ def load_policy(name: str | Path, env=None):
         "2ws": baselines.TwoWSPolicy,
         "zero-sideslip": baselines.ZeroSideslipPolicy,
     }
+    if key.lower() in LIMIT_TUNED:
+        from .limit import POLICIES
+
+        classical.update(POLICIES)
     if key.lower() in classical:
         if env is None:
             raise ValueError(f"load_policy({key!r}) needs the env it will drive")

@@ -194,11 +194,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=nonnegative_int, default=0,
                    help="seed of the Box optimiser (>= 0)")  # fmt: skip
     p.add_argument("--problem", choices=["all", "paper", "rear-fyx", "rear", "scheduled",
-                   "oracle"], default="all", help="paper: the paper's 4 gains (open-loop "
-                   "driver); rear-fyx: the paper's constraints on constant rear gains alone "
+                   "oracle", *LIMIT_PROBLEMS], default="all",
+                   help="paper: the paper's 4 gains (open-loop driver); rear-fyx: the paper's "
+                   "constraints on constant rear gains alone "
                    "(default driver); rear: constant rear gains (box); scheduled: rear gains "
                    "scheduled on U and mu (box-scheduled); oracle: constant gains re-tuned on "
-                   "each held-out test scenario (box-oracle)")  # fmt: skip
+                   "each held-out test scenario (box-oracle); obstacle, scheduled-obstacle: "
+                   "constant or U-scheduled rear gains for the highest pass speed on the "
+                   "ISO 3888-2 obstacle avoidance (box-obstacle, box-scheduled-obstacle)"
+                   )  # fmt: skip
     p.add_argument(
         "--write-baseline",
         action="store_true",
@@ -207,6 +211,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=positive_int, default=None,
                    help="worker processes of the oracle's per-scenario tunings (default: the "
                    "CPU count; the results equal the serial ones)")  # fmt: skip
+
+
+#: The laws tuned for the pass speed (:mod:`agents.limit`): problem -> controller name.
+LIMIT_PROBLEMS = {"obstacle": "box-obstacle", "scheduled-obstacle": "box-scheduled-obstacle"}
+
+
+def _limit(problem: str, name: str, args, command: str) -> dict:
+    """One limit-tuned law (:mod:`agents.limit`), written to agents/pretrained/ with
+    ``--write-baseline``."""
+    from agents import limit
+
+    t0 = time.perf_counter()
+    tune = limit.tune_constant if problem == "obstacle" else limit.tune_scheduled
+    r = tune(seed=args.seed, log=print)
+    r["wall_time_s"] = time.perf_counter() - t0
+    speeds = ", ".join(f"mu {mu} {v:.2f} km/h (2ws {r['ref_2ws_kmh'][mu]:.2f})"
+                       for mu, v in r["pass_kmh"].items())  # fmt: skip
+    print(f"{problem:<18} nfev={r['nfev']} wall={r['wall_time_s']:.1f}s: {speeds}, "
+          f"J {r['J']:.4f}")  # fmt: skip
+    if args.write_baseline:
+        law = {"rear": r["rear"]} if "rear" in r else {"coef": r["coef"]}
+        data = {**law, "objective": "the pass speed on FourWS-ObstacleAvoidance-v0 relative "
+                "to 2ws, mean over the tuning mu; J the tie-break (agents.limit)",
+                "tuning_mus": list(limit.TUNING_MUS), "grid_kmh": list(limit.TUNING_GRID_KMH),
+                "tol_kmh": limit.TUNING_TOL_KMH, "pass_kmh": r["pass_kmh"],
+                "ref_2ws_kmh": r["ref_2ws_kmh"], "J": r["J"], "nfev": r["nfev"],
+                "seed": args.seed, "command": command}  # fmt: skip
+        path = _pretrained(limit.FILES[name])
+        atomic.write_text(path, json.dumps(data, indent=2) + "\n")
+        print(f"wrote {path}")
+    return r
 
 
 def _pretrained(name: str) -> Path:
@@ -311,6 +346,9 @@ def run(args) -> int:
                     "command": command.format("oracle")}  # fmt: skip
             atomic.write_text(_pretrained("box_oracle.json"), json.dumps(data, indent=2) + "\n")
             print(f"wrote {_pretrained('box_oracle.json')}")
+    for problem, name in LIMIT_PROBLEMS.items():
+        if args.problem in ("all", problem):
+            report[problem] = _limit(problem, name, args, command.format(problem))
     atomic.write_text(out / "optimize.json", json.dumps(report, indent=2, default=str))
     print(f"report: {out / 'optimize.json'}")
     return 0

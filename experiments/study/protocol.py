@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 import fourws_gym  # noqa: F401  (registers the envs)
+from agents.rl import LIMIT_TUNED
 from experiments import metrics as M
 from experiments.checks import usage_error
 from experiments.study.family import CURVE, FAMILIES, Family
@@ -27,6 +28,7 @@ from fourws_gym.envs.core import OBS_INDEX, OBS_SCALES, REASONS
 NOMINAL_ENV = CURVE.nominal_env
 RANDOM_ENV = CURVE.random_env
 CLASSICAL = ("box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip")
+CLASSICAL += LIMIT_TUNED  # tuned for the pass speed (agents.limit)
 CONTROLLERS = CURVE.controllers
 TRACE_KEYS = ("beta", "F_yx", "lateral_error", "s", "delta_f", "delta_r")
 SCENARIO_KEYS = CURVE.scenario_keys

@@ -1,0 +1,256 @@
+"""Rear-steer laws tuned for the limit: the highest entry speed at which the car passes the
+ISO 3888-2 obstacle avoidance (``FourWS-ObstacleAvoidance-v0``) without touching a cone.
+
+The pass speed of a law at one friction mu is the search of the pass-speed table
+(:func:`experiments.study.passspeed.search`: a grid, then the first failure bisected), on
+a coarser grid (:data:`TUNING_GRID_KMH`, 20-100 km/h, bisected to :data:`TUNING_TOL_KMH`),
+each run the env's compiled step (:meth:`fourws_gym.envs.base.FourWSEnv.rollout`) under the
+law's constant ``gains`` action, judged as the table judges it: the env's band kept and no
+corner of the body past a cone (``ObstacleScenario.body_room``). Tuning is lexicographic,
+with :func:`agents.box.minimize` twice on one budget (:data:`MAXFEV_PER_PARAM` distinct
+points per parameter, as every Box law of the project; two thirds for the first phase):
+
+1. maximise P(x) = min_mu rho_mu + MEAN_WEIGHT mean_mu rho_mu, rho_mu the pass speed
+   relative to 2WS's at tuning mu ``mu`` (:data:`TUNING_MUS`): the worst mu first (the
+   target is a gain at every mu), then a gain at one mu where the other holds (bounds
+   only);
+2. minimise J (the task's cost, the paper's beta and F_yx terms: the env's reward weights)
+   averaged over the runs at phase 1's pass speeds, subject to the pass speed at every
+   tuning mu being at least phase 1's (the constraint; phase 1's optimum is feasible).
+
+The laws, both in the gains action space (``k1r_range``, ``k2r_range``):
+
+- ``box-obstacle``: constant (k1r, k2r);
+- ``box-scheduled-obstacle``: k1r = c0 + c1 u + c2 u^2, k2r = d0 + d1 u with
+  u = (U - 12.5 m/s) / 5 m/s (:data:`SCHEDULE_TERMS`): scheduled on the observed speed U
+  alone, never on mu, so it is the same law in the told-mu and the hidden-mu settings.
+
+Both are tuned at the table's conditions: mu 1.0 and 0.5 (the ends of
+``FourWS-ObstacleAvoidanceRandom-v0``'s mu range), lane 3 to the left. The shipped files
+(``agents/pretrained/box_obstacle.json``, ``box_scheduled_obstacle.json``) are written by
+``fourws optimize --problem obstacle --write-baseline`` (``scheduled-obstacle``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.baselines import BoxTunedPolicy, RearSteerPolicy, _pretrained_file
+from agents.box import minimize
+from agents.tuning import GAIN_BOUNDS, MAXFEV_PER_PARAM
+
+ENV_ID = "FourWS-ObstacleAvoidance-v0"
+#: The frictions the laws are tuned at (the pass-speed table's).
+TUNING_MUS = (1.0, 0.5)
+#: The tuning's pass-speed search: a coarser grid than the table's, the same bisection.
+TUNING_GRID_KMH = tuple(float(v) for v in range(20, 101, 5))
+TUNING_TOL_KMH = 0.25
+#: Weight of the mean relative pass speed in phase 1's objective (the least one weighs 1).
+MEAN_WEIGHT = 0.25
+#: Share of the budget spent on phase 1 (the pass speed); phase 2 (J) gets the rest.
+PHASE1_SHARE = 2.0 / 3.0
+#: ``box-scheduled-obstacle``: k = c . terms(u), u = (U - U_CENTRE) / U_SCALE.
+U_CENTRE, U_SCALE = 12.5, 5.0
+SCHEDULE_TERMS = {"k1r": ("1", "u", "u^2"), "k2r": ("1", "u")}
+SCHEDULE_BOUNDS = {
+    "k1r": (GAIN_BOUNDS["k1r"], (-0.04, 0.04), (-0.02, 0.02)),
+    "k2r": (GAIN_BOUNDS["k2r"], (-0.05, 0.05)),
+}
+FILES = {"box-obstacle": "box_obstacle.json",
+         "box-scheduled-obstacle": "box_scheduled_obstacle.json"}  # fmt: skip
+
+
+def schedule_gains(coef: dict[str, list[float]], U) -> tuple[np.ndarray, np.ndarray]:
+    """(k1r, k2r) of ``box-scheduled-obstacle`` with coefficients ``coef`` (per gain, in
+    :data:`SCHEDULE_TERMS` order) at the observed speed ``U`` (m/s)."""
+    u = (np.asarray(U, dtype=np.float64) - U_CENTRE) / U_SCALE
+    f = {"1": np.ones_like(u), "u": u, "u^2": u * u}
+    out = []
+    for gain in ("k1r", "k2r"):
+        c = coef[gain]
+        if len(c) != len(SCHEDULE_TERMS[gain]):
+            raise ValueError(f"{gain} needs {len(SCHEDULE_TERMS[gain])} coefficients "
+                             f"({', '.join(SCHEDULE_TERMS[gain])}), got {len(c)}")  # fmt: skip
+        out.append(sum(ci * f[t] for ci, t in zip(c, SCHEDULE_TERMS[gain], strict=True)))
+    return out[0], out[1]
+
+
+class PassRollout:
+    """Pass-or-fail runs of a rear-steer law on the obstacle avoidance, in the env's
+    compiled step (``env_kwargs`` configure the env; the action mode is ``gains``)."""
+
+    def __init__(self, env_id: str = ENV_ID, **env_kwargs):
+        self.env = gym.make(env_id, **dict(env_kwargs, action_mode="gains")).unwrapped
+        self.scn = self.env.scenario_class(self.env.config, self.env.params)
+        self.n_runs = 0
+
+    def action(self, k1r, k2r) -> np.ndarray:
+        """The ``gains`` action of (k1r, k2r), as a classical policy sends it (clipped to
+        [-1, 1], float32)."""
+        a = self.env.config.actuator.gains_to_action(float(k1r), float(k2r))
+        return np.clip(np.array(a, dtype=np.float64), -1.0, 1.0).astype(np.float32)
+
+    def run(self, gains_of, kmh: float, mu: float, direction: int = 1) -> dict[str, Any]:
+        """One run at entry speed ``kmh`` (km/h): ``gains_of(U) -> (k1r, k2r)``. Returns
+        ``passed`` (the band kept and ``body_room`` >= 0), ``band`` (the band kept),
+        ``body_room`` (m), ``J`` (the task's cost, mean over the steps), ``max_abs_beta``
+        (rad) and ``min_F_yx`` (N)."""
+        U = kmh / 3.6
+        r = self.env.rollout(self.action(*gains_of(U)),
+                             scenario={"speed": U, "mu": mu, "direction": direction},
+                             record=("s", "e_y", "e_psi"))  # fmt: skip
+        self.n_runs += 1
+        sr = r.series
+        band = bool(r.truncated)
+        room = self.scn.body_room(sr["s"], sr["e_y"], sr["e_psi"], direction)
+        return {"passed": band and room >= 0.0, "band": band, "body_room": room,
+                "J": r.sum_cost / max(1, r.steps), "max_abs_beta": r.max_abs_beta,
+                "min_F_yx": r.min_F_yx}  # fmt: skip
+
+    def pass_speed(self, gains_of, mu: float, grid=TUNING_GRID_KMH, tol=TUNING_TOL_KMH,
+                   direction: int = 1):  # fmt: skip
+        """The pass speed of ``gains_of`` at ``mu`` by the table's search
+        (:func:`experiments.study.passspeed.search`) and the runs by speed."""
+        from experiments.study.passspeed import search
+
+        runs: dict[float, dict] = {}
+
+        def passes(speeds):
+            for v in speeds:
+                if v not in runs:
+                    runs[v] = self.run(gains_of, v, mu, direction)
+            return [runs[v]["passed"] for v in speeds]
+
+        return search(passes, grid, tol), runs
+
+
+def _clipped(k1r, k2r) -> tuple[float, float]:
+    """Gains as the action space holds them (the action is clipped to [-1, 1])."""
+    (lo1, hi1), (lo2, hi2) = GAIN_BOUNDS["k1r"], GAIN_BOUNDS["k2r"]
+    return float(np.clip(k1r, lo1, hi1)), float(np.clip(k2r, lo2, hi2))
+
+
+def tune_pass_speed(gains_of, bounds, seed: int = 0, maxfev: int | None = None,
+                    mus=TUNING_MUS, rollout: PassRollout | None = None, log=None,
+                    grid=TUNING_GRID_KMH, tol=TUNING_TOL_KMH) -> dict[str, Any]:  # fmt: skip
+    """The lexicographic tuning of the module docstring: ``gains_of(x, U) -> (k1r, k2r)``
+    on parameters ``x`` within ``bounds``; ``maxfev`` distinct points in all (default
+    :data:`MAXFEV_PER_PARAM` per parameter), each pass speed searched over ``grid`` to
+    ``tol`` (km/h). Returns ``x``, the pass speeds (km/h) per tuning mu (``pass_kmh``,
+    phase 1's ``phase1_kmh``), 2WS's, ``J``, ``nfev`` and each phase's message."""
+    roll = rollout or PassRollout()
+    maxfev = MAXFEV_PER_PARAM * len(bounds) if maxfev is None else int(maxfev)
+    ref = {mu: roll.pass_speed(lambda U: (0.0, 0.0), mu, grid, tol)[0].pass_kmh for mu in mus}
+    if any(v is None for v in ref.values()):
+        raise RuntimeError(f"2ws fails at the tuning grid's first speed: {ref}")
+
+    def law(x):
+        return lambda U: _clipped(*gains_of(x, U))
+
+    def speeds(x):
+        return {mu: (roll.pass_speed(law(x), mu, grid, tol)[0].pass_kmh or 0.0) for mu in mus}
+
+    def share(p):
+        rho = [p[mu] / ref[mu] for mu in mus]
+        return float(min(rho) + MEAN_WEIGHT * np.mean(rho))
+
+    n1 = max(2 * len(bounds) + 1, int(round(PHASE1_SHARE * maxfev)))
+    res1 = minimize(lambda x: -share(speeds(x)), bounds, seed=seed, maxfev=n1)
+    x1 = np.asarray(res1.x, dtype=float)
+    p1 = speeds(x1)
+    if log:
+        log(f"  phase 1 (pass speed): {res1.nfev} points, "
+            + ", ".join(f"mu {mu:g} {p1[mu]:.2f} km/h (2ws {ref[mu]:.2f})" for mu in mus))
+
+    def cost(x):
+        f = law(x)
+        return float(np.mean([roll.run(f, p1[mu], mu)["J"] for mu in mus]))
+
+    def fun(x):
+        p = speeds(x)
+        return cost(x), np.array([p[mu] - p1[mu] for mu in mus])
+
+    res2 = minimize(fun, bounds, x0=x1, combined=True, seed=seed + 1,
+                    maxfev=max(2 * len(bounds) + 1, maxfev - int(res1.nfev)))  # fmt: skip
+    ok2 = res2.constraint_violation == 0.0 and math.isfinite(res2.fun)
+    x = np.asarray(res2.x if ok2 else x1, dtype=float)
+    p = speeds(x)
+    J = cost(x)
+    if log:
+        log(f"  phase 2 (J at those speeds): {res2.nfev} points, J {J:.4f} "
+            f"(phase 1's {cost(x1):.4f})")
+    return {"x": [float(v) for v in x], "pass_kmh": {f"{mu:g}": p[mu] for mu in mus},
+            "phase1_kmh": {f"{mu:g}": p1[mu] for mu in mus},
+            "ref_2ws_kmh": {f"{mu:g}": ref[mu] for mu in mus}, "J": J,
+            "nfev": int(res1.nfev) + int(res2.nfev),
+            "message": [str(res1.message), str(res2.message)], "runs": roll.n_runs}  # fmt: skip
+
+
+def tune_constant(seed: int = 0, maxfev: int | None = None, log=None,
+                  **kwargs) -> dict[str, Any]:  # fmt: skip
+    """``box-obstacle``: constant (k1r, k2r) by :func:`tune_pass_speed` (``kwargs``: its
+    own)."""
+    bounds = [GAIN_BOUNDS["k1r"], GAIN_BOUNDS["k2r"]]
+    r = tune_pass_speed(lambda x, U: (x[0], x[1]), bounds, seed, maxfev, log=log, **kwargs)
+    r["rear"] = {"k1r": r["x"][0], "k2r": r["x"][1]}
+    return r
+
+
+def tune_scheduled(seed: int = 0, maxfev: int | None = None, log=None,
+                   **kwargs) -> dict[str, Any]:  # fmt: skip
+    """``box-scheduled-obstacle``: the coefficients of :data:`SCHEDULE_TERMS` by
+    :func:`tune_pass_speed` (``kwargs``: its own)."""
+    n1 = len(SCHEDULE_TERMS["k1r"])
+    bounds = [*SCHEDULE_BOUNDS["k1r"], *SCHEDULE_BOUNDS["k2r"]]
+
+    def gains_of(x, U):
+        return schedule_gains({"k1r": x[:n1], "k2r": x[n1:]}, U)
+
+    r = tune_pass_speed(gains_of, bounds, seed, maxfev, log=log, **kwargs)
+    r["coef"] = {"k1r": r["x"][:n1], "k2r": r["x"][n1:]}
+    return r
+
+
+class BoxObstaclePolicy(BoxTunedPolicy):
+    """``box-obstacle``: constant rear gains (k1r, k2r) tuned by Box's Complex method for
+    the highest pass speed on the ISO 3888-2 obstacle avoidance, J the tie-break
+    (:mod:`agents.limit`; ``agents/pretrained/box_obstacle.json``)."""
+
+    name = "box-obstacle"
+
+    def __init__(self, env, gains=None, path=None):
+        super().__init__(env, gains, path or _pretrained_file(FILES[self.name]))
+
+
+class BoxScheduledObstaclePolicy(RearSteerPolicy):
+    """``box-scheduled-obstacle``: rear gains scheduled on the observed speed U alone
+    (:data:`SCHEDULE_TERMS`), tuned as ``box-obstacle``
+    (``agents/pretrained/box_scheduled_obstacle.json``). It does not read mu: the same law
+    in the told-mu and the hidden-mu settings."""
+
+    name = "box-scheduled-obstacle"
+
+    def __init__(self, env, coef=None, path=None):
+        super().__init__(env)
+        if coef is None:
+            data = json.loads(Path(path or _pretrained_file(FILES[self.name])).read_text())
+            coef = data["coef"]
+        self.coef = {k: [float(c) for c in v] for k, v in coef.items()}
+        for k, v in self.coef.items():
+            if not all(math.isfinite(c) for c in v):
+                raise ValueError(f"coef[{k!r}] must be finite, got {v!r}")
+        schedule_gains(self.coef, 0.0)  # the counts of coefficients
+
+    def gains(self, obs):
+        return schedule_gains(self.coef, self._obs(obs, "U"))
+
+
+#: The limit-tuned laws by name (``agents.load_policy``).
+POLICIES = {"box-obstacle": BoxObstaclePolicy,
+            "box-scheduled-obstacle": BoxScheduledObstaclePolicy}  # fmt: skip
