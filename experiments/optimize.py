@@ -215,6 +215,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 #: The laws tuned for the pass speed (:mod:`agents.limit`): problem -> controller name.
 LIMIT_PROBLEMS = {"obstacle": "box-obstacle", "scheduled-obstacle": "box-scheduled-obstacle"}
+OBSTACLE_OBJECTIVE = ("the pass speed on FourWS-ObstacleAvoidance-v0 relative to 2ws: the "
+                      "least over the tuning mu plus a quarter of the mean; then J at those "
+                      "speeds, the pass speeds held (agents.limit)")  # fmt: skip
 
 
 def _limit(problem: str, name: str, args, command: str) -> dict:
@@ -232,8 +235,7 @@ def _limit(problem: str, name: str, args, command: str) -> dict:
           f"J {r['J']:.4f}")  # fmt: skip
     if args.write_baseline:
         law = {"rear": r["rear"]} if "rear" in r else {"coef": r["coef"]}
-        data = {**law, "objective": "the pass speed on FourWS-ObstacleAvoidance-v0 relative "
-                "to 2ws, mean over the tuning mu; J the tie-break (agents.limit)",
+        data = {**law, "objective": OBSTACLE_OBJECTIVE,
                 "tuning_mus": list(limit.TUNING_MUS), "grid_kmh": list(limit.TUNING_GRID_KMH),
                 "tol_kmh": limit.TUNING_TOL_KMH, "pass_kmh": r["pass_kmh"],
                 "ref_2ws_kmh": r["ref_2ws_kmh"], "J": r["J"], "nfev": r["nfev"],

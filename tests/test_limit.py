@@ -1,0 +1,111 @@
+"""The rear-steer laws tuned for the pass speed on the ISO 3888-2 obstacle avoidance
+(:mod:`agents.limit`: ``box-obstacle``, ``box-scheduled-obstacle``)."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import fourws_gym  # noqa: F401
+from agents import limit as L
+from agents import load_policy
+from agents.rl import valid_names
+from experiments.study import passspeed as PS
+from fourws_gym.envs.core import OBS_INDEX, OBS_SCALES
+
+ID = "FourWS-ObstacleAvoidance-v0"
+SMALL_GRID = (25.0, 30.0, 35.0)
+
+
+@pytest.fixture(scope="module")
+def roll():
+    return L.PassRollout()
+
+
+def test_the_limit_laws_load_by_name_from_their_shipped_files():
+    env = gym.make(ID)
+    for name, file in L.FILES.items():
+        assert name in valid_names() and name in PS.CONTROLLERS
+        data = json.loads(L._pretrained_file(file).read_text())
+        assert data["command"].startswith("fourws optimize --problem ")
+        assert data["command"].endswith(" --write-baseline")
+        p = load_policy(name, env)
+        assert p.name == name
+        obs, _ = env.reset(seed=0)
+        act, _ = p.predict(obs)
+        assert act.shape == (2,) and act.dtype == np.float32 and np.all(np.abs(act) <= 1.0)
+    rear = json.loads(L._pretrained_file(L.FILES["box-obstacle"]).read_text())["rear"]
+    p = load_policy("box-obstacle", env)
+    assert (p.k1r, p.k2r) == (rear["k1r"], rear["k2r"])
+    with pytest.raises(ValueError, match=r"load_policy\('box-obstacle'\) needs the env"):
+        load_policy("box-obstacle")
+
+
+def test_the_scheduled_law_reads_the_speed_and_never_mu():
+    env = gym.make(ID)
+    p = load_policy("box-scheduled-obstacle", env)
+    obs = np.zeros((3, len(OBS_INDEX)), dtype=np.float32)
+    U = np.array([9.0, 12.5, 16.0])
+    obs[:, OBS_INDEX["U"]] = U / OBS_SCALES[OBS_INDEX["U"]]
+    obs[:, OBS_INDEX["theta_s"]] = 0.3 / OBS_SCALES[OBS_INDEX["theta_s"]]
+    a1, _ = p.predict(obs)
+    k1r, k2r = p.gains(obs)
+    np.testing.assert_allclose(k1r, L.schedule_gains(p.coef, U)[0], rtol=1e-6)
+    obs[:, OBS_INDEX["mu"]] = np.array([1.0, 0.5, 0.7]) / OBS_SCALES[OBS_INDEX["mu"]]
+    a2, _ = p.predict(obs)
+    np.testing.assert_array_equal(a1, a2)  # mu changes nothing: the same law when hidden
+    # at U_CENTRE the gains are the constant terms
+    k1, k2 = L.schedule_gains(p.coef, L.U_CENTRE)
+    assert k1 == pytest.approx(p.coef["k1r"][0]) and k2 == pytest.approx(p.coef["k2r"][0])
+
+
+def test_schedule_and_policy_refuse_bad_coefficients():
+    with pytest.raises(ValueError, match=r"k1r needs 3 coefficients \(1, u, u\^2\), got 2"):
+        L.schedule_gains({"k1r": [0.0, 0.0], "k2r": [0.0, 0.0]}, 10.0)
+    env = gym.make(ID)
+    with pytest.raises(ValueError, match=r"coef\['k2r'\] must be finite"):
+        L.BoxScheduledObstaclePolicy(env, coef={"k1r": [0.0] * 3, "k2r": [np.nan, 0.0]})
+
+
+def test_the_compiled_pass_speed_is_the_tables(roll):
+    """The tuning's pass speed (the compiled rollout) equals the table's search over the
+    vector env (the same grid and tolerance) for a law that steers the rear wheels."""
+    from experiments.study.protocol import Agent
+
+    gains = (0.03, -0.02)
+    for mu in (1.0, 0.5):
+        ours, runs = roll.pass_speed(lambda U: gains, mu, SMALL_GRID, 1.0)
+        agent = Agent("box", "box", gains=gains)
+        _, by_body, kept = PS._runner(agent, mu)
+        theirs = PS.search(by_body, SMALL_GRID, 1.0)
+        assert (ours.pass_kmh, ours.fail_kmh) == (theirs.pass_kmh, theirs.fail_kmh)
+        assert set(runs) == set(kept)
+        for v, r in runs.items():
+            assert r["passed"] == (kept[v][0]["completed"] and kept[v][0]["body_room"] >= 0)
+            assert r["body_room"] == pytest.approx(kept[v][0]["body_room"], abs=1e-4)
+
+
+def test_pass_rollout_judges_by_band_and_body(roll):
+    r = roll.run(lambda U: (0.0, 0.0), 30.0, 1.0)  # 2WS at 30 km/h: well inside
+    assert r["passed"] and r["band"] and r["body_room"] > 0.05
+    assert np.isfinite(r["J"]) and r["J"] > 0.0 and r["min_F_yx"] < 0.0
+    r = roll.run(lambda U: (0.0, 0.0), 90.0, 1.0)  # far past the limit
+    assert not r["passed"] and not r["band"]
+    a = roll.action(1.0, -1.0)  # gains beyond the action range: the range's ends
+    assert a.dtype == np.float32 and a.tolist() == [1.0, -1.0]
+
+
+def test_tuning_is_lexicographic_on_a_tiny_budget(roll):
+    """Phase 2 (J) never gives up phase 1's pass speed at any tuning mu."""
+    r = L.tune_constant(seed=3, maxfev=14, rollout=roll, grid=SMALL_GRID, tol=1.0)
+    assert r["nfev"] <= 14 + 1 and len(r["x"]) == 2
+    lo, hi = L.GAIN_BOUNDS["k1r"]
+    assert lo <= r["rear"]["k1r"] <= hi
+    for mu in ("1", "0.5"):
+        assert r["pass_kmh"][mu] >= r["phase1_kmh"][mu]
+    ref = roll.pass_speed(lambda U: (0.0, 0.0), 0.5, SMALL_GRID, 1.0)[0].pass_kmh
+    assert r["ref_2ws_kmh"]["0.5"] == ref
+    assert np.isfinite(r["J"]) and r["J"] > 0.0
