@@ -2,7 +2,8 @@
 ISO 3888-2 obstacle avoidance (``FourWS-ObstacleAvoidance-v0``) without touching a cone.
 
 The pass speed of a law at one friction mu is the search of the pass-speed table
-(:func:`experiments.study.passspeed.search`: a grid, then the first failure bisected), on
+(:func:`search`, :mod:`experiments.study.passspeed`: a grid, then the first failure
+bisected), on
 a coarser grid (:data:`TUNING_GRID_KMH`, 20-100 km/h, bisected to :data:`TUNING_TOL_KMH`),
 each run the env's compiled step (:meth:`fourws_gym.envs.base.FourWSEnv.rollout`) under the
 law's constant ``gains`` action, judged as the table judges it: the env's band kept and no
@@ -35,13 +36,16 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from agents.baselines import BoxTunedPolicy, RearSteerPolicy, _pretrained_file
+from agents.baselines import BoxTunedPolicy, RearSteerPolicy
 from agents.box import minimize
 from agents.tuning import GAIN_BOUNDS, MAXFEV_PER_PARAM
 
@@ -64,6 +68,56 @@ SCHEDULE_BOUNDS = {
 }
 FILES = {"box-obstacle": "box_obstacle.json",
          "box-scheduled-obstacle": "box_scheduled_obstacle.json"}  # fmt: skip
+
+
+#: The pass-speed table's search (:mod:`experiments.study.passspeed`): its grid (km/h) and
+#: the tolerance of its bisection.
+GRID_KMH = tuple(float(v) for v in range(20, 141, 5))
+TOL_KMH = 0.25
+
+
+@dataclass
+class PassSpeed:
+    """The outcome of a pass-speed search (km/h): ``pass_kmh`` the highest passing speed
+    below the first failure (None: the grid's first speed fails), ``fail_kmh`` the lowest
+    failing speed (None: the whole grid passes), ``passes_above`` the grid speeds above
+    the first failure that pass, ``evaluated`` every speed run and its outcome."""
+
+    pass_kmh: float | None
+    fail_kmh: float | None
+    passes_above: tuple[float, ...] = ()
+    evaluated: dict[float, bool] = field(default_factory=dict, repr=False)
+
+
+def search(passes: Callable[[list[float]], list[bool]], grid=None,
+           tol: float = TOL_KMH) -> PassSpeed:  # fmt: skip
+    """The pass speed of ``passes`` (speeds in km/h -> pass or fail, one batch per call):
+    the grid (default :data:`GRID_KMH`) in one call, then bisection of the first failure's
+    bracket to ``tol``."""
+    grid = [float(v) for v in (GRID_KMH if grid is None else grid)]
+    if len(grid) < 1 or any(b <= a for a, b in zip(grid, grid[1:], strict=False)):
+        raise ValueError(f"grid must be increasing speeds, got {grid}")
+    if not tol > 0:
+        raise ValueError(f"tol must be > 0, got {tol!r}")
+    ok = dict(zip(grid, (bool(v) for v in passes(grid)), strict=True))
+    first_fail = next((i for i, v in enumerate(grid) if not ok[v]), None)
+    if first_fail is None:
+        return PassSpeed(grid[-1], None, (), ok)
+    above = tuple(v for v in grid[first_fail + 1 :] if ok[v])
+    if first_fail == 0:
+        return PassSpeed(None, grid[0], above, ok)
+    lo, hi = grid[first_fail - 1], grid[first_fail]
+    while hi - lo > tol + 1e-9:
+        mid = 0.5 * (lo + hi)
+        (res,) = passes([mid])
+        ok[mid] = bool(res)
+        lo, hi = (mid, hi) if res else (lo, mid)
+    return PassSpeed(lo, hi, above, ok)
+
+
+def shipped_file(name: str) -> Path:
+    """The shipped file of the limit-tuned law ``name`` (:data:`FILES`)."""
+    return Path(str(resources.files("agents").joinpath(f"pretrained/{FILES[name]}")))
 
 
 def schedule_gains(coef: dict[str, list[float]], U) -> tuple[np.ndarray, np.ndarray]:
@@ -115,10 +169,8 @@ class PassRollout:
 
     def pass_speed(self, gains_of, mu: float, grid=TUNING_GRID_KMH, tol=TUNING_TOL_KMH,
                    direction: int = 1):  # fmt: skip
-        """The pass speed of ``gains_of`` at ``mu`` by the table's search
-        (:func:`experiments.study.passspeed.search`) and the runs by speed."""
-        from experiments.study.passspeed import search
-
+        """The pass speed of ``gains_of`` at ``mu`` by the table's search (:func:`search`)
+        and the runs by speed."""
         runs: dict[float, dict] = {}
 
         def passes(speeds):
@@ -225,7 +277,7 @@ class BoxObstaclePolicy(BoxTunedPolicy):
     name = "box-obstacle"
 
     def __init__(self, env, gains=None, path=None):
-        super().__init__(env, gains, path or _pretrained_file(FILES[self.name]))
+        super().__init__(env, gains, path or shipped_file(self.name))
 
 
 class BoxScheduledObstaclePolicy(RearSteerPolicy):
@@ -239,7 +291,7 @@ class BoxScheduledObstaclePolicy(RearSteerPolicy):
     def __init__(self, env, coef=None, path=None):
         super().__init__(env)
         if coef is None:
-            data = json.loads(Path(path or _pretrained_file(FILES[self.name])).read_text())
+            data = json.loads(Path(path or shipped_file(self.name)).read_text())
             coef = data["coef"]
         self.coef = {k: [float(c) for c in v] for k, v in coef.items()}
         for k, v in self.coef.items():

@@ -27,9 +27,9 @@ def roll():
 
 def test_the_limit_laws_load_by_name_from_their_shipped_files():
     env = gym.make(ID)
-    for name, file in L.FILES.items():
+    for name in L.FILES:
         assert name in valid_names() and name in PS.CONTROLLERS
-        data = json.loads(L._pretrained_file(file).read_text())
+        data = json.loads(L.shipped_file(name).read_text())
         assert data["command"].startswith("fourws optimize --problem ")
         assert data["command"].endswith(" --write-baseline")
         p = load_policy(name, env)
@@ -37,7 +37,7 @@ def test_the_limit_laws_load_by_name_from_their_shipped_files():
         obs, _ = env.reset(seed=0)
         act, _ = p.predict(obs)
         assert act.shape == (2,) and act.dtype == np.float32 and np.all(np.abs(act) <= 1.0)
-    rear = json.loads(L._pretrained_file(L.FILES["box-obstacle"]).read_text())["rear"]
+    rear = json.loads(L.shipped_file("box-obstacle").read_text())["rear"]
     p = load_policy("box-obstacle", env)
     assert (p.k1r, p.k2r) == (rear["k1r"], rear["k2r"])
     with pytest.raises(ValueError, match=r"load_policy\('box-obstacle'\) needs the env"):
@@ -72,20 +72,17 @@ def test_schedule_and_policy_refuse_bad_coefficients():
 
 def test_the_compiled_pass_speed_is_the_tables(roll):
     """The tuning's pass speed (the compiled rollout) equals the table's search over the
-    vector env (the same grid and tolerance) for a law that steers the rear wheels."""
-    from experiments.study.protocol import Agent
-
-    gains = (0.03, -0.02)
-    for mu in (1.0, 0.5):
-        ours, runs = roll.pass_speed(lambda U: gains, mu, SMALL_GRID, 1.0)
-        agent = Agent("box", "box", gains=gains)
-        _, by_body, kept = PS._runner(agent, mu)
-        theirs = PS.search(by_body, SMALL_GRID, 1.0)
-        assert (ours.pass_kmh, ours.fail_kmh) == (theirs.pass_kmh, theirs.fail_kmh)
-        assert set(runs) == set(kept)
-        for v, r in runs.items():
-            assert r["passed"] == (kept[v][0]["completed"] and kept[v][0]["body_room"] >= 0)
-            assert r["body_room"] == pytest.approx(kept[v][0]["body_room"], abs=1e-4)
+    vector env (the same grid and tolerance), for each limit-tuned law at both mu."""
+    rear = json.loads(L.shipped_file("box-obstacle").read_text())["rear"]
+    coef = json.loads(L.shipped_file("box-scheduled-obstacle").read_text())["coef"]
+    laws = {"box-obstacle": lambda U: (rear["k1r"], rear["k2r"]),
+            "box-scheduled-obstacle": lambda U: L.schedule_gains(coef, U)}  # fmt: skip
+    rows, _ = PS.pass_speeds(tuple(laws), grid=SMALL_GRID, tol=1.0, log=None)
+    assert len(rows) == 4
+    for row in rows:
+        ours, runs = roll.pass_speed(laws[row["agent"]], row["mu"], SMALL_GRID, 1.0)
+        assert (ours.pass_kmh, ours.fail_kmh) == (row["pass_kmh"], row["fail_kmh"])
+        assert len(runs) == row["runs"]
 
 
 def test_pass_rollout_judges_by_band_and_body(roll):

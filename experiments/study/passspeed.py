@@ -2,13 +2,14 @@
 obstacle avoidance (``FourWS-ObstacleAvoidance-v0``) without touching a cone
 (``fourws compare --scenario obstacle``).
 
-Per controller and mu (1.0 and 0.5), :func:`search` scans a grid of entry speeds
-(:data:`GRID_KMH`, 20-140 km/h in 5 km/h steps: all the grid's episodes of a controller in
-lockstep, one car per speed, :func:`experiments.study.protocol.run_episodes`), then
-bisects between the last passing speed before the first failure and that failure to
-:data:`TOL_KMH` (0.25 km/h). Passing need not be monotone in speed: the pass speed is the
-bisected bracket's passing end, the lowest failing speed its failing end, and a grid speed
-above the first failure at which the controller passes again is reported as well.
+Per controller and mu (1.0 and 0.5), :func:`search` (:func:`agents.limit.search`) scans a
+grid of entry speeds (:data:`GRID_KMH`, 20-140 km/h in 5 km/h steps: all the grid's episodes
+of a controller in lockstep, one car per speed,
+:func:`experiments.study.protocol.run_episodes`), then bisects between the last passing
+speed before the first failure and that failure to :data:`TOL_KMH` (0.25 km/h). Passing need
+not be monotone in speed: the pass speed is the bisected bracket's passing end, the lowest
+failing speed its failing end, and a grid speed above the first failure at which the
+controller passes again is reported as well.
 Touching a cone: the env's band (a CG off the path by more than the band puts a corner
 of a car aligned with the path past a cone) or, counting the car's own yaw, a corner of
 the body at the axles past a cone wherever it lies within a lane
@@ -24,59 +25,19 @@ shipped ones, trained on the curve (transfer).
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+# the search (with the tuning of agents.limit): the table's grid and tolerance, there
+from agents.limit import GRID_KMH, TOL_KMH, PassSpeed, search  # noqa: F401
+
 ENV_ID = "FourWS-ObstacleAvoidance-v0"
-GRID_KMH = tuple(float(v) for v in range(20, 141, 5))
-TOL_KMH = 0.25
 MUS = (1.0, 0.5)
 TITLE = "The ISO 3888-2 obstacle avoidance: pass speed"
 CONTROLLERS = ("2ws", "zero-sideslip", "box", "box-scheduled", "box-obstacle",
                "box-scheduled-obstacle", "ppo", "sac")  # fmt: skip
-
-
-@dataclass
-class PassSpeed:
-    """The outcome of a pass-speed search (km/h): ``pass_kmh`` the highest passing speed
-    below the first failure (None: the grid's first speed fails), ``fail_kmh`` the lowest
-    failing speed (None: the whole grid passes), ``passes_above`` the grid speeds above
-    the first failure that pass, ``evaluated`` every speed run and its outcome."""
-
-    pass_kmh: float | None
-    fail_kmh: float | None
-    passes_above: tuple[float, ...] = ()
-    evaluated: dict[float, bool] = field(default_factory=dict, repr=False)
-
-
-def search(passes: Callable[[list[float]], list[bool]], grid=None,
-           tol: float = TOL_KMH) -> PassSpeed:  # fmt: skip
-    """The pass speed of ``passes`` (speeds in km/h -> pass or fail, one batch per call):
-    the grid (default :data:`GRID_KMH`) in one call, then bisection of the first failure's
-    bracket to ``tol``."""
-    grid = [float(v) for v in (GRID_KMH if grid is None else grid)]
-    if len(grid) < 1 or any(b <= a for a, b in zip(grid, grid[1:], strict=False)):
-        raise ValueError(f"grid must be increasing speeds, got {grid}")
-    if not tol > 0:
-        raise ValueError(f"tol must be > 0, got {tol!r}")
-    ok = dict(zip(grid, (bool(v) for v in passes(grid)), strict=True))
-    first_fail = next((i for i, v in enumerate(grid) if not ok[v]), None)
-    if first_fail is None:
-        return PassSpeed(grid[-1], None, (), ok)
-    above = tuple(v for v in grid[first_fail + 1 :] if ok[v])
-    if first_fail == 0:
-        return PassSpeed(None, grid[0], above, ok)
-    lo, hi = grid[first_fail - 1], grid[first_fail]
-    while hi - lo > tol + 1e-9:
-        mid = 0.5 * (lo + hi)
-        (res,) = passes([mid])
-        ok[mid] = bool(res)
-        lo, hi = (mid, hi) if res else (lo, mid)
-    return PassSpeed(lo, hi, above, ok)
 
 
 def _runner(agent, mu: float, env_id: str = ENV_ID):
