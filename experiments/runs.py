@@ -324,9 +324,15 @@ def process_hyperparams(
 
 
 # --- environments ----------------------------------------------------------------------------
+#: Arguments of a training curriculum (``FourWS-ObstacleAvoidanceRandom-v0``'s speed
+#: curriculum): evaluation draws from the full ranges.
+CURRICULUM_KEYS = ("curriculum_episodes", "curriculum_start_max")
+
+
 def eval_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
-    """The training env's arguments less the reward shaping (evaluation uses the default)."""
-    return {k: v for k, v in env_kwargs.items() if k not in REWARD_KEYS}
+    """The training env's arguments less the reward shaping and the curriculum (evaluation
+    uses the default reward and the full ranges)."""
+    return {k: v for k, v in env_kwargs.items() if k not in REWARD_KEYS + CURRICULUM_KEYS}
 
 
 def make_vec_env(

@@ -106,3 +106,75 @@ def test_tuning_is_lexicographic_on_a_tiny_budget(roll):
     ref = roll.pass_speed(lambda U: (0.0, 0.0), 0.5, SMALL_GRID, 1.0)[0].pass_kmh
     assert r["ref_2ws_kmh"]["0.5"] == ref
     assert np.isfinite(r["J"]) and r["J"] > 0.0
+
+
+# --- the speed curriculum of FourWS-ObstacleAvoidanceRandom-v0 ---------------------------------
+RANDOM_ID = "FourWS-ObstacleAvoidanceRandom-v0"
+
+
+def test_the_curriculum_widens_the_speed_range_over_the_first_episodes():
+    n, start = 8, 45.0 / 3.6
+    env = gym.make(RANDOM_ID, curriculum_episodes=n, curriculum_start_max=start).unwrapped
+    rc = env.config.randomization
+    lo, hi = rc.speed_range
+    assert rc.speed_range_at(0) == (lo, start) and rc.speed_range_at(n) == (lo, hi)
+    tops = [rc.speed_range_at(k)[1] for k in range(n + 3)]
+    assert all(b > a for a, b in zip(tops[:n], tops[1:n + 1], strict=True))  # widening
+    assert tops[n:] == [hi] * 3
+    speeds = []
+    for k in range(40):
+        env.reset(seed=100 + k)
+        assert env.unwrapped.scenario["speed"] <= rc.speed_range_at(k)[1]
+        speeds.append(env.unwrapped.scenario["speed"])
+    assert max(speeds[:n]) <= tops[n - 1] and max(speeds[n:]) > start
+    # without a curriculum the same seeds draw from the full range from the first episode
+    full = gym.make(RANDOM_ID).unwrapped
+    assert full.config.randomization.speed_range_at(0) == (lo, hi)
+
+
+def test_the_curriculum_clock_counts_draws_not_lookups():
+    env = gym.make(RANDOM_ID, curriculum_episodes=5).unwrapped
+    env.reset(seed=1)
+    ahead = env.scenario_of(7)  # what reset(seed=7) drives next: the clock stays
+    assert env.scenario_of(7) == ahead
+    env.reset(seed=7)
+    assert env.scenario == ahead
+    vec = gym.make_vec(RANDOM_ID, num_envs=3, vectorization_mode="vector_entry_point",
+                       curriculum_episodes=6, curriculum_start_max=42.0 / 3.6)  # fmt: skip
+    vec.reset(seed=0)
+    assert np.all(vec.unwrapped.scenarios["speed"] <= 42.0 / 3.6 + 3 / 6 * (38.0 / 3.6))
+
+
+def test_the_curriculum_refuses_bad_settings_and_stays_out_of_evaluation():
+    from experiments.runs import eval_env_kwargs
+
+    with pytest.raises(ValueError, match=r"curriculum_start_max must be <= 22.2"):
+        gym.make(RANDOM_ID, curriculum_episodes=10, curriculum_start_max=100 / 3.6)
+    with pytest.raises(ValueError, match=r"curriculum_start_max must be > 11.1"):
+        gym.make(RANDOM_ID, curriculum_episodes=10, curriculum_start_max=30 / 3.6)
+    with pytest.raises(TypeError, match=r"curriculum_episodes must be an integer, got 2.5"):
+        gym.make(RANDOM_ID, curriculum_episodes=2.5)
+    with pytest.raises(ValueError, match=r"curriculum_episodes must be an integer >= 0"):
+        gym.make(RANDOM_ID, curriculum_episodes=-1)
+    kw = {"curriculum_episodes": 100, "curriculum_start_max": 13.0, "action_mode": "delta_r"}
+    assert eval_env_kwargs(kw) == {"action_mode": "delta_r"}
+
+
+def test_a_tiny_training_run_with_the_curriculum(tmp_path):
+    import argparse
+
+    from experiments import train
+
+    p = argparse.ArgumentParser()
+    train.add_arguments(p)
+    args = p.parse_args(["--algo", "ppo", "--seed", "3", "--out", str(tmp_path / "ppo"),
+                         "--env", RANDOM_ID, "--no-progress", "--no-tensorboard",
+                         "--eval-freq", "128", "--eval-episodes", "1",
+                         "--checkpoint-freq", "256", "--timesteps", "128", "--n-envs", "2",
+                         "--hyperparams", "n_steps=64", "batch_size=64", "n_epochs=1",
+                         "--env-kwargs", "curriculum_episodes=50",
+                         "curriculum_start_max=12.5"])  # fmt: skip
+    rec = train.train(args)
+    assert rec["env_kwargs"]["curriculum_episodes"] == 50
+    assert "curriculum_episodes" not in rec["eval_env_kwargs"]
+    assert (tmp_path / "ppo" / "final_model.zip").exists()

@@ -558,7 +558,12 @@ class FourWSEnv(HoldsEntries, gym.Env):
         left as it is)."""
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
             raise TypeError(f"seed must be an integer, got {seed!r}")
-        return _public(self._draw(seeding.np_random(int(seed))[0], options))
+        clock = getattr(self._scn, "draws", None)  # a speed curriculum's (obstacle.py)
+        try:
+            return _public(self._draw(seeding.np_random(int(seed))[0], options))
+        finally:
+            if clock is not None:
+                self._scn.draws = clock
 
     def _draw(self, rng, options):
         """The episode's scenario: drawn from ``rng``, with the values of ``options``."""

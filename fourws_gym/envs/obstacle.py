@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..checks import integer
 from .base import FourWSEnv, env_doc
 from .config import CourseConfig, RandomConfig, direction_sign, num, pair, speed_and_mu
 from .course import DS as P_DS
@@ -69,13 +70,34 @@ class ObstacleCourse(CourseConfig):
 
 @dataclass(frozen=True)
 class ObstacleRandom(RandomConfig):
-    """Randomised obstacle avoidances: speed and mu (40-80 km/h, 0.5-1.0), uniform."""
+    """Randomised obstacle avoidances: speed and mu (40-80 km/h, 0.5-1.0), uniform.
+
+    A speed curriculum (for training): with ``curriculum_episodes`` > 0 the upper end of
+    the speed range starts at ``curriculum_start_max`` (m/s) and widens linearly to
+    ``speed_range``'s over the first ``curriculum_episodes`` episodes the env draws (all
+    the cars of a vector env together, in their reset order); the lower end stays.
+    """
 
     speed_range: tuple = (40.0 / 3.6, 80.0 / 3.6)
+    curriculum_episodes: int = 0
+    curriculum_start_max: float = 50.0 / 3.6
 
     def check(self):
         super().check()
         pair("speed_range", self.speed_range, 1.0, MAX_SPEED)
+        integer("curriculum_episodes", self.curriculum_episodes, 0)
+        if self.curriculum_episodes > 0:
+            num("curriculum_start_max", self.curriculum_start_max, self.speed_range[0],
+                self.speed_range[1], lo_open=True)  # fmt: skip
+
+    def speed_range_at(self, episode: int) -> tuple[float, float]:
+        """The speed range (m/s) of the env's ``episode``-th draw (from 0) under the
+        curriculum: ``speed_range`` without one or once it has run its course."""
+        lo, hi = self.speed_range
+        if self.curriculum_episodes <= 0 or episode >= self.curriculum_episodes:
+            return (lo, hi)
+        f = episode / self.curriculum_episodes
+        return (lo, self.curriculum_start_max + f * (hi - self.curriculum_start_max))
 
 
 def _s_curve_over(x_length, offset, ramp) -> tuple[Segment, ...]:
@@ -121,6 +143,8 @@ class ObstacleScenario(Scenario):
         self.axles = (float(vehicle.a), -float(vehicle.b))  # CG to the axles (m, + ahead)
         self._courses = {d: self._build(config.course, d) for d in (1, -1)}
         self._kmax = max(np.max(np.abs(c.breakpoints()[1])) for c in self._courses.values())
+        #: scenarios drawn so far by :meth:`draw` with ``randomize`` (the curriculum's clock)
+        self.draws = 0
         super().__init__(config, vehicle)
 
     def check(self, scenario, where=""):
@@ -137,11 +161,15 @@ class ObstacleScenario(Scenario):
 
     def draw(self, rng):
         """The nominal scenario, or one drawn from ``rng``: speed and mu uniform over their
-        ranges (no rejection), the side with ``randomize_direction``."""
+        ranges (no rejection; the speed's under the curriculum,
+        :meth:`ObstacleRandom.speed_range_at` of :attr:`draws`, the scenarios drawn so
+        far), the side with ``randomize_direction``."""
         rc = self.config.randomization
         if not rc.randomize:
             return dict(self.nominal)
-        sc = {"speed": rng.uniform(*rc.speed_range), "mu": rng.uniform(*rc.mu_range)}
+        speeds = rc.speed_range_at(self.draws)
+        self.draws += 1
+        sc = {"speed": rng.uniform(*speeds), "mu": rng.uniform(*rc.mu_range)}
         d = self.nominal["direction"]
         if rc.randomize_direction:
             d = 1 if rng.random() < 0.5 else -1
@@ -302,7 +330,10 @@ class FourWSObstacleEnv(FourWSEnv):
     left), ``cut`` (0), ``overlap`` (0 m), ``clothoid`` (2 m), ``run_up``, ``run_out``
     (20 m), ``band`` (1.5 m), ``preview_distances``, ``road_mu_factor``; the randomization
     section ``randomize``, ``speed_range`` ((11.1, 22.2) m/s), ``mu_range``,
-    ``randomize_direction``. The lanes follow the car's width.
+    ``randomize_direction``, and a speed curriculum for training: ``curriculum_episodes``
+    (0: none) and ``curriculum_start_max`` (13.9 m/s), the upper end of the speed range
+    at the first episode, widened linearly to ``speed_range``'s over that many episodes
+    (:class:`ObstacleRandom`). The lanes follow the car's width.
 """,
         version_history="""
     * v0: initial release.
