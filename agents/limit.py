@@ -11,7 +11,9 @@ corner of the body past a cone (``ObstacleScenario.body_room``). Tuning is lexic
 with :func:`agents.box.minimize` twice on one budget (:data:`MAXFEV_PER_PARAM` distinct
 points per parameter, as every Box law of the project; two thirds for the first phase):
 
-1. maximise P(x) = min_mu rho_mu + MEAN_WEIGHT mean_mu rho_mu, rho_mu the pass speed
+1. from 2WS (all parameters 0: delta_r = 0, the complex's first vertex, so that the tuned
+   law never passes slower than 2WS at a tuning mu), maximise
+   P(x) = min_mu rho_mu + MEAN_WEIGHT mean_mu rho_mu, rho_mu the pass speed
    relative to 2WS's at tuning mu ``mu`` (:data:`TUNING_MUS`): the worst mu first (the
    target is a gain at every mu), then a gain at one mu where the other holds (bounds
    only);
@@ -191,11 +193,12 @@ def _clipped(k1r, k2r) -> tuple[float, float]:
 def tune_pass_speed(gains_of, bounds, seed: int = 0, maxfev: int | None = None,
                     mus=TUNING_MUS, rollout: PassRollout | None = None, log=None,
                     grid=TUNING_GRID_KMH, tol=TUNING_TOL_KMH) -> dict[str, Any]:  # fmt: skip
-    """The lexicographic tuning of the module docstring: ``gains_of(x, U) -> (k1r, k2r)``
-    on parameters ``x`` within ``bounds``; ``maxfev`` distinct points in all (default
-    :data:`MAXFEV_PER_PARAM` per parameter), each pass speed searched over ``grid`` to
-    ``tol`` (km/h). Returns ``x``, the pass speeds (km/h) per tuning mu (``pass_kmh``,
-    phase 1's ``phase1_kmh``), 2WS's, ``J``, ``nfev`` and each phase's message."""
+    """The lexicographic tuning of the module docstring: ``gains_of(x, U) -> (k1r, k2r)`` on
+    parameters ``x`` within ``bounds`` (``gains_of(0, U)`` is 2WS's (0, 0)); ``maxfev``
+    distinct points in all (default :data:`MAXFEV_PER_PARAM` per parameter), each pass
+    speed searched over ``grid`` to ``tol`` (km/h). Returns ``x``, the pass speeds
+    (km/h) per tuning mu (``pass_kmh``, phase 1's ``phase1_kmh``), 2WS's, ``J``,
+    ``nfev`` and each phase's message."""
     roll = rollout or PassRollout()
     maxfev = MAXFEV_PER_PARAM * len(bounds) if maxfev is None else int(maxfev)
     ref = {mu: roll.pass_speed(lambda U: (0.0, 0.0), mu, grid, tol)[0].pass_kmh for mu in mus}
@@ -213,7 +216,8 @@ def tune_pass_speed(gains_of, bounds, seed: int = 0, maxfev: int | None = None,
         return float(min(rho) + MEAN_WEIGHT * np.mean(rho))
 
     n1 = max(2 * len(bounds) + 1, int(round(PHASE1_SHARE * maxfev)))
-    res1 = minimize(lambda x: -share(speeds(x)), bounds, seed=seed, maxfev=n1)
+    res1 = minimize(lambda x: -share(speeds(x)), bounds, x0=np.zeros(len(bounds)),
+                    seed=seed, maxfev=n1)  # fmt: skip
     x1 = np.asarray(res1.x, dtype=float)
     p1 = speeds(x1)
     if log:

@@ -96,13 +96,13 @@ def test_pass_rollout_judges_by_band_and_body(roll):
 
 
 def test_tuning_is_lexicographic_on_a_tiny_budget(roll):
-    """Phase 2 (J) never gives up phase 1's pass speed at any tuning mu."""
+    """Phase 2 (J) never gives up phase 1's pass speed at any tuning mu, nor phase 1 2WS's."""
     r = L.tune_constant(seed=3, maxfev=14, rollout=roll, grid=SMALL_GRID, tol=1.0)
     assert r["nfev"] <= 14 + 1 and len(r["x"]) == 2
     lo, hi = L.GAIN_BOUNDS["k1r"]
     assert lo <= r["rear"]["k1r"] <= hi
-    for mu in ("1", "0.5"):
-        assert r["pass_kmh"][mu] >= r["phase1_kmh"][mu]
+    for mu in ("1", "0.5"):  # phase 1 starts at 2WS; phase 2 keeps phase 1's speeds
+        assert r["pass_kmh"][mu] >= r["phase1_kmh"][mu] >= r["ref_2ws_kmh"][mu]
     ref = roll.pass_speed(lambda U: (0.0, 0.0), 0.5, SMALL_GRID, 1.0)[0].pass_kmh
     assert r["ref_2ws_kmh"]["0.5"] == ref
     assert np.isfinite(r["J"]) and r["J"] > 0.0
