@@ -661,7 +661,7 @@ def test_help_covers_every_sub_command():
 
 
 def test_evaluate_accepts_every_controller_name_its_error_lists(tmp_path):
-    from agents.rl import shipped_agents, valid_names
+    from agents.rl import shipped_agents, shipped_groups, valid_names
     from experiments import evaluate as E
 
     with pytest.raises(CLIError) as e:
@@ -670,14 +670,14 @@ def test_evaluate_accepts_every_controller_name_its_error_lists(tmp_path):
     assert listed == valid_names() and set(shipped_agents()) <= set(listed)
     for name in listed:
         agents = E.expand_controllers([name])
-        if name in ("ppo", "sac"):  # every shipped seed
+        if name in ("ppo", "sac", *shipped_groups()):  # every shipped seed of the group
             assert [a.name for a in agents] == shipped_agents(name)
             assert {a.controller for a in agents} == {name}
             continue
         (agent,) = agents
         if name in shipped_agents():  # its algorithm's row, its seed
-            algo, seed = name.split("_seed")
-            assert (agent.controller, agent.name, agent.seed) == (algo, name, int(seed))
+            group, seed = name.rsplit("_seed", 1)
+            assert (agent.controller, agent.name, agent.seed) == (group, name, int(seed))
         else:
             assert (agent.controller, agent.name, agent.seed) == (name, name, None)
     # one agent named twice is evaluated once
