@@ -151,25 +151,55 @@ class BoxTunedPolicy(RearSteerPolicy):
 
 
 class BoxScheduledPolicy(RearSteerPolicy):
-    """Rear gains scheduled on the observed speed U and friction mu: low-order polynomials
-    (``agents.tuning.SCHEDULE_TERMS``) whose coefficients Box's Complex method tuned on the
-    task's cost J over training scenarios disjoint from the test set
-    (``agents/pretrained/box_scheduled.json``, ``fourws optimize --problem scheduled
-    --write-baseline``). It sees what the agents see: U and mu are in the observation."""
+    """Rear gains scheduled on what the car observes: low-order polynomials whose
+    coefficients Box's Complex method tuned on the task's cost J over training scenarios
+    disjoint from the test set. It sees what the agents see:
+
+    - told mu (``observe_mu=True``, the default): (k1r, k2r) in the observed U and mu
+      (``agents.tuning.SCHEDULE_TERMS``; ``agents/pretrained/box_scheduled.json``, ``fourws
+      optimize --problem scheduled --write-baseline``);
+    - hidden mu (``observe_mu=False``): (k1r, k2r) in the observed U alone
+      (``agents.tuning.SCHEDULE_TERMS_U``; ``agents/pretrained/box_scheduled_hidden.json``,
+      ``fourws optimize --problem baseline --controller box-scheduled --hidden-mu
+      --write-baseline``); the observation's mu entry is never read.
+
+    ``path`` / ``hidden_path`` name other coefficient files of the two settings (a family's,
+    :mod:`agents.registry`); ``coef`` gives the coefficients of the env's setting directly.
+    """
 
     name = "box-scheduled"
+    #: The shipped coefficient files of the curve: told mu, hidden mu.
+    FILES = ("box_scheduled.json", "box_scheduled_hidden.json")
 
-    def __init__(self, env, coef=None, path=None):
+    def __init__(self, env, coef=None, path=None, hidden_path=None):
         super().__init__(env)
+        from .tuning import SCHEDULE_TERMS, SCHEDULE_TERMS_U, scheduled_gains
+
+        self._scheduled_gains = scheduled_gains
+        #: whether the law reads mu: the env's observation setting
+        self.observes_mu = bool(self.config.observation.observe_mu)
+        self.terms = SCHEDULE_TERMS if self.observes_mu else SCHEDULE_TERMS_U
         if coef is None:
-            coef = json.loads(Path(path or _pretrained_file("box_scheduled.json")).read_text())
-            coef = coef["coef"]
-        self.coef = {k: [float(c) for c in v] for k, v in coef.items()}
+            told, hidden = self.FILES
+            file = Path(path or _pretrained_file(told)) if self.observes_mu else \
+                Path(hidden_path or _pretrained_file(hidden))  # fmt: skip
+            data = json.loads(file.read_text())
+            want = {g: list(t) for g, t in self.terms.items()}
+            if data.get("terms", want) != want:
+                setting = "told" if self.observes_mu else "hidden"
+                raise ValueError(f"{file}: schedule terms {data['terms']}; the {setting}-mu "
+                                 f"setting's law has {want}")  # fmt: skip
+            coef = data["coef"]
+        if set(coef) != {"k1r", "k2r"}:
+            raise ValueError(f"coef must have the keys k1r and k2r, got {sorted(coef)}")
+        self.coef = {k: [float(c) for c in coef[k]] for k in ("k1r", "k2r")}
+        if not all(math.isfinite(c) for v in self.coef.values() for c in v):
+            raise ValueError(f"coef must be finite, got {self.coef}")
+        self._scheduled_gains(self.coef, 25.0, 1.0 if self.observes_mu else None, self.terms)
 
     def gains(self, obs):
-        from .tuning import scheduled_gains
-
-        return scheduled_gains(self.coef, self._obs(obs, "U"), self._obs(obs, "mu"))
+        mu = self._obs(obs, "mu") if self.observes_mu else None
+        return self._scheduled_gains(self.coef, self._obs(obs, "U"), mu, self.terms)
 
 
 #: Fields of the env configuration that make up the plant (see ``BoxOraclePolicy(plant=)``).

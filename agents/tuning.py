@@ -63,30 +63,52 @@ SCHEDULE_BOUNDS = {
     "k1r": ((-0.0625, 0.0625), (-0.04, 0.04), (-0.02, 0.02), (-0.02, 0.02), (-0.02, 0.02)),
     "k2r": ((-0.1, 0.1), (-0.05, 0.05), (-0.05, 0.05)),
 }
+#: The scheduled law of the hidden-mu setting (``observe_mu=False``): the terms of
+#: :data:`SCHEDULE_TERMS` in U alone, with the same search bounds.
+SCHEDULE_TERMS_U = {"k1r": ("1", "u", "u^2"), "k2r": ("1", "u")}
 #: Series recorded by ``CurveRollout.run(record=True)``.
 SERIES = ("t", "s", "V", "r", "phi", "beta", "a_y", "F_yx", "e_y", "delta_f", "delta_r", "X", "Y")
 
 
-def schedule_features(U, mu) -> dict[str, np.ndarray]:
-    """The terms of :data:`SCHEDULE_TERMS` at speed ``U`` (m/s) and friction ``mu``."""
+def schedule_features(U, mu=None) -> dict[str, np.ndarray]:
+    """The terms of :data:`SCHEDULE_TERMS` at speed ``U`` (m/s) and friction ``mu``; with
+    ``mu=None`` those in U alone (:data:`SCHEDULE_TERMS_U`)."""
     u = (np.asarray(U, dtype=np.float64) - 25.0) / 10.0
-    m = (np.asarray(mu, dtype=np.float64) - 0.75) / 0.25
-    return {"1": np.ones_like(u), "u": u, "u^2": u * u, "m": m, "u m": u * m}
+    out = {"1": np.ones_like(u), "u": u, "u^2": u * u}
+    if mu is not None:
+        m = (np.asarray(mu, dtype=np.float64) - 0.75) / 0.25
+        out.update({"m": m, "u m": u * m})
+    return out
 
 
-def scheduled_gains(coef: dict[str, list[float]], U, mu) -> tuple[np.ndarray, np.ndarray]:
-    """(k1r, k2r) of the scheduled law with coefficients ``coef`` (per gain, in
-    :data:`SCHEDULE_TERMS` order) at the observed ``U`` and ``mu``."""
+def schedule_bounds(terms: dict[str, tuple[str, ...]] = SCHEDULE_TERMS) -> list[tuple]:
+    """The search bounds of the coefficients of ``terms`` (k1r's, then k2r's): each term's
+    bounds in :data:`SCHEDULE_BOUNDS`."""
+    out = []
+    for gain in ("k1r", "k2r"):
+        known = dict(zip(SCHEDULE_TERMS[gain], SCHEDULE_BOUNDS[gain], strict=True))
+        out.extend(known[t] for t in terms[gain])
+    return out
+
+
+def scheduled_gains(coef: dict[str, list[float]], U, mu=None,
+                    terms: dict[str, tuple[str, ...]] = SCHEDULE_TERMS):  # fmt: skip
+    """(k1r, k2r) of the scheduled law with coefficients ``coef`` (per gain, in the order
+    of ``terms``: :data:`SCHEDULE_TERMS`, or :data:`SCHEDULE_TERMS_U` with ``mu=None``) at
+    the observed ``U`` and ``mu``."""
     f = schedule_features(U, mu)
     out = []
     for gain in ("k1r", "k2r"):
         c = coef[gain]
-        if len(c) != len(SCHEDULE_TERMS[gain]):
+        if len(c) != len(terms[gain]):
             raise ValueError(
-                f"{gain} needs {len(SCHEDULE_TERMS[gain])} coefficients "
-                f"({', '.join(SCHEDULE_TERMS[gain])}), got {len(c)}"
+                f"{gain} needs {len(terms[gain])} coefficients "
+                f"({', '.join(terms[gain])}), got {len(c)}"
             )
-        out.append(sum(ci * f[t] for ci, t in zip(c, SCHEDULE_TERMS[gain], strict=True)))
+        missing = [t for t in terms[gain] if t not in f]
+        if missing:
+            raise ValueError(f"{gain}: the term(s) {', '.join(missing)} need mu (got mu=None)")
+        out.append(sum(ci * f[t] for ci, t in zip(c, terms[gain], strict=True)))
     return out[0], out[1]
 
 
@@ -197,14 +219,9 @@ def tune(
     """Minimise the mean cost J over ``scenarios`` subject to band-keeping on each.
 
     ``gains_of(x, scenario) -> (k1r, k2r)`` maps the parameters ``x`` (within ``bounds``)
-    to the rear gains used on a scenario. A phase 1 minimises the constraint violation with
-    the same optimiser and stops at the first feasible point (unless ``x0`` is given and
-    feasible); Box's method starts from there. Both phases count toward ``maxfev``.
-    Returns ``{"success", "converged", "x", "cost", "runs", "nfev", "message"}`` (success: a
-    feasible point within the budget; converged: Box's method also met its tolerance).
+    to the rear gains used on a scenario; each run is ``rollout``'s (:func:`tune_runs`).
     """
     roll = rollout or CurveRollout(randomize=True)
-    band = BAND_MARGIN
 
     def runs_at(x):
         out = []
@@ -213,20 +230,40 @@ def tune(
             out.append(roll.run(k1r=float(k1r), k2r=float(k2r), scenario=sc))
         return out
 
+    return tune_runs(runs_at, bounds, seed, maxfev, x0)
+
+
+def tune_runs(runs_at, bounds: list[tuple[float, float]], seed: int = 0, maxfev: int = MAXFEV,
+              x0=None) -> dict[str, Any]:  # fmt: skip
+    """Minimise the mean cost J of the runs ``runs_at(x) -> list[RunMetrics]`` (one per
+    tuning scenario) subject to band-keeping on each (:func:`band_constraints`).
+
+    A phase 1 minimises the constraint violation with the same optimiser and stops at the
+    first feasible point (unless ``x0`` is given and feasible); Box's method starts from
+    there. Both phases count toward ``maxfev`` (calls of ``runs_at``).
+    Returns ``{"success", "converged", "x", "cost", "runs", "nfev", "message"}`` (success: a
+    feasible point within the budget; converged: Box's method also met its tolerance).
+    """
+    band = BAND_MARGIN
+    calls = [0]
+
+    def counted(x):
+        calls[0] += 1
+        return runs_at(x)
+
     def fun(x):
-        runs = runs_at(x)
+        runs = counted(x)
         return float(np.mean([m.cost for m in runs])), band_constraints(runs, band)
 
     def phase1(x):
-        runs = runs_at(x)
+        runs = counted(x)
         v = _violation(band_constraints(runs, band))
         if v <= 0.0:
             raise _Feasible(np.array(x, dtype=float))
         return v
 
-    n0 = roll.n_evals
     start = None
-    if x0 is not None and _violation(band_constraints(runs_at(x0), band)) <= 0.0:
+    if x0 is not None and _violation(band_constraints(counted(x0), band)) <= 0.0:
         start = np.asarray(x0, dtype=float)
     attempt = 0
     while start is None and attempt < 4:
@@ -236,7 +273,7 @@ def tune(
         except _Feasible as found:
             start = found.x
         attempt += 1
-    used = (roll.n_evals - n0) // max(1, len(scenarios))
+    used = calls[0]
     if start is None:
         return {
             "success": False,
@@ -272,10 +309,25 @@ def tune_constant(scenario: dict[str, Any] | None = None, seed: int = 0, maxfev:
     return r
 
 
-def training_scenarios(n: int = N_TRAIN_SCENARIOS, seed: int = SCHEDULE_SEED) -> list[dict]:
-    """The scheduled law's tuning scenarios, drawn by ``FourWS-CurveRandom-v0``'s own
-    randomisation from seeds ``seed + i``."""
-    env = gym.make("FourWS-Curve-v0", randomize=True).unwrapped
+def tune_shared(scenarios: list[dict[str, Any]], seed: int = 0, maxfev: int = MAXFEV,
+                rollout: CurveRollout | None = None) -> dict[str, Any]:  # fmt: skip
+    """One pair of constant (k1r, k2r) tuned on all of ``scenarios`` at once (a family's
+    ``box-<family>``: its mean J over them, every run in the band), in ``rollout``'s env."""
+    roll = rollout or CurveRollout(randomize=True)
+    bounds = [GAIN_BOUNDS["k1r"], GAIN_BOUNDS["k2r"]]
+    r = tune(lambda x, sc: (x[0], x[1]), bounds, scenarios, seed, maxfev, roll)
+    if r["success"]:
+        r["gains"] = {"k1r": r["x"][0], "k2r": r["x"][1]}
+    r["scenarios"] = scenarios
+    return r
+
+
+def training_scenarios(n: int = N_TRAIN_SCENARIOS, seed: int = SCHEDULE_SEED,
+                       env_id: str = "FourWS-Curve-v0") -> list[dict]:  # fmt: skip
+    """The tuning scenarios of the laws tuned over a distribution, drawn by ``env_id``'s own
+    randomisation (``gym.make(env_id, randomize=True)``, e.g. a family's randomised env)
+    from seeds ``seed + i``."""
+    env = gym.make(env_id, randomize=True).unwrapped
     out = []
     for i in range(n):
         env.reset(seed=seed + i)
@@ -284,20 +336,26 @@ def training_scenarios(n: int = N_TRAIN_SCENARIOS, seed: int = SCHEDULE_SEED) ->
 
 
 def tune_scheduled(scenarios: list[dict] | None = None, seed: int = 0,
-                   maxfev: int | None = None) -> dict[str, Any]:  # fmt: skip
+                   maxfev: int | None = None, terms: dict = SCHEDULE_TERMS,
+                   rollout: CurveRollout | None = None) -> dict[str, Any]:  # fmt: skip
     """The scheduled law's coefficients, tuned on ``scenarios`` (default
-    :func:`training_scenarios`)."""
+    :func:`training_scenarios`) in ``rollout``'s env (default: the curve's). ``terms``:
+    :data:`SCHEDULE_TERMS` (U and mu, the told-mu setting) or :data:`SCHEDULE_TERMS_U` (U
+    alone, the hidden-mu setting: the gains of a scenario are computed from its speed only).
+    The budget is :data:`MAXFEV_PER_PARAM` per coefficient."""
     scenarios = training_scenarios() if scenarios is None else scenarios
-    n1 = len(SCHEDULE_TERMS["k1r"])
-    bounds = [*SCHEDULE_BOUNDS["k1r"], *SCHEDULE_BOUNDS["k2r"]]
+    n1 = len(terms["k1r"])
+    bounds = schedule_bounds(terms)
+    uses_mu = any(t not in schedule_features(0.0) for g in terms.values() for t in g)
 
     def gains_of(x, sc):
         coef = {"k1r": x[:n1], "k2r": x[n1:]}
-        return scheduled_gains(coef, sc["speed"], sc["mu"])
+        return scheduled_gains(coef, sc["speed"], sc["mu"] if uses_mu else None, terms)
 
     maxfev = MAXFEV_PER_PARAM * len(bounds) if maxfev is None else maxfev
-    r = tune(gains_of, bounds, scenarios, seed, maxfev)
+    r = tune(gains_of, bounds, scenarios, seed, maxfev, rollout)
     if r["success"]:
         r["coef"] = {"k1r": r["x"][:n1], "k2r": r["x"][n1:]}
     r["scenarios"] = scenarios
+    r["terms"] = {g: list(t) for g, t in terms.items()}
     return r
