@@ -6,8 +6,9 @@ Shipped agents live in ``agents/pretrained/``: ``<algo>_seed<k>.zip`` (the SB3 m
 action mode it was trained in, VecNormalize observation statistics when it used them, and
 its recorded deterministic evaluation on the nominal scenario). Names::
 
-    "box", "box-scheduled", "box-oracle",  classical controllers (agents.baselines)
-    "2ws", "zero-sideslip"
+    "box", "box-scheduled", "box-oracle",  classical controllers (agents.registry: the
+    "2ws", "zero-sideslip",                curve's, and per family "box-lanechange",
+    "state-feedback", ...                  "box-scheduled-splitmu", ...)
     "ppo", "sac"                           the shipped agent of seed 0
     "ppo:1", "sac_seed2", ...              another shipped seed
     "path/to/model.zip"                    any saved SB3 PPO / SAC model
@@ -33,7 +34,10 @@ from typing import Any
 
 import numpy as np
 
-CLASSICAL = ("box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip")
+from .registry import BASELINES, load_baseline
+
+#: The classical controllers' names (:data:`agents.registry.BASELINES`).
+CLASSICAL = tuple(BASELINES)
 RL_ALGOS = ("ppo", "sac")
 DEFAULT_SEED = 0
 _NAME = re.compile(r"^(ppo|sac)(?:[:_]|_seed)?(\d+)?$")
@@ -124,8 +128,8 @@ def action_mode_of(meta: dict[str, Any]) -> str | None:
 
 def policy_env_kwargs(name: str | Path) -> dict[str, Any]:
     """Env arguments the controller needs (the action mode an RL agent was trained in)."""
-    if str(name) in CLASSICAL:
-        return {}
+    if str(name).lower() in BASELINES:
+        return dict(BASELINES[str(name).lower()].env_kwargs)
     mode = action_mode_of(agent_meta(name))
     return {"action_mode": mode} if mode else {}
 
@@ -341,28 +345,20 @@ def load_policy(name: str | Path, env=None):
     deterministic) -> (action, state)``.
 
     ``"box"`` (the shipped Box-Complex gains), ``"box-scheduled"`` (gains scheduled on U
-    and mu), ``"box-oracle"`` (gains re-tuned on each scenario; it reads the env's
-    scenario), ``"2ws"``, ``"zero-sideslip"``, ``"ppo"`` /
+    and mu, or on U alone in an env with ``observe_mu=False``), ``"box-oracle"`` (gains
+    re-tuned on each scenario; it reads the env's scenario), ``"2ws"``, ``"zero-sideslip"``,
+    ``"state-feedback"`` (in an env of ``action_mode="delta_r"``), the per-family laws
+    ``"box-<family>"``, ``"box-scheduled-<family>"``, ``"state-feedback-<family>"``
+    (``<family>``: ``lanechange``, ``splitmu``; :mod:`agents.registry`), ``"ppo"`` /
     ``"sac"`` (shipped seed 0), ``"ppo:<k>"`` / ``"ppo_seed<k>"`` (shipped seed k), the
     path of an SB3 ``.zip``, or an RLlib run folder (or its ``.pt2`` actor). The classical
     controllers need ``env`` (a FourWS-Curve env or
     its vector env); RL agents are checked against it when given. Unknown names raise
     ``ValueError`` listing the valid ones.
     """
-    from . import baselines
-
     key = str(name)
-    classical = {
-        "box": baselines.BoxTunedPolicy,
-        "box-scheduled": baselines.BoxScheduledPolicy,
-        "box-oracle": baselines.BoxOraclePolicy,
-        "2ws": baselines.TwoWSPolicy,
-        "zero-sideslip": baselines.ZeroSideslipPolicy,
-    }
-    if key.lower() in classical:
-        if env is None:
-            raise ValueError(f"load_policy({key!r}) needs the env it will drive")
-        return classical[key.lower()](env)
+    if key.lower() in BASELINES:
+        return load_baseline(key, env)
     if key.endswith(".zip") or Path(key).suffix == ".zip":
         return load_sb3_policy(key, env)
     if rllib_policy_file(key) is not None:

@@ -33,6 +33,7 @@ import numpy as np
 
 import fourws_gym  # noqa: F401
 from agents.box import minimize
+from agents.registry import BASELINES
 from agents.tuning import (
     BAND_MARGIN,
     GAIN_BOUNDS,
@@ -42,7 +43,7 @@ from agents.tuning import (
     tune_constant,
 )
 from experiments import atomic, parallel
-from experiments.checks import nonnegative_int, output_dir, positive_int
+from experiments.checks import nonnegative_int, output_dir, positive_int, usage_error
 
 __all__ = ["BAND_MARGIN", "CurveRollout", "RunMetrics", "optimize", "paper_optimisation"]
 
@@ -183,6 +184,9 @@ def paper_optimisation(seed=0, progress=None, **kwargs):
     return strict, optimize("mean", seed=seed, progress=progress, **kwargs)
 
 
+#: The registry's laws tuned on their family's training scenarios (``--problem baseline``).
+TUNED_BASELINES = tuple(n for n, b in BASELINES.items() if b.tuned_on == "training")
+
 #: ``rear-fyx``: the paper's constraints on constant rear gains with the default driver, in
 #: the agents' action range (:data:`agents.tuning.GAIN_BOUNDS`).
 REAR_FYX = {"gains": GAIN_BOUNDS, "problem": "rear-fyx", "driver": "tracking"}
@@ -194,11 +198,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=nonnegative_int, default=0,
                    help="seed of the Box optimiser (>= 0)")  # fmt: skip
     p.add_argument("--problem", choices=["all", "paper", "rear-fyx", "rear", "scheduled",
-                   "oracle"], default="all", help="paper: the paper's 4 gains (open-loop "
-                   "driver); rear-fyx: the paper's constraints on constant rear gains alone "
-                   "(default driver); rear: constant rear gains (box); scheduled: rear gains "
-                   "scheduled on U and mu (box-scheduled); oracle: constant gains re-tuned on "
-                   "each held-out test scenario (box-oracle)")  # fmt: skip
+                   "oracle", "baseline"], default="all", help="paper: the paper's 4 gains "
+                   "(open-loop driver); rear-fyx: the paper's constraints on constant rear "
+                   "gains alone (default driver); rear: constant rear gains (box); scheduled: "
+                   "rear gains scheduled on U and mu (box-scheduled); oracle: constant gains "
+                   "re-tuned on each held-out test scenario (box-oracle); baseline: the law "
+                   "of --controller on its family's training scenarios (not part of "
+                   "'all')")  # fmt: skip
+    p.add_argument("--controller", choices=TUNED_BASELINES, default=None,
+                   help="--problem baseline: the law to tune (agents.registry)")  # fmt: skip
+    p.add_argument("--hidden-mu", action="store_true",
+                   help="--problem baseline, a scheduled law: its hidden-mu setting's "
+                   "coefficients (scheduled on U alone)")  # fmt: skip
     p.add_argument(
         "--write-baseline",
         action="store_true",
@@ -207,6 +218,56 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=positive_int, default=None,
                    help="worker processes of the oracle's per-scenario tunings (default: the "
                    "CPU count; the results equal the serial ones)")  # fmt: skip
+
+
+def tune_baseline(name: str, hidden_mu: bool = False, seed: int = 0) -> tuple[dict, dict]:
+    """Tune the registry's law ``name`` (a name of :data:`TUNED_BASELINES`) on its family's
+    training scenarios (``agents.tuning.training_scenarios`` of the family's env) by Box's
+    Complex method, the budget :data:`agents.tuning.MAXFEV_PER_PARAM` per parameter:
+    constant gains (:func:`agents.tuning.tune_shared`), the scheduled law in U and mu or,
+    with ``hidden_mu``, in U alone (:func:`agents.tuning.tune_scheduled`), or the
+    state-feedback law (:func:`agents.state_feedback.tune_state_feedback`). Returns the
+    tuning's result and the JSON of its shipped file (empty when it failed)."""
+    from agents.registry import baseline
+    from agents.state_feedback import tune_state_feedback
+    from agents.tuning import (
+        SCHEDULE_TERMS,
+        SCHEDULE_TERMS_U,
+        training_scenarios,
+        tune_scheduled,
+        tune_shared,
+    )
+    from experiments.study.family import FAMILIES
+
+    b = baseline(name)
+    if b.name not in TUNED_BASELINES:
+        raise ValueError(f"{name}: not tuned on training scenarios; tunable: "
+                         f"{', '.join(TUNED_BASELINES)}")  # fmt: skip
+    if hidden_mu and b.kind != "scheduled":
+        raise ValueError(f"--hidden-mu: {name}'s law does not read mu (one law serves both "
+                         "settings); only a scheduled law has a hidden-mu setting")  # fmt: skip
+    env_id = FAMILIES[b.family].nominal_env
+    scenarios = training_scenarios(env_id=env_id)
+    roll = CurveRollout(env_id=env_id, randomize=True)
+    if b.kind == "constant":
+        r = tune_shared(scenarios, seed, rollout=roll)
+        law = {"rear": r.get("gains")}
+    elif b.kind == "scheduled":
+        terms = SCHEDULE_TERMS_U if hidden_mu else SCHEDULE_TERMS
+        r = tune_scheduled(scenarios, seed, terms=terms, rollout=roll)
+        law = {"coef": r.get("coef"), "terms": r["terms"]}
+    else:
+        r = tune_state_feedback(scenarios, seed, env_id=env_id)
+        law = {"gains": r.get("gains")}
+    if not r["success"]:
+        return r, {}
+    command = (f"fourws optimize --problem baseline --controller {b.name}"
+               f"{' --hidden-mu' if hidden_mu else ''} --seed {seed} --write-baseline")  # fmt: skip
+    data = {**law, "family": b.family, "setting": "hidden-mu" if hidden_mu else "told-mu",
+            "env_id": env_id, "objective": "mean J over the training scenarios",
+            "cost": r["cost"], "nfev": r["nfev"], "seed": seed,
+            "training_scenarios": scenarios, "command": command}  # fmt: skip
+    return r, data
 
 
 def _pretrained(name: str) -> Path:
@@ -311,6 +372,36 @@ def run(args) -> int:
                     "command": command.format("oracle")}  # fmt: skip
             atomic.write_text(_pretrained("box_oracle.json"), json.dumps(data, indent=2) + "\n")
             print(f"wrote {_pretrained('box_oracle.json')}")
+    if args.problem == "baseline":
+        from agents.registry import baseline
+
+        if args.controller is None:
+            usage_error("--problem baseline needs --controller (one of "
+                        f"{', '.join(TUNED_BASELINES)})")  # fmt: skip
+        b = baseline(args.controller)
+        if args.hidden_mu and b.kind != "scheduled":
+            usage_error(f"--hidden-mu: {b.name}'s law does not read mu (one law serves both "
+                        "settings); only a scheduled law has a hidden-mu setting")  # fmt: skip
+        t0 = time.perf_counter()
+        r, data = tune_baseline(b.name, args.hidden_mu, args.seed)
+        wall = time.perf_counter() - t0
+        key = f"{b.name}{' (hidden mu)' if args.hidden_mu else ''}"
+        report[key] = {k: v for k, v in r.items() if k != "runs"}
+        report[key].update(wall_time_s=wall)
+        print(f"{key}: {'feasible' if r['success'] else 'INFEASIBLE'} nfev={r['nfev']} "
+              f"wall={wall:.1f}s")  # fmt: skip
+        if r["success"]:
+            law = {k: data[k] for k in ("rear", "coef", "gains") if k in data}
+            print(f"  {law}: mean J over {len(data['training_scenarios'])} training scenarios "
+                  f"{r['cost']:.4f}")  # fmt: skip
+        else:
+            print(f"  {r['message']}")
+        if args.write_baseline and data:
+            file = _pretrained(b.hidden_file if args.hidden_mu else b.file)
+            atomic.write_text(file, json.dumps(data, indent=2) + "\n")
+            print(f"wrote {file}")
+    elif args.controller is not None or args.hidden_mu:
+        usage_error("--controller and --hidden-mu go with --problem baseline")
     atomic.write_text(out / "optimize.json", json.dumps(report, indent=2, default=str))
     print(f"report: {out / 'optimize.json'}")
     return 0
