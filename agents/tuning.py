@@ -234,13 +234,14 @@ def tune(
 
 
 def tune_runs(runs_at, bounds: list[tuple[float, float]], seed: int = 0, maxfev: int = MAXFEV,
-              x0=None) -> dict[str, Any]:  # fmt: skip
+              x0=None, feasible_only: bool = False) -> dict[str, Any]:  # fmt: skip
     """Minimise the mean cost J of the runs ``runs_at(x) -> list[RunMetrics]`` (one per
     tuning scenario) subject to band-keeping on each (:func:`band_constraints`).
 
     A phase 1 minimises the constraint violation with the same optimiser and stops at the
     first feasible point (unless ``x0`` is given and feasible); Box's method starts from
-    there. Both phases count toward ``maxfev`` (calls of ``runs_at``).
+    there. Both phases count toward ``maxfev`` (calls of ``runs_at``); ``feasible_only``
+    stops after phase 1 (``"x"``: the first feasible point, or None).
     Returns ``{"success", "converged", "x", "cost", "runs", "nfev", "message"}`` (success: a
     feasible point within the budget; converged: Box's method also met its tolerance).
     """
@@ -274,6 +275,9 @@ def tune_runs(runs_at, bounds: list[tuple[float, float]], seed: int = 0, maxfev:
             start = found.x
         attempt += 1
     used = calls[0]
+    if feasible_only:
+        return {"success": start is not None, "nfev": used,
+                "x": None if start is None else [float(v) for v in start]}  # fmt: skip
     if start is None:
         return {
             "success": False,
@@ -320,6 +324,25 @@ def tune_shared(scenarios: list[dict[str, Any]], seed: int = 0, maxfev: int = MA
         r["gains"] = {"k1r": r["x"][0], "k2r": r["x"][1]}
     r["scenarios"] = scenarios
     return r
+
+
+def in_band_scenarios(scenarios: list[dict[str, Any]], seed: int = 0,
+                      rollout: CurveRollout | None = None) -> tuple[list[dict], list[dict]]:
+    """``scenarios`` split into those that some constant rear gains drive in the band (the
+    margin kept; phase 1 of :func:`tune_runs` on the scenario alone, at most :data:`MAXFEV`
+    runs) and those that none does (e.g. a split-mu curve whose low-friction patch lies
+    beyond the adhesion limit): a law tuned over a distribution is tuned on the first, as no
+    law keeps the band on the second."""
+    roll = rollout or CurveRollout(randomize=True)
+    bounds = [GAIN_BOUNDS["k1r"], GAIN_BOUNDS["k2r"]]
+    kept, dropped = [], []
+    for sc in scenarios:
+        def runs_at(x, sc=sc):
+            return [roll.run(k1r=float(x[0]), k2r=float(x[1]), scenario=sc)]
+
+        ok = tune_runs(runs_at, bounds, seed, MAXFEV, feasible_only=True)["success"]
+        (kept if ok else dropped).append(sc)
+    return kept, dropped
 
 
 def training_scenarios(n: int = N_TRAIN_SCENARIOS, seed: int = SCHEDULE_SEED,

@@ -222,17 +222,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def tune_baseline(name: str, hidden_mu: bool = False, seed: int = 0) -> tuple[dict, dict]:
     """Tune the registry's law ``name`` (a name of :data:`TUNED_BASELINES`) on its family's
-    training scenarios (``agents.tuning.training_scenarios`` of the family's env) by Box's
-    Complex method, the budget :data:`agents.tuning.MAXFEV_PER_PARAM` per parameter:
-    constant gains (:func:`agents.tuning.tune_shared`), the scheduled law in U and mu or,
-    with ``hidden_mu``, in U alone (:func:`agents.tuning.tune_scheduled`), or the
-    state-feedback law (:func:`agents.state_feedback.tune_state_feedback`). Returns the
-    tuning's result and the JSON of its shipped file (empty when it failed)."""
+    training scenarios (``agents.tuning.training_scenarios`` of the family's env, less those
+    that no constant gains drive in the band: ``agents.tuning.in_band_scenarios``, recorded
+    as ``excluded_scenarios``) by Box's Complex method, the budget
+    :data:`agents.tuning.MAXFEV_PER_PARAM` per parameter: constant gains
+    (:func:`agents.tuning.tune_shared`), the scheduled law in U and mu or, with
+    ``hidden_mu``, in U alone (:func:`agents.tuning.tune_scheduled`), or the state-feedback
+    law (:func:`agents.state_feedback.tune_state_feedback`). Returns the tuning's result
+    and the JSON of its shipped file (empty when it failed)."""
     from agents.registry import baseline
     from agents.state_feedback import tune_state_feedback
     from agents.tuning import (
         SCHEDULE_TERMS,
         SCHEDULE_TERMS_U,
+        in_band_scenarios,
         training_scenarios,
         tune_scheduled,
         tune_shared,
@@ -247,8 +250,8 @@ def tune_baseline(name: str, hidden_mu: bool = False, seed: int = 0) -> tuple[di
         raise ValueError(f"--hidden-mu: {name}'s law does not read mu (one law serves both "
                          "settings); only a scheduled law has a hidden-mu setting")  # fmt: skip
     env_id = FAMILIES[b.family].nominal_env
-    scenarios = training_scenarios(env_id=env_id)
     roll = CurveRollout(env_id=env_id, randomize=True)
+    scenarios, excluded = in_band_scenarios(training_scenarios(env_id=env_id), seed, roll)
     if b.kind == "constant":
         r = tune_shared(scenarios, seed, rollout=roll)
         law = {"rear": r.get("gains")}
@@ -267,6 +270,8 @@ def tune_baseline(name: str, hidden_mu: bool = False, seed: int = 0) -> tuple[di
             "env_id": env_id, "objective": "mean J over the training scenarios",
             "cost": r["cost"], "nfev": r["nfev"], "seed": seed,
             "training_scenarios": scenarios, "command": command}  # fmt: skip
+    if excluded:  # (the family's draws that no constant gains drive in the band)
+        data["excluded_scenarios"] = excluded
     return r, data
 
 
@@ -279,8 +284,17 @@ def _pretrained(name: str) -> Path:
 def run(args) -> int:
     from tqdm import tqdm
 
+    from agents.registry import baseline
     from agents.tuning import tune_scheduled
 
+    if args.problem != "baseline" and (args.controller is not None or args.hidden_mu):
+        usage_error("--controller and --hidden-mu go with --problem baseline")
+    if args.problem == "baseline" and args.controller is None:
+        usage_error(f"--problem baseline needs --controller (one of "
+                    f"{', '.join(TUNED_BASELINES)})")  # fmt: skip
+    if args.hidden_mu and baseline(args.controller).kind != "scheduled":
+        usage_error(f"--hidden-mu: {args.controller}'s law does not read mu (one law serves "
+                    "both settings); only a scheduled law has a hidden-mu setting")  # fmt: skip
     out = output_dir(args.out)
     report = {}
     for problem, kwargs in (("paper", {}), ("rear-fyx", REAR_FYX)):
@@ -373,15 +387,7 @@ def run(args) -> int:
             atomic.write_text(_pretrained("box_oracle.json"), json.dumps(data, indent=2) + "\n")
             print(f"wrote {_pretrained('box_oracle.json')}")
     if args.problem == "baseline":
-        from agents.registry import baseline
-
-        if args.controller is None:
-            usage_error("--problem baseline needs --controller (one of "
-                        f"{', '.join(TUNED_BASELINES)})")  # fmt: skip
         b = baseline(args.controller)
-        if args.hidden_mu and b.kind != "scheduled":
-            usage_error(f"--hidden-mu: {b.name}'s law does not read mu (one law serves both "
-                        "settings); only a scheduled law has a hidden-mu setting")  # fmt: skip
         t0 = time.perf_counter()
         r, data = tune_baseline(b.name, args.hidden_mu, args.seed)
         wall = time.perf_counter() - t0
@@ -400,8 +406,6 @@ def run(args) -> int:
             file = _pretrained(b.hidden_file if args.hidden_mu else b.file)
             atomic.write_text(file, json.dumps(data, indent=2) + "\n")
             print(f"wrote {file}")
-    elif args.controller is not None or args.hidden_mu:
-        usage_error("--controller and --hidden-mu go with --problem baseline")
     atomic.write_text(out / "optimize.json", json.dumps(report, indent=2, default=str))
     print(f"report: {out / 'optimize.json'}")
     return 0
