@@ -17,7 +17,13 @@ through the same action space as the agents (the gains are clipped to ``k1r_rang
   (:data:`SCHEDULE_TERMS`), tuned on :data:`N_TRAIN_SCENARIOS` training scenarios
   (seeds ``SCHEDULE_SEED + i``, disjoint from the validation and test sets);
 - ``box-oracle``: constant gains re-tuned on each scenario itself (the paper's method, once
-  per manoeuvre): the bound on every constant-gain law.
+  per manoeuvre): the bound on every constant-gain law;
+- per family (:mod:`agents.registry`): ``box-<family>`` (one constant pair on all of the
+  family's training scenarios, :func:`tune_shared`), ``box-scheduled-<family>``
+  (:func:`tune_scheduled`) and the state-feedback law (:mod:`agents.state_feedback`), on
+  the family's training draws that some constant gains drive in the band
+  (:func:`in_band_scenarios`). In the hidden-mu setting a scheduled law is in U alone
+  (:data:`SCHEDULE_TERMS_U`).
 
 Every tuning gets the same optimiser settings: at most :data:`MAXFEV_PER_PARAM` distinct
 points per tuned parameter (600 for constant gains, 2400 for the 8 coefficients of the
