@@ -41,7 +41,8 @@ import numpy as np
 
 from fourws_gym.envs import layout
 
-from .baselines import RearSteerPolicy, _pretrained_file
+from .baselines import RearSteerPolicy
+from .registry import pretrained_file
 from .tuning import GAIN_BOUNDS, MAXFEV_PER_PARAM, RunMetrics, band_margin, tune_runs
 
 #: The law's gains, in this order.
@@ -102,7 +103,7 @@ class StateFeedbackPolicy(RearSteerPolicy):
                              f"not one of rear gains); the env has action_mode={mode!r}: "
                              "make it with action_mode='delta_r'")  # fmt: skip
         if gains is None:
-            gains = json.loads(Path(path or _pretrained_file(self.FILE)).read_text())["gains"]
+            gains = json.loads(Path(path or pretrained_file(self.FILE)).read_text())["gains"]
         self.set_gains(gains)
 
     def set_gains(self, gains: dict) -> None:
