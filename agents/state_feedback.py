@@ -49,12 +49,12 @@ from .tuning import GAIN_BOUNDS, MAXFEV_PER_PARAM, RunMetrics, band_margin, tune
 PARAMS = ("k1_0", "k1_u", "k2", "K_beta", "K_r")
 #: Search box of the gains: k1_0 and k2 in the agents' gain ranges (``k1r_range``,
 #: ``k2r_range``), k1_u as the scheduled law's U term; K_beta (rad/rad) and K_r (s) such
-#: that a sideslip of 2.5 deg or a yaw-rate error of 0.09 rad/s alone reaches the 5 deg limit.
+#: that a sideslip of 1 deg or a yaw-rate error of 0.09 rad/s alone reaches the 5 deg limit.
 BOUNDS = {
     "k1_0": GAIN_BOUNDS["k1r"],
     "k1_u": (-0.04, 0.04),
     "k2": GAIN_BOUNDS["k2r"],
-    "K_beta": (-2.0, 2.0),
+    "K_beta": (-5.0, 5.0),
     "K_r": (-1.0, 1.0),
 }
 #: The reward clip of the tuning env: large, so that its reward terms are the unclipped
