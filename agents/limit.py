@@ -305,8 +305,3 @@ class BoxScheduledObstaclePolicy(RearSteerPolicy):
 
     def gains(self, obs):
         return schedule_gains(self.coef, self._obs(obs, "U"))
-
-
-#: The limit-tuned laws by name (``agents.load_policy``).
-POLICIES = {"box-obstacle": BoxObstaclePolicy,
-            "box-scheduled-obstacle": BoxScheduledObstaclePolicy}  # fmt: skip

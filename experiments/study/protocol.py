@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 import fourws_gym  # noqa: F401  (registers the envs)
-from agents.rl import LIMIT_TUNED
+from agents.rl import CLASSICAL
 from experiments import metrics as M
 from experiments.checks import usage_error
 from experiments.study.family import CURVE, FAMILIES, Family
@@ -27,8 +27,6 @@ from fourws_gym.envs.task import OBS_INDEX, OBS_SCALES, REASONS
 
 NOMINAL_ENV = CURVE.nominal_env
 RANDOM_ENV = CURVE.random_env
-CLASSICAL = ("box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip")
-CLASSICAL += LIMIT_TUNED  # tuned for the pass speed (agents.limit)
 CONTROLLERS = CURVE.controllers
 TRACE_KEYS = ("beta", "F_yx", "lateral_error", "s", "delta_f", "delta_r")
 SCENARIO_KEYS = CURVE.scenario_keys
@@ -124,7 +122,7 @@ def expand_controllers(names, seeds=None, fam: Family = CURVE, log=None) -> list
                             f"{' '.join(map(str, seeds))}")  # fmt: skip
             out.append(Agent(algo, stem, int(seed), policy_env_kwargs(stem)))
         elif name in CLASSICAL:
-            out.append(Agent(name, name))
+            out.append(Agent(name, name, None, policy_env_kwargs(name)))
         elif name in groups:
             shipped = shipped_agents(name)
             if not shipped:
