@@ -216,7 +216,7 @@ def _episode(env, pol, scenario):
     raise AssertionError("no end within 2000 steps")
 
 
-@pytest.mark.parametrize("name", list(BASELINES))
+@pytest.mark.parametrize("name", [n for n, b in BASELINES.items() if b.family != "obstacle"])
 def test_each_classical_name_loads_and_completes_its_family_s_nominal_scenario(name, drives):
     b = baseline(name)
     fam = "curve" if b.family == "any" else b.family
@@ -281,7 +281,7 @@ def test_registry_errors_list_the_valid_names():
         for stem in ("box", "box-scheduled", "state-feedback"):
             b = baseline(f"{stem}-{fam}")
             assert b.family == fam and b.tuned_on == "training"
-    assert {b.family for b in BASELINES.values()} <= {*FAMILIES, "any"}
+    assert {b.family for b in BASELINES.values()} <= {*FAMILIES, "obstacle", "any"}
     assert set(FAMILIES) <= set(STUDY_FAMILIES)
 
 
