@@ -157,7 +157,7 @@ def test_lane_change_random_draws_feasible_speeds_and_mu():
         env.reset(seed=seed)
         sc = env.scenario
         assert 60 / 3.6 <= sc["speed"] <= 90 / 3.6 and 0.5 <= sc["mu"] <= 1.0
-        assert sc["speed"] ** 2 * kmax <= 0.75 * sc["mu"] * 9.81 + 1e-9
+        assert sc["speed"] ** 2 * kmax <= 0.9 * sc["mu"] * 9.81 + 1e-9  # max_lateral_acc
         seen.add(sc["direction"])
     assert seen == {1, -1}
     env.reset(seed=3)

@@ -99,11 +99,17 @@ def test_demand_is_u2_kappa_over_mu_g():
     assert stratum("FourWS-CurveRandom-v0", fast) == "above"
 
 
-def test_todays_test_sets_lie_below_the_limit():
-    from experiments.study.family import FAMILIES, stratum
+def test_every_distribution_reaches_the_adhesion_limit():
+    """RandomConfig.max_lateral_acc is 0.9 by default: every family's randomised env draws
+    demands above the stratum limit, up to 0.9 mu g and never beyond."""
+    from experiments.study.family import FAMILIES, demand
+    from fourws_gym.envs.config import RandomConfig
 
+    assert RandomConfig().max_lateral_acc == 0.9
     for fam in FAMILIES.values():
-        assert {stratum(fam.random_env, sc) for sc in fam.test_scenarios(20)} == {"below"}
+        d = [demand(fam.random_env, sc) for sc in fam.test_scenarios(60)]
+        assert max(d) <= 0.9 + 1e-12, fam.name
+        assert max(d) > 0.85 and sum(x > 0.75 for x in d) >= 5, (fam.name, max(d))
 
 
 def test_stratified_draw_puts_a_third_above_the_limit():
@@ -122,7 +128,8 @@ def test_stratified_draw_puts_a_third_above_the_limit():
         env = gym.make(env_id, **kw).unwrapped
         assert all(env.scenario_of(s) == sc for s, sc in drawn)  # what reset(seed=s) drives
     with pytest.raises(ValueError, match=r"0 of the 3 scenarios demand > 0.75 μg in 500 draws"):
-        stratified_scenarios("FourWS-CurveRandom-v0", 9, max_draws=500)  # stops at 0.75 μg
+        stratified_scenarios("FourWS-CurveRandom-v0", 9, max_draws=500,
+                             env_kwargs={"max_lateral_acc": 0.75})  # stops at 0.75 μg
 
 
 def test_an_empty_stratum_reads_no_scenarios():

@@ -231,12 +231,14 @@ class CourseConfig(_Section):
 class RandomConfig(_Section):
     """Fields every scenario's randomisation section has: ``randomize`` draws each episode's
     speed and mu uniformly over the ranges (rejecting draws whose steady lateral acceleration
-    exceeds ``max_lateral_acc`` mu g), and its side with ``randomize_direction``."""
+    exceeds ``max_lateral_acc`` mu g: by default 0.9 mu g, up to the adhesion limit), and its
+    side with ``randomize_direction``. A scenario may override the rule (the obstacle
+    avoidance draws without rejection)."""
 
     randomize: bool = False
     speed_range: tuple = (15.0, 35.0)
     mu_range: tuple = (0.5, 1.0)
-    max_lateral_acc: float = 0.75
+    max_lateral_acc: float = 0.9
     randomize_direction: bool = True
 
     def check(self):

@@ -118,8 +118,8 @@ class FourWSCurveEnv(FourWSEnv):
     ``randomize=True`` each reset draws U, R, mu (and the curve's direction) from
     ``self.np_random``: uniform over ``speed_range`` (15-35 m/s), ``radius_range``
     (60-250 m), ``mu_range`` (0.5-1.0), rejecting U^2/R > ``max_lateral_acc`` mu g
-    (0.75 mu g). ``reset(options={"speed": .., "radius": .., "mu": .., "direction": ..})``
-    sets a scenario explicitly (U^2/R <= 1.2 mu g).
+    (0.9 mu g: up to the adhesion limit). ``reset(options={"speed": .., "radius": ..,
+    "mu": .., "direction": ..})`` sets a scenario explicitly (U^2/R <= 1.2 mu g).
 """,
         episode_end="""
     The band is +/-``band`` (1.5 m) along the whole path.""",
@@ -154,7 +154,7 @@ class FourWSCurveEnv(FourWSEnv):
     |  | ``term_clip``, ``beta_max_deg`` | 4, 20 |
     | randomization | ``randomize``, ``randomize_direction`` | False, True |
     |  | ``speed_range``, ``radius_range`` | (15, 35) m/s, (60, 250) m |
-    |  | ``mu_range``, ``max_lateral_acc`` | (0.5, 1.0), 0.75 |
+    |  | ``mu_range``, ``max_lateral_acc`` | (0.5, 1.0), 0.9 |
 
     ``road_mu_factor``: the road's mu is this factor times the scenario's mu, which the told-mu
     observation reports (a plant the controller does not know). ``render_mode``:

@@ -159,7 +159,11 @@ class FourWSLaneChangeEnv(FourWSEnv):
     ``randomize=True`` (``FourWS-LaneChangeRandom-v0``) each reset draws U and mu from
     ``self.np_random``, uniform over ``speed_range`` (60-90 km/h) and ``mu_range``
     (0.5-1.0), rejecting draws whose sharpest steady lateral acceleration U^2 kappa_max
-    exceeds ``max_lateral_acc`` mu g (0.75 mu g), and the side (``randomize_direction``).
+    exceeds ``max_lateral_acc`` mu g (0.9 mu g), and the side (``randomize_direction``).
+    U^2 kappa_max is the demand of the S-curves' arcs held in steady state; their arcs are
+    too short for the car to reach it, so it bounds the peak lateral acceleration from above
+    (the 2WS car at 60-88 km/h: peak |a_y| 0.51-0.70 mu g where U^2 kappa_max is 0.68-0.88
+    mu g), and the lanes' bands bind first.
     ``reset(options={"speed": .., "mu": .., "direction": ..})`` sets a scenario explicitly.
 """,
         episode_end="""
