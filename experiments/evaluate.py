@@ -27,6 +27,7 @@ from experiments.study.family import (  # noqa: F401
     CURVE,
     FAMILIES,
     PLANT_LABELS,
+    STRATUM_LIMIT,
     TEST_SEED,
     Family,
     family,
@@ -100,12 +101,14 @@ def test_scenarios(n: int = N_TEST, seed: int = TEST_SEED, fam: Family = CURVE) 
 
 
 def write_results(episodes, scenarios, out: Path, figures: bool = True,
-                  scans: dict[str, list[dict]] | None = None) -> dict:  # fmt: skip
+                  scans: dict[str, list[dict]] | None = None,
+                  seeds: dict[str, list[int]] | None = None) -> dict:  # fmt: skip
     """Write the results of ``episodes`` (any families) into ``out``: ``summary.md`` (the
     document, :func:`~experiments.study.report.document`), ``summary.csv``,
     ``summary_strata.csv``, ``episodes.csv``, each family's test scenarios (``scenarios``: a
-    list, the curve's, or a dict family name -> list), the curve's gain scans and, with
-    ``figures``, the figures."""
+    list, the curve's, or a dict family name -> list; with the seed each was drawn from
+    where ``seeds``, family name -> list, gives it: ``Study.seeds``), the curve's gain scans
+    and, with ``figures``, the figures."""
     out.mkdir(parents=True, exist_ok=True)
     if not isinstance(scenarios, dict):
         fam0 = episodes[0].family if episodes else "curve"
@@ -119,8 +122,10 @@ def write_results(episodes, scenarios, out: Path, figures: bool = True,
     write_csv(out / "episodes.csv", [e.row() for e in episodes])
     for name, scs in scenarios.items():
         fam = FAMILIES[name]
+        drawn = (seeds or {}).get(name)
         write_csv(out / scenarios_file(fam),
-                  [{"scenario_id": i, "seed": TEST_SEED + i, **s} for i, s in enumerate(scs)])
+                  [{"scenario_id": i, **({"seed": drawn[i]} if drawn else {}), **s}
+                   for i, s in enumerate(scs)])  # fmt: skip
     for set_, scan in (scans or {}).items():
         write_csv(out / f"scan_{set_}.csv", scan)
     figs = []
@@ -237,7 +242,8 @@ def run(args: argparse.Namespace) -> int:
         n_test = fam.n_test if args.n_test is None else args.n_test
         print(
             f"Evaluating {len(agents)} agents on the nominal {fam.name} + {n_test} test "
-            f"scenarios (seeds {test_seed}..{test_seed + n_test - 1})"
+            f"scenarios (from seed {test_seed}, {round(n_test / 3)} of them above "
+            f"{STRATUM_LIMIT:g} mu g)"
             + (f" + the test set on {len(plants)} perturbed plants" if plants else "")
         )  # fmt: skip
         studies.append(Study(fam, agents, n_test, test_seed, plants))
@@ -250,8 +256,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_figures and "curve" in scenarios:
         scs = scenarios["curve"]
         scans = {"nominal": gain_scan([None]), "test": gain_scan(scs) if scs else []}
-    res = write_results(episodes, scenarios, out, figures=not args.no_figures,
-                        scans=scans)  # fmt: skip
+    res = write_results(episodes, scenarios, out, figures=not args.no_figures, scans=scans,
+                        seeds={st.fam.name: st.seeds for st in studies})  # fmt: skip
     print()
     print(res["document"])
     if res["target"]:

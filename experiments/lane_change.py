@@ -4,8 +4,8 @@ preset of ``fourws compare --scenario lanechange`` (:mod:`experiments.study`).
 Every controller of the family (:data:`experiments.study.family.FAMILIES` ``["lanechange"]``)
 drives, deterministically, the nominal lane change (``FourWS-LaneChange-v0``: 80 km/h,
 mu = 1, to the left), ``--n-test`` (30) held-out scenarios of
-``FourWS-LaneChangeRandom-v0`` (scenario i from seed ``TEST_SEED + i``) and that test set on
-the perturbed plants:
+``FourWS-LaneChangeRandom-v0`` (the family's stratified test set, ``Family.test_set``: a
+third above 0.75 mu g) and that test set on the perturbed plants:
 
 - ``2ws``, ``zero-sideslip`` (eq 9 at the observed U), ``box``, ``box-scheduled`` and the
   shipped ``ppo`` / ``sac`` agents as shipped: tuned or trained on the curve, never on a lane
@@ -74,7 +74,8 @@ def render_frame(path: Path, at_s: float = 75.0) -> Path:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n-test", type=nonnegative_int, default=N_TEST,
-                   help="held-out randomised lane changes (seeds 2,000,000 + i)")  # fmt: skip
+                   help="held-out randomised lane changes (from seed 2,000,000, a third "
+                   "above 0.75 mu g)")  # fmt: skip
     p.add_argument("--out", default="results/lane_change", help="output folder")
     p.add_argument("--frame", default=None, help="also write a rendered frame (PNG) here")
     p.add_argument("--no-figures", action="store_true")

@@ -132,6 +132,18 @@ def test_stratified_draw_puts_a_third_above_the_limit():
                              env_kwargs={"max_lateral_acc": 0.75})  # stops at 0.75 μg
 
 
+def test_the_study_draws_its_test_set_stratified():
+    from experiments.study.family import FAMILIES, demand, stratified_scenarios
+    from experiments.study.plan import Study
+
+    fam = FAMILIES["curve"]
+    st = Study(fam, [], n_test=9)
+    scs = st.draw()
+    assert list(zip(st.seeds, scs, strict=True)) == stratified_scenarios(fam.random_env, 9)
+    assert sum(demand(fam.random_env, sc) > 0.75 for sc in scs) == 3
+    assert st.draw() is scs  # drawn once
+
+
 def test_an_empty_stratum_reads_no_scenarios():
     from experiments.study.protocol import Episode
     from experiments.study.report import strata_table
@@ -180,6 +192,8 @@ def test_every_episode_reports_its_rear_rate_from_its_own_trace():
 def test_compare_one_family_writes_one_document_without_tables_of_dashes(tmp_path):
     import csv
 
+    import gymnasium as gym
+
     from experiments.cli import main
 
     out = tmp_path / "lc"
@@ -200,9 +214,17 @@ def test_compare_one_family_writes_one_document_without_tables_of_dashes(tmp_pat
     assert {r["family"] for r in rows} == {"lanechange"}
     assert {r["set"] for r in rows} == {"nominal", "test", "plant:calspan", "plant:heavy",
                                         "plant:low-mu"}  # fmt: skip
-    assert (out / "test_scenarios_lanechange.csv").is_file()
+    drawn = list(csv.DictReader((out / "test_scenarios_lanechange.csv").open()))
+    env = gym.make("FourWS-LaneChangeRandom-v0").unwrapped
+    assert [env.scenario_of(int(r["seed"]))["speed"] for r in drawn] == [
+        float(r["speed"]) for r in drawn]  # each scenario with the seed it was drawn from
     eps = list(csv.DictReader((out / "episodes.csv").open()))
-    assert {e["stratum"] for e in eps} == {"below"} and "radius_m" not in eps[0]
+    test = {e["scenario_id"]: e["stratum"] for e in eps if e["set"] == "test"}
+    assert sorted(test.values()) == ["above", "below"] and "radius_m" not in eps[0]
+    for set_ in ("Held-out test set", "Test set on a plant nobody was tuned or trained on: "
+                 "CALSPAN tyre instead of the Magic Formula"):  # every set per stratum
+        assert f"**{set_}, demand ≤ 0.75 μg** (1 scenario;" in text
+        assert f"**{set_}, demand > 0.75 μg** (1 scenario;" in text
     assert all(float(e["rear_rate_rms_rad"]) >= 0.0 for e in eps)
 
 

@@ -10,10 +10,12 @@ deterministically, per family and information setting (today one: "μ told", the
 holds the road's mu):
 
 (a) the nominal scenario: the family's nominal env at its defaults;
-(b) the test set: ``n_test`` scenarios of the family's randomised env, scenario i drawn by
-    the env's own randomisation from seed ``TEST_SEED + i`` (2,000,000 + i; training cars
-    use seeds < 1,000,000, the validation set 1,000,000 + i and the scheduled law's tuning
-    scenarios 500,000 + i), saved as ``test_scenarios.csv`` (other families:
+(b) the test set: ``n_test`` scenarios of the family's randomised env (whose distribution
+    reaches 0.9 mu g), each drawn by the env's own randomisation from a seed
+    ``TEST_SEED + j`` (2,000,000 + j; training cars use seeds < 1,000,000, the validation
+    set 1,000,000 + j and the scheduled law's tuning scenarios 500,000 + j), taken in seed
+    order so that a third lie above 0.75 mu g and the rest at or below
+    (``Family.test_set``), saved with their seeds as ``test_scenarios.csv`` (other families:
     ``test_scenarios_<family>.csv``);
 (c) with the plants (on in ``compare``), the test set on plants no controller was tuned or
     trained on (``family.PLANT_LABELS``): the CALSPAN tyre instead of the Magic Formula, mass
@@ -29,10 +31,9 @@ The protocol (:mod:`experiments.study.protocol`), per set:
    controller completes (paired; ``summary.csv``);
 3. J of each controller against ``box-scheduled`` and ``box-oracle``, paired over the
    scenarios both complete. Metrics of truncated episodes never enter a figure of merit.
-RL rows are mean +/- std (ddof 1) over training seeds of each seed's mean. The test set is
-also reported per stratum: a scenario's peak steady-state lateral demand U^2 kappa_max /
-(mu g) at or below, or above, 0.75 (``family.stratum``; ``family.stratified_scenarios``
-draws a test set with a third of its scenarios above).
+RL rows are mean +/- std (ddof 1) over training seeds of each seed's mean. Every set but
+the nominal one is reported per stratum, paired within it: a scenario's peak steady-state
+lateral demand U^2 kappa_max / (mu g) at or below, or above, 0.75 (``family.stratum``).
 
 Outputs in ``--out`` (:mod:`experiments.study.report`): ``summary.md`` (per family one plain
 paragraph generated from the numbers, then the tables), ``summary.csv``,

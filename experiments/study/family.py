@@ -6,7 +6,8 @@ robustness sets. Everything else (episodes, pairing, tables, figures) is the pro
 (:mod:`experiments.study`), the same for every family. The band drawn in the figures is
 read from the family's course (``Course.band_at``), and a scenario's stratum is its peak
 steady-state lateral demand U^2 kappa_max / (mu g) (:func:`demand`) below or above
-:data:`STRATUM_LIMIT`.
+:data:`STRATUM_LIMIT`; a family's test set (:meth:`Family.test_set`) holds a third of its
+scenarios above.
 """
 
 from __future__ import annotations
@@ -89,10 +90,16 @@ class Family:
         return gym.make(self.nominal_env).unwrapped.scenario_of(0)
 
     def test_scenarios(self, n: int | None = None, seed: int = TEST_SEED) -> list[dict]:
-        """The held-out scenarios: scenario i from ``<random_env>.reset(seed=seed + i)``
-        (drawn without running the car)."""
+        """Scenarios drawn as a new user draws them: scenario i from
+        ``<random_env>.reset(seed=seed + i)`` (without running the car)."""
         env = gym.make(self.random_env).unwrapped
         return [env.scenario_of(seed + i) for i in range(self.n_test if n is None else n)]
+
+    def test_set(self, n: int | None = None, seed: int = TEST_SEED) -> list[tuple[int, dict]]:
+        """The study's held-out test set: ``n`` (default :attr:`n_test`) (seed, scenario)
+        pairs of ``<random_env>``, a third of them above :data:`STRATUM_LIMIT` mu g
+        (:func:`stratified_scenarios` from ``seed``)."""
+        return stratified_scenarios(self.random_env, self.n_test if n is None else n, seed)
 
     def course(self, scenario: dict[str, Any] | None = None):
         """The course of ``scenario`` (default: the nominal one)."""

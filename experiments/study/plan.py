@@ -203,8 +203,9 @@ def compile_plan(chunks: list[Chunk], scan: bool = True) -> list[tuple]:
 @dataclass
 class Study:
     """One family's part of an evaluation: ``agents`` on its nominal scenario, on its test
-    set (``scenarios``, or ``n_test`` drawn from ``test_seed``: ``Family.test_scenarios``)
-    and on the test set of each plant in ``plants``, in the information setting ``setting``."""
+    set (``scenarios``, or ``n_test`` drawn from ``test_seed``: ``Family.test_set``, a third
+    above the stratum limit; their seeds in ``seeds``) and on the test set of each plant in
+    ``plants``, in the information setting ``setting``."""
 
     fam: Family
     agents: list[Agent]
@@ -213,6 +214,15 @@ class Study:
     plants: tuple[str, ...] = ()
     setting: str = "told-mu"
     scenarios: list[dict[str, Any]] | None = None
+    seeds: list[int] | None = None
+
+    def draw(self) -> list[dict[str, Any]]:
+        """The test set's scenarios (drawn once: ``scenarios`` and ``seeds`` filled)."""
+        if self.scenarios is None:
+            pairs = self.fam.test_set(self.n_test, self.test_seed)
+            self.seeds = [s for s, _ in pairs]
+            self.scenarios = [sc for _, sc in pairs]
+        return self.scenarios
 
 
 def evaluate_families(
@@ -234,8 +244,7 @@ def evaluate_families(
             raise ValueError(f"unknown information setting {st.setting!r}; valid: "
                              f"{', '.join(SETTINGS)}")  # fmt: skip
         nominal = st.fam.nominal_scenario()
-        scenarios = st.scenarios if st.scenarios is not None else st.fam.test_scenarios(
-            st.n_test, st.test_seed)  # fmt: skip
+        scenarios = st.draw()
         mine = episode_chunks(st.agents, nominal, scenarios, st.plants, traces, block, st.fam,
                               st.setting)  # fmt: skip
         parts.append((nominal, scenarios, len(mine)))

@@ -2,10 +2,10 @@
 sections of ``RESULTS.md``.
 
 Per family and information setting (:mod:`experiments.study.family`) the document opens
-with one plain paragraph generated from the numbers (:func:`answer`), then one table per
-set (nominal, test, each plant's): each controller's completion, its own metrics over the
-scenarios it completes and its J paired against the references; then the test set per
-stratum of the peak lateral demand (an empty stratum says so).
+with one plain paragraph generated from the numbers (:func:`answer`), then the nominal
+table and, per set (test, each plant's), one table per stratum of the peak lateral demand
+(an empty stratum says so): each controller's completion, its own metrics over the
+scenarios it completes and its J paired against the references within the stratum.
 """
 
 from __future__ import annotations
@@ -104,11 +104,13 @@ def _table(sel: list[dict[str, Any]], title: str) -> list[str]:
 
 def strata_table(episodes: list[Episode], set_: str = "test") -> str:
     """The set ``set_`` per stratum of the peak lateral demand (:data:`STRATUM_LIMIT`): a
-    table per stratum, or a line saying it holds no scenarios."""
+    table per stratum (completion first, paired within the stratum), or a line saying it
+    holds no scenarios."""
     lines = []
+    family = next((e.family for e in episodes if e.set == set_), "curve")
     for k in STRATA:
         rows = [r for r in summarize(episodes, stratum=k) if r["set"] == set_]
-        title = f"{set_title(set_)}, {STRATUM_TITLES[k]}"
+        title = f"{set_title(set_, family)}, {STRATUM_TITLES[k]}"
         if not rows:
             lines += [f"**{title}**: no scenarios.", ""]
         else:
@@ -249,10 +251,12 @@ def document(episodes: list[Episode]) -> tuple[str, list[dict[str, Any]], str]:
         if len(wheres) > 1:
             parts.append(f"### {fam.title}, {SETTING_TITLES[setting]}\n")
         parts.append(answer(sel, fam, setting) + "\n")
-        tables = [line for line in markdown_table(sel).split("\n") if line != LEGEND]
-        parts.append("\n".join(tables).rstrip("\n") + "\n")
-        if any(e.set == "test" for e in eps):
-            parts.append(strata_table(eps).rstrip("\n") + "\n")
+        for set_ in dict.fromkeys(r["set"] for r in sel):  # the nominal table, then per stratum
+            if set_ == "nominal":
+                parts.append("\n".join(_table([r for r in sel if r["set"] == set_],
+                                              set_title(set_, fam_name))).rstrip("\n") + "\n")
+            else:
+                parts.append(strata_table(eps, set_).rstrip("\n") + "\n")
     parts.append(LEGEND + f" Strata: the peak steady lateral demand U²κ_max/(μg) of the scenario "
                  f"at or below / above {STRATUM_LIMIT:g}.")  # fmt: skip
     return "\n".join(parts), rows, target_report(rows)
