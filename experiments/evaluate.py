@@ -27,13 +27,20 @@ from experiments.study.family import (  # noqa: F401
     CURVE,
     FAMILIES,
     PLANT_LABELS,
+    SETTINGS,
     STRATUM_LIMIT,
     TEST_SEED,
     Family,
     family,
     plant_kwargs,
 )
-from experiments.study.figures import gain_scan, make_figures, save_figure, write_frame  # noqa: F401
+from experiments.study.figures import (  # noqa: F401
+    figure_setting,
+    gain_scan,
+    make_figures,
+    save_figure,
+    write_frame,
+)
 from experiments.study.plan import (  # noqa: F401
     BLOCK,
     RL_MODULES,
@@ -100,20 +107,42 @@ def test_scenarios(n: int = N_TEST, seed: int = TEST_SEED, fam: Family = CURVE) 
     return fam.test_scenarios(n, seed)
 
 
+def setting_note(agents: list[Agent], setting: str) -> str:
+    """The line under a setting's tables naming the agents evaluated in another setting only
+    (``Agent.setting``; '' for none)."""
+    from experiments.study.family import SETTING_TITLES
+
+    away = {}
+    for a in agents:
+        if not a.runs_in(setting):
+            away.setdefault(a.setting, []).append(a)
+    parts = []
+    for other, group in away.items():
+        names = {}
+        for a in group:
+            names[a.controller] = names.get(a.controller, 0) + 1
+        who = ", ".join(c + (f" ({n} seeds)" if n > 1 else "") for c, n in names.items())
+        parts.append(f"{SETTING_TITLES[other]} agents, evaluated in the {SETTING_TITLES[other]} "
+                     f"tables only: {who}.")  # fmt: skip
+    return " ".join(parts)
+
+
 def write_results(episodes, scenarios, out: Path, figures: bool = True,
                   scans: dict[str, list[dict]] | None = None,
-                  seeds: dict[str, list[int]] | None = None) -> dict:  # fmt: skip
+                  seeds: dict[str, list[int]] | None = None,
+                  notes: dict[tuple[str, str], str] | None = None) -> dict:  # fmt: skip
     """Write the results of ``episodes`` (any families) into ``out``: ``summary.md`` (the
     document, :func:`~experiments.study.report.document`), ``summary.csv``,
     ``summary_strata.csv``, ``episodes.csv``, each family's test scenarios (``scenarios``: a
     list, the curve's, or a dict family name -> list; with the seed each was drawn from
     where ``seeds``, family name -> list, gives it: ``Study.seeds``), the curve's gain scans
-    and, with ``figures``, the figures."""
+    and, with ``figures``, the figures. ``notes``: (family, setting) -> a line under that
+    setting's tables (:func:`setting_note`)."""
     out.mkdir(parents=True, exist_ok=True)
     if not isinstance(scenarios, dict):
         fam0 = episodes[0].family if episodes else "curve"
         scenarios = {fam0: scenarios}
-    text, rows, target = document(episodes)
+    text, rows, target = document(episodes, notes)
     atomic.write_text(out / "summary.md", text + ("\n\n" + target + "\n" if target else "\n"))
     write_csv(out / "summary.csv", rows)
     from experiments.study.family import STRATA
@@ -131,8 +160,10 @@ def write_results(episodes, scenarios, out: Path, figures: bool = True,
     figs = []
     if figures:
         for name in dict.fromkeys(e.family for e in episodes):
-            figs += make_figures(episodes, rows, out, scans if name == "curve" else None,
-                                 FAMILIES[name])  # fmt: skip
+            setting = figure_setting([e for e in episodes if e.family == name])
+            figs += make_figures([e for e in episodes if e.setting == setting],
+                                 [r for r in rows if r["setting"] == setting], out,
+                                 scans if name == "curve" else None, FAMILIES[name])  # fmt: skip
         if "curve" in scenarios:
             figs.append(write_frame(out))
     table = markdown_table(rows)
@@ -236,28 +267,39 @@ def run(args: argparse.Namespace) -> int:
     plants = tuple(PLANT_LABELS) if getattr(args, "robustness", False) else ()
     t0 = time.perf_counter()
     studies = []
+    notes = {}
     for fam in families_of(getattr(args, "scenario", "curve")):
         names = args.controllers or fam.controllers
         agents = expand_controllers(names, getattr(args, "seeds", None), fam, log=print)
         n_test = fam.n_test if args.n_test is None else args.n_test
-        print(
-            f"Evaluating {len(agents)} agents on the nominal {fam.name} + {n_test} test "
-            f"scenarios (from seed {test_seed}, {round(n_test / 3)} of them above "
-            f"{STRATUM_LIMIT:g} mu g)"
-            + (f" + the test set on {len(plants)} perturbed plants" if plants else "")
-        )  # fmt: skip
-        studies.append(Study(fam, agents, n_test, test_seed, plants))
+        drawn = Study(fam, [], n_test, test_seed)
+        drawn.draw()  # one test set for every setting
+        for setting in SETTINGS:
+            mine = [a for a in agents if a.runs_in(setting)]
+            notes[(fam.name, setting)] = setting_note(agents, setting)
+            if not mine:
+                print(f"No agents for the {setting} setting on the {fam.name}")
+                continue
+            print(
+                f"Evaluating {len(mine)} agents ({setting}) on the nominal {fam.name} + "
+                f"{n_test} test scenarios (from seed {test_seed}, {round(n_test / 3)} of them "
+                f"above {STRATUM_LIMIT:g} mu g)"
+                + (f" + the test set on {len(plants)} perturbed plants" if plants else "")
+            )  # fmt: skip
+            studies.append(Study(fam, mine, n_test, test_seed, plants, setting,
+                                 drawn.scenarios, drawn.seeds))  # fmt: skip
     print(f"... over {workers} {'Ray tasks' if backend == 'ray' else 'processes'}"
           if workers > 1 else "... in one process")  # fmt: skip
     parts = evaluate_families(studies, workers=workers, backend=backend)
     episodes = [e for eps, _ in parts for e in eps]
     scenarios = {st.fam.name: scs for st, (_, scs) in zip(studies, parts, strict=True)}
+    notes = {k: v for k, v in notes.items() if v}
     scans = None
     if not args.no_figures and "curve" in scenarios:
         scs = scenarios["curve"]
         scans = {"nominal": gain_scan([None]), "test": gain_scan(scs) if scs else []}
     res = write_results(episodes, scenarios, out, figures=not args.no_figures, scans=scans,
-                        seeds={st.fam.name: st.seeds for st in studies})  # fmt: skip
+                        seeds={st.fam.name: st.seeds for st in studies}, notes=notes)  # fmt: skip
     print()
     print(res["document"])
     if res["target"]:

@@ -200,8 +200,17 @@ def test_compare_one_family_writes_one_document_without_tables_of_dashes(tmp_pat
     assert main(["compare", "--scenario", "lanechange", "--n-test", "2", "--no-figures",
                  "--workers", "1", "--out", str(out)]) == 0  # fmt: skip
     text = (out / "summary.md").read_text()
-    assert text.startswith("**The ISO 3888-1 lane change, μ told.** On the 2 held-out test "
-                           "scenarios the controllers complete: ")  # fmt: skip
+    assert text.startswith("### The ISO 3888-1 lane change, μ hidden\n\n**The ISO 3888-1 lane "
+                           "change, μ hidden.** On the 2 held-out test scenarios the "
+                           "controllers complete: ")  # fmt: skip
+    hidden, told = text.split("### The ISO 3888-1 lane change, μ told\n")
+    # mu-told agents are evaluated with mu told only, and the hidden tables name them
+    assert "| ppo |" in told and "| box-scheduled |" in told
+    assert "| ppo |" not in hidden and "| box-scheduled |" not in hidden
+    assert ("μ told agents, evaluated in the μ told tables only: box-scheduled, ppo (3 seeds), "
+            "sac (3 seeds).") in hidden  # fmt: skip
+    for c in ("box", "box-lane", "box-oracle", "2ws", "zero-sideslip"):  # read no mu: both
+        assert f"| {c} |" in hidden and f"| {c} |" in told
     for title in ("Nominal ISO 3888-1 lane change (80 km/h, μ 1)", "Held-out test set",
                   "Test set on a plant nobody was tuned or trained on: mass and yaw inertia"):
         assert f"**{title}" in text
@@ -212,6 +221,7 @@ def test_compare_one_family_writes_one_document_without_tables_of_dashes(tmp_pat
             assert cells[3] != "–", line
     rows = list(csv.DictReader((out / "summary.csv").open()))
     assert {r["family"] for r in rows} == {"lanechange"}
+    assert {r["setting"] for r in rows} == {"hidden-mu", "told-mu"}
     assert {r["set"] for r in rows} == {"nominal", "test", "plant:calspan", "plant:heavy",
                                         "plant:low-mu"}  # fmt: skip
     drawn = list(csv.DictReader((out / "test_scenarios_lanechange.csv").open()))
@@ -226,6 +236,23 @@ def test_compare_one_family_writes_one_document_without_tables_of_dashes(tmp_pat
         assert f"**{set_}, demand ≤ 0.75 μg** (1 scenario;" in text
         assert f"**{set_}, demand > 0.75 μg** (1 scenario;" in text
     assert all(float(e["rear_rate_rms_rad"]) >= 0.0 for e in eps)
+
+
+def test_each_agent_declares_its_information_setting():
+    from experiments.study.family import SETTINGS, setting_of
+    from experiments.study.protocol import Agent, expand_controllers
+
+    assert list(SETTINGS) == ["hidden-mu", "told-mu"]  # the primary setting first
+    assert SETTINGS["hidden-mu"] == {"observe_mu": False}
+    assert setting_of({"observe_mu": False}) == "hidden-mu"
+    assert setting_of({}) == setting_of({"observe_mu": True}) == "told-mu"
+    got = {a.name: a.setting for a in expand_controllers(["box", "box-scheduled", "box-oracle",
+                                                          "2ws", "ppo_seed0"])}  # fmt: skip
+    assert got == {"box": None, "box-scheduled": "told-mu", "box-oracle": None, "2ws": None,
+                   "ppo_seed0": "told-mu"}  # fmt: skip
+    hidden = Agent("ppo", "x.zip", 0, {"observe_mu": False}, setting="hidden-mu")
+    assert hidden.runs_in("hidden-mu") and not hidden.runs_in("told-mu")
+    assert Agent("box", "box").runs_in("hidden-mu") and Agent("box", "box").runs_in("told-mu")
 
 
 def test_compare_refuses_an_unknown_family(capsys):

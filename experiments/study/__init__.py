@@ -6,8 +6,13 @@ lane change) names its nominal and randomised env ids, its scenario keys, its te
 its default controllers and its plants. Every controller (``box``, ``box-scheduled``,
 ``box-oracle``, ``2ws``, ``zero-sideslip``, a family's own ``box-lane``, the shipped ``ppo`` /
 ``sac`` agents of every seed, the path of an SB3 ``.zip`` or of an RLlib run folder) drives,
-deterministically, per family and information setting (today one: "μ told", the observation
-holds the road's mu):
+deterministically, per family and information setting (``family.SETTINGS``): "μ hidden",
+the study's primary setting (``observe_mu=False``: the observation's mu entry is the nominal
+constant), and "μ told" (the observation holds the road's mu). A controller tuned or trained
+in one setting is evaluated in that setting only (``Agent.setting``: the shipped agents and
+``box-scheduled`` are told-mu; a hidden table names them); the laws that read no mu, and
+``box-oracle``, which keeps full knowledge, are evaluated in both. Every setting drives the
+same test set:
 
 (a) the nominal scenario: the family's nominal env at its defaults;
 (b) the test set: ``n_test`` scenarios of the family's randomised env (whose distribution

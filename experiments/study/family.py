@@ -32,10 +32,17 @@ PLANT_LABELS = {
     "heavy": "mass and yaw inertia +15 %",
     "low-mu": "road mu 20 % below the observed value",
 }
-#: Information settings: what the controllers observe, as env arguments. "told-mu" is
-#: today's observation (the road's mu is an observation element).
-SETTINGS = {"told-mu": {}}
-SETTING_TITLES = {"told-mu": "μ told"}
+#: Information settings: what the controllers observe, as env arguments, the study's primary
+#: one first. "hidden-mu": the observation's mu entry is the nominal constant (what on-board
+#: sensors and a beta estimator give); "told-mu": the road's mu is an observation element.
+SETTINGS = {"hidden-mu": {"observe_mu": False}, "told-mu": {}}
+SETTING_TITLES = {"hidden-mu": "μ hidden", "told-mu": "μ told"}
+
+
+def setting_of(env_kwargs: dict[str, Any]) -> str:
+    """The information setting that an agent recorded with env arguments ``env_kwargs`` was
+    trained in: ``"hidden-mu"`` where they say ``observe_mu=False``, else ``"told-mu"``."""
+    return "hidden-mu" if env_kwargs.get("observe_mu") is False else "told-mu"
 CURVE_CONTROLLERS = ("box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip", "ppo", "sac")
 
 

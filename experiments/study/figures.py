@@ -15,7 +15,7 @@ import numpy as np
 
 import fourws_gym
 from experiments import atomic
-from experiments.study.family import CURVE, FAMILIES, Family
+from experiments.study.family import CURVE, FAMILIES, SETTING_TITLES, SETTINGS, Family
 from experiments.study.protocol import Episode, common_ids, groups_of
 
 
@@ -89,6 +89,13 @@ def _end_legend(ax, nominal: list[Episode], **kw) -> None:
     ax.legend(handles, labels, **kw)
 
 
+def figure_setting(episodes: list[Episode]) -> str:
+    """The information setting whose episodes the figures draw: the one with the most
+    controllers (the first of ``family.SETTINGS`` among equals)."""
+    count = {s: len({e.controller for e in episodes if e.setting == s}) for s in SETTINGS}
+    return max(SETTINGS, key=lambda s: count[s])
+
+
 def make_figures(episodes: list[Episode], rows: list[dict[str, Any]], out: Path,
                  scans: dict[str, list[dict]] | None = None,
                  fam: Family | None = None) -> list[Path]:  # fmt: skip
@@ -104,7 +111,8 @@ def make_figures(episodes: list[Episode], rows: list[dict[str, Any]], out: Path,
     episodes = [e for e in episodes if e.family == fam.name]
     rows = [r for r in rows if r.get("family", "curve") == fam.name]
     pre = "" if fam is CURVE else f"{fam.name}_"
-    short = fam.nominal_title
+    setting = episodes[0].setting if episodes else "told-mu"
+    short = f"{fam.nominal_title}, {SETTING_TITLES[setting]}"
     controllers = list(dict.fromkeys(e.controller for e in episodes))
     col = _colors(controllers)
     nominal = [e for e in episodes if e.set == "nominal" and e.trace]
@@ -156,8 +164,7 @@ def make_figures(episodes: list[Episode], rows: list[dict[str, Any]], out: Path,
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     for ax, set_ in zip(axes, ("nominal", "test"), strict=True):
-        groups = groups_of(episodes, (fam.name, episodes[0].setting if episodes else "told-mu",
-                                      set_))
+        groups = groups_of(episodes, (fam.name, setting, set_))
         common = sorted(common_ids(groups.values()))
         scan = (scans or {}).get(set_)
         if scan:

@@ -21,12 +21,15 @@ import numpy as np
 import fourws_gym  # noqa: F401  (registers the envs)
 from experiments import metrics as M
 from experiments.checks import usage_error
-from experiments.study.family import CURVE, FAMILIES, Family
+from experiments.study.family import CURVE, FAMILIES, Family, setting_of
 from fourws_gym.envs.core import OBS_INDEX, OBS_SCALES, REASONS
 
 NOMINAL_ENV = CURVE.nominal_env
 RANDOM_ENV = CURVE.random_env
 CLASSICAL = ("box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip")
+#: Classical controllers that read the observed mu, tuned with mu told: evaluated in the
+#: told-mu setting only (the others read no mu, or, the oracle, its scenario: every setting).
+TOLD_MU_CLASSICAL = ("box-scheduled",)
 CONTROLLERS = CURVE.controllers
 TRACE_KEYS = ("beta", "F_yx", "lateral_error", "s", "delta_f", "delta_r")
 SCENARIO_KEYS = CURVE.scenario_keys
@@ -74,11 +77,18 @@ class Agent:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     #: constant (k1r, k2r) of a controller the study tunes itself (``Family.tuned``)
     gains: tuple | None = None
+    #: the information setting it was tuned or trained in (``family.SETTINGS``), where it is
+    #: evaluated; None: every setting (it reads no mu)
+    setting: str | None = None
 
     @property
     def classical(self) -> bool:
         """A classical controller (gains computed row by row, no network)."""
         return self.name in CLASSICAL or self.gains is not None
+
+    def runs_in(self, setting: str) -> bool:
+        """Whether it is evaluated in the information setting ``setting``."""
+        return self.setting is None or self.setting == setting
 
 
 def tune_on_nominal(fam: Family, seed: int = 0) -> dict:
@@ -97,7 +107,10 @@ def expand_controllers(names, seeds=None, fam: Family = CURVE, log=None) -> list
     """Agents to evaluate: ``ppo`` / ``sac`` expand to every shipped seed (or ``seeds``),
     ``ppo_seed1`` (a name of ``agents.rl.valid_names``, in any case) is that shipped seed;
     an agent named twice is evaluated once. A name of ``fam.tuned`` (``box-lane``) is tuned
-    here (:func:`tune_on_nominal`)."""
+    here (:func:`tune_on_nominal`). Each agent declares its information setting
+    (``Agent.setting``): an RL agent's from its recorded env arguments
+    (``family.setting_of``), ``told-mu`` for :data:`TOLD_MU_CLASSICAL`, every setting for
+    the other classical controllers."""
     from agents import load_policy
     from agents.rl import agent_meta, policy_env_kwargs, shipped_agents
 
@@ -119,9 +132,10 @@ def expand_controllers(names, seeds=None, fam: Family = CURVE, log=None) -> list
             if seeds is not None and int(seed) not in seeds:
                 usage_error(f"--controllers {name}: seed {seed} is not among --seeds "
                             f"{' '.join(map(str, seeds))}")  # fmt: skip
-            out.append(Agent(algo, stem, int(seed), policy_env_kwargs(stem)))
+            kw = policy_env_kwargs(stem)
+            out.append(Agent(algo, stem, int(seed), kw, setting=setting_of(kw)))
         elif name in CLASSICAL:
-            out.append(Agent(name, name))
+            out.append(Agent(name, name, setting="told-mu" if name in TOLD_MU_CLASSICAL else None))
         elif name in ("ppo", "sac"):
             shipped = shipped_agents(name)
             if not shipped:
@@ -133,7 +147,8 @@ def expand_controllers(names, seeds=None, fam: Family = CURVE, log=None) -> list
                             f"that seed (have {', '.join(map(str, have))})")  # fmt: skip
             for s, stem in have.items():
                 if seeds is None or s in seeds:
-                    out.append(Agent(name, stem, s, policy_env_kwargs(stem)))
+                    kw = policy_env_kwargs(stem)
+                    out.append(Agent(name, stem, s, kw, setting=setting_of(kw)))
         else:
             from agents.rl import rllib_policy_file
 
@@ -163,7 +178,8 @@ def expand_controllers(names, seeds=None, fam: Family = CURVE, log=None) -> list
                 label = f"{p.parent.name}/{p.stem}"
             else:
                 label = p.stem
-            out.append(Agent(label, str(p), meta.get("seed"), policy_env_kwargs(p)))
+            kw = policy_env_kwargs(p)
+            out.append(Agent(label, str(p), meta.get("seed"), kw, setting=setting_of(kw)))
     return list({a.name: a for a in out}.values())
 
 

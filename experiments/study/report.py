@@ -189,13 +189,16 @@ def target_report(rows: list[dict[str, Any]]) -> str:
     with its result: it completes every scenario; its J is at least 10 % below
     box-scheduled's; its J is within 2 % of box-oracle's (both paired over the scenarios both
     complete)."""
-    by = {(r["controller"], r["set"]): r for r in rows if r.get("family", "curve") == "curve"}
+    by = {(r.get("setting", "told-mu"), r["controller"], r["set"]): r for r in rows
+          if r.get("family", "curve") == "curve"}  # fmt: skip
     out = []
-    for algo in ("ppo", "sac"):
-        a = by.get((algo, "test"))
+    settings = list(dict.fromkeys(r.get("setting", "told-mu") for r in rows))
+    for setting, algo in ((s, a) for s in settings for a in ("ppo", "sac")):
+        a = by.get((setting, algo, "test"))
         if a is None:
             continue
-        parts = [f"{algo}: completes {a['completed']:.3g} of {a['n_episodes']} test "
+        where = f" ({SETTING_TITLES[setting]})" if len(settings) > 1 else ""
+        parts = [f"{algo}{where}: completes {a['completed']:.3g} of {a['n_episodes']} test "
                  f"scenarios (criterion: all)"]  # fmt: skip
         for ref, crit, ok in (
             ("box-scheduled", "at least 10 % below", lambda d: d <= -0.10),
@@ -238,9 +241,12 @@ def scenarios_file(fam: Family) -> str:
     return "test_scenarios.csv" if fam is CURVE else f"test_scenarios_{fam.name}.csv"
 
 
-def document(episodes: list[Episode]) -> tuple[str, list[dict[str, Any]], str]:
+def document(episodes: list[Episode],
+             notes: dict[tuple[str, str], str] | None = None,
+             ) -> tuple[str, list[dict[str, Any]], str]:  # fmt: skip
     """(the results document, the summary rows, the curve's target report) of
-    ``episodes`` (any families and settings, in their order)."""
+    ``episodes`` (any families and settings, in their order); ``notes``: (family, setting)
+    -> a line under that setting's tables (e.g. the agents evaluated in another setting)."""
     rows = summarize(episodes)
     parts = []
     wheres = list(dict.fromkeys((r["family"], r["setting"]) for r in rows))
@@ -257,6 +263,8 @@ def document(episodes: list[Episode]) -> tuple[str, list[dict[str, Any]], str]:
                                               set_title(set_, fam_name))).rstrip("\n") + "\n")
             else:
                 parts.append(strata_table(eps, set_).rstrip("\n") + "\n")
+        if (notes or {}).get((fam_name, setting)):
+            parts.append(notes[(fam_name, setting)] + "\n")
     parts.append(LEGEND + f" Strata: the peak steady lateral demand U²κ_max/(μg) of the scenario "
                  f"at or below / above {STRATUM_LIMIT:g}.")  # fmt: skip
     return "\n".join(parts), rows, target_report(rows)
