@@ -6,7 +6,8 @@ Every classical baseline is tuned with :func:`agents.box.minimize` on the task's
                                                  + w_drag max(0, -F_yx) / F_0
 
 (the env's reward weights and scales, unclipped), with band-keeping as the constraint:
-|e_y| <= band - margin all along (the band where the car is; :func:`band_margin`) and the whole path
+min over every step of (band(s) - margin(band(s)) - |e_y(s)|) >= 0 (the band where the car
+is; :func:`band_margin`; the minimum kept by the compiled rollout) and the whole path
 driven, on every tuning scenario.
 Each run is the env's own compiled step (driver, actuator limits, Model III), driven
 through the same action space as the agents (the gains are clipped to ``k1r_range`` /
@@ -40,12 +41,14 @@ from fourws_gym.envs.config import ActuatorConfig
 #: (which ends an episode at |e_y| > band) does not end on the band's edge; where the band
 #: is narrower than ten margins (a lane change's lanes), a tenth of the band.
 BAND_MARGIN = 0.05
+#: ... and the share of the band it is at most.
+MARGIN_SHARE = 0.1
 
 
 def band_margin(band: float, margin: float = BAND_MARGIN) -> float:
     """The margin kept inside a band of half-width ``band`` (m): :data:`BAND_MARGIN` or a
     tenth of the band, whichever is less."""
-    return min(margin, 0.1 * band)
+    return min(margin, MARGIN_SHARE * band)
 
 
 #: Distinct points Box's method may evaluate per tuning problem, per tuned parameter.
@@ -101,8 +104,11 @@ class RunMetrics:
     mean_F_yx: float
     drag_work: float
     max_abs_e_y: float
-    worst_band: float  # the band's half-width at the step closest to its edge (m) ...
+    worst_band: float  # the band's half-width at the binding step (m) ...
     worst_e_y: float  # ... and |e_y| there (m)
+    #: the least room band(s) - band_margin(band(s)) - |e_y(s)| over every step (m; < 0: the
+    #: run breaks the margin rule), at the binding step above
+    room: float
     completed: bool
     progress: float
     termination: str
@@ -119,14 +125,17 @@ class CurveRollout:
     ``randomize=True`` for the randomised ranges; ``scenario=None`` is the configuration's
     own speed, radius, mu and direction, randomised or not). The gains are written straight into
     the packed configuration (front) or mapped to the ``gains`` action (rear), so one env
-    serves every evaluation. ``k1r_bounds`` / ``k2r_bounds`` set the action range.
+    serves every evaluation. ``k1r_bounds`` / ``k2r_bounds`` set the action range; ``margin``
+    the margin rule's :data:`BAND_MARGIN` that :attr:`RunMetrics.room` is measured with.
     """
 
     def __init__(self, k1r_bounds=GAIN_BOUNDS["k1r"], k2r_bounds=GAIN_BOUNDS["k2r"],
-                 env_id="FourWS-Curve-v0", **env_kwargs):  # fmt: skip
+                 env_id="FourWS-Curve-v0", margin: float = BAND_MARGIN,
+                 **env_kwargs):  # fmt: skip
         env_kwargs = dict(env_kwargs, action_mode="gains", k1r_range=tuple(k1r_bounds),
                           k2r_range=tuple(k2r_bounds))  # fmt: skip
         self.env_id = env_id
+        self.margin = float(margin)
         self.env = gym.make(env_id, **env_kwargs).unwrapped
         self.cfg = self.env.config
         self.n_evals = 0
@@ -142,9 +151,11 @@ class CurveRollout:
         k1f = 1.0 / env.params.steering_ratio if k1f is None else k1f
         # Drive the whole path even outside the band, so that the worst |e_y| measures by how
         # much a run violates the band (a smooth constraint for the optimiser).
+        # The binding step of the margin rule, over the whole path, from the compiled step.
         run = env.rollout(self.cfg.actuator.gains_to_action(k1r, k2r), scenario=scenario,
                           front_gains=(k1f, 0.0 if k2f is None else k2f), band_check=False,
-                          record=SERIES if record else ())  # fmt: skip
+                          record=SERIES if record else (),
+                          margin=(self.margin, MARGIN_SHARE))  # fmt: skip
         self.n_evals += 1
         n = run.steps
         m = RunMetrics(
@@ -157,6 +168,7 @@ class CurveRollout:
             max_abs_e_y=run.episode["episode_max_abs_e_y"],
             worst_band=run.worst_band,
             worst_e_y=run.worst_e_y,
+            room=(run.worst_band - band_margin(run.worst_band, self.margin)) - run.worst_e_y,
             completed=run.truncated,
             progress=run.progress,
             termination=run.termination,
@@ -164,12 +176,13 @@ class CurveRollout:
         return (m, run.series) if record else m
 
 
-def band_constraints(runs: list[RunMetrics], margin: float = 0.0) -> np.ndarray:
-    """g >= 0 means feasible: [the least of (band - margin) - |e_y| over the runs' steps
-    closest to the band's edge (band: where the car is; margin: :func:`band_margin`), worst
-    share of the path driven - 1]."""
+def band_constraints(runs: list[RunMetrics]) -> np.ndarray:
+    """g >= 0 means feasible: [the least over the runs and over every step of their paths of
+    band(s) - margin(band(s)) - |e_y(s)| (band: where the car is; margin: :func:`band_margin`
+    of the rollout's ``margin``; :attr:`RunMetrics.room`), worst share of the path driven -
+    1]."""
     return np.array([
-        min((m.worst_band - band_margin(m.worst_band, margin)) - m.worst_e_y for m in runs),
+        min(m.room for m in runs),
         min(0.0 if m.completed else m.progress - 1.0 for m in runs),
     ])  # fmt: skip
 
@@ -204,7 +217,6 @@ def tune(
     feasible point within the budget; converged: Box's method also met its tolerance).
     """
     roll = rollout or CurveRollout(randomize=True)
-    band = BAND_MARGIN
 
     def runs_at(x):
         out = []
@@ -215,18 +227,18 @@ def tune(
 
     def fun(x):
         runs = runs_at(x)
-        return float(np.mean([m.cost for m in runs])), band_constraints(runs, band)
+        return float(np.mean([m.cost for m in runs])), band_constraints(runs)
 
     def phase1(x):
         runs = runs_at(x)
-        v = _violation(band_constraints(runs, band))
+        v = _violation(band_constraints(runs))
         if v <= 0.0:
             raise _Feasible(np.array(x, dtype=float))
         return v
 
     n0 = roll.n_evals
     start = None
-    if x0 is not None and _violation(band_constraints(runs_at(x0), band)) <= 0.0:
+    if x0 is not None and _violation(band_constraints(runs_at(x0))) <= 0.0:
         start = np.asarray(x0, dtype=float)
     attempt = 0
     while start is None and attempt < 4:
@@ -262,11 +274,30 @@ def tune(
 
 
 def tune_constant(scenario: dict[str, Any] | None = None, seed: int = 0, maxfev: int = MAXFEV,
-                  rollout: CurveRollout | None = None) -> dict[str, Any]:  # fmt: skip
-    """Constant (k1r, k2r) tuned on one scenario (``None``: the env's nominal curve)."""
+                  rollout: CurveRollout | None = None,
+                  candidates=()) -> dict[str, Any]:  # fmt: skip
+    """Constant (k1r, k2r) tuned on one scenario (``None``: the env's nominal curve).
+
+    ``candidates``: (k1r, k2r) pairs (clipped to :data:`GAIN_BOUNDS`) run first, one run of
+    the budget each; Box's method starts from the one of least J that keeps the band and
+    the margin rule (phase 1 only where none does), and the result is never above its J:
+    the tuned gains bound every candidate that keeps the rule on this scenario."""
     roll = rollout or CurveRollout(randomize=scenario is not None)
     bounds = [GAIN_BOUNDS["k1r"], GAIN_BOUNDS["k2r"]]
-    r = tune(lambda x, sc: (x[0], x[1]), bounds, [scenario], seed, maxfev, roll)
+    best = None  # (J, gains) of the best candidate that keeps the rule
+    for k1r, k2r in candidates:
+        x = [float(np.clip(k1r, *bounds[0])), float(np.clip(k2r, *bounds[1]))]
+        m = roll.run(k1r=x[0], k2r=x[1], scenario=scenario)
+        if _violation(band_constraints([m])) <= 0.0 and (best is None or m.cost < best[0]):
+            best = (m.cost, x, m)
+    n_cand = len(candidates)
+    r = tune(lambda x, sc: (x[0], x[1]), bounds, [scenario], seed, max(maxfev - n_cand, 50),
+             roll, x0=None if best is None else best[1])  # fmt: skip
+    r["nfev"] += n_cand
+    # (a guard: Box's best vertex is at most its first)
+    if best is not None and (not r["success"] or r["cost"] > best[0]):
+        r.update(success=True, x=best[1], cost=best[0], runs=[best[2]],
+                 message="the best candidate")  # fmt: skip
     if r["success"]:
         r["gains"] = {"k1r": r["x"][0], "k2r": r["x"][1]}
     return r

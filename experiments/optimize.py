@@ -38,7 +38,6 @@ from agents.tuning import (
     GAIN_BOUNDS,
     CurveRollout,
     RunMetrics,
-    band_margin,
     tune_constant,
 )
 from experiments import atomic, parallel
@@ -58,12 +57,12 @@ PHASE1_STARTS = 4
 PAPER_DRIVER = {"driver": "kinematic"}
 
 
-def _constraints(m: RunMetrics, reading: str, margin: float):
-    """g >= 0 means feasible: [F_yx reading, least (band - margin) - |e_y| along the path,
+def _constraints(m: RunMetrics, reading: str):
+    """g >= 0 means feasible: [F_yx reading, least (band - margin) - |e_y| along the path
+    (``RunMetrics.room``, the rollout's margin rule over every step),
     share of the path driven - 1]."""
     g_f = {"strict": m.min_F_yx, "mean": m.mean_F_yx, "none": 1.0}[reading]
-    g_band = (m.worst_band - band_margin(m.worst_band, margin)) - m.worst_e_y
-    return np.array([g_f, g_band, 0.0 if m.completed else m.progress - 1.0])
+    return np.array([g_f, m.room, 0.0 if m.completed else m.progress - 1.0])
 
 
 class _Feasible(Exception):
@@ -94,15 +93,15 @@ def optimize(reading="strict", seed=0, maxfev=4000, progress=None, gains=None, p
     env_kwargs = {**PAPER_DRIVER, **env_kwargs}
     bounds = dict(PAPER_BOUNDS if gains is None else gains)
     names = list(bounds)
-    roll = CurveRollout(k1r_bounds=bounds["k1r"], k2r_bounds=bounds["k2r"], **env_kwargs)
-    band = BAND_MARGIN
+    roll = CurveRollout(k1r_bounds=bounds["k1r"], k2r_bounds=bounds["k2r"], margin=BAND_MARGIN,
+                        **env_kwargs)  # fmt: skip
     box = [bounds[n] for n in names]
 
     def evaluate(x):
         m = roll.run(**dict(zip(names, x, strict=True)))
         if progress is not None:
             progress()
-        return m, _constraints(m, reading, band)
+        return m, _constraints(m, reading)
 
     least_seen = {"violation": math.inf}
 
@@ -157,7 +156,7 @@ def optimize(reading="strict", seed=0, maxfev=4000, progress=None, gains=None, p
     if res.success:
         gains = dict(zip(names, (float(v) for v in res.x), strict=True))
         m = roll.run(**gains)
-        g = _constraints(m, reading, band)
+        g = _constraints(m, reading)
         out["gains"] = gains
         out["metrics"] = m.as_dict()
         # active: within 5 N of F_yx = 0, within 2 cm of the band edge

@@ -93,3 +93,44 @@ def test_compiled_entries_name_the_parts_that_run():
         assert list(entries) == ["reset", part]
         assert entries["reset"] is env.compiled_entries()["reset"]
         vec.close()
+
+
+def test_the_margin_rule_binds_over_the_whole_path_not_at_the_nearest_edge():
+    """On the lane change (bands 0.154, 0.219, 0.300 m) with these gains the step closest to
+    a band's edge lies in lane 3 and keeps its margin; lane 5's step breaks it. The rollout's
+    ``margin`` reads the least room band - min(m0, share band) - |e_y| over every step, and
+    the tuning's constraint is that least room."""
+    from agents.tuning import BAND_MARGIN, CurveRollout, band_constraints, band_margin
+
+    env = gym.make("FourWS-LaneChange-v0", randomize=True, action_mode="gains").unwrapped
+    action = env.config.actuator.gains_to_action(0.0224, -0.0066)
+    sc = {"speed": 22.2, "mu": 0.92, "direction": 1}
+    rec = env.rollout(action, scenario=sc, band_check=False, record=("band", "e_y"))
+    band, ey = rec.series["band"], np.abs(rec.series["e_y"])
+    room = band - np.minimum(BAND_MARGIN, 0.1 * band) - ey
+    edge = env.rollout(action, scenario=sc, band_check=False)  # default (0, 0)
+    bind = env.rollout(action, scenario=sc, band_check=False, margin=(BAND_MARGIN, 0.1))
+    i0, i1 = int(np.argmin(band - ey)), int(np.argmin(room))
+    assert (edge.worst_band, edge.worst_e_y) == (band[i0], ey[i0])
+    assert (bind.worst_band, bind.worst_e_y) == (band[i1], ey[i1])
+    assert edge.worst_band == pytest.approx(0.219, abs=1e-3)  # lane 3 ...
+    assert bind.worst_band == pytest.approx(0.300, abs=1e-3)  # ... and lane 5
+    assert room[i0] > 1e-4 and room[i1] < -1e-3  # the nearest edge keeps the margin: not enough
+    m = CurveRollout(env_id="FourWS-LaneChange-v0", randomize=True).run(k1r=0.0224, k2r=-0.0066,
+                                                                         scenario=sc)
+    assert m.room == pytest.approx(float(room.min()), abs=1e-12)
+    assert m.room == m.worst_band - band_margin(m.worst_band) - m.worst_e_y
+    assert band_constraints([m])[0] == m.room < 0.0
+
+
+@pytest.mark.parametrize("bad, match", [
+    ((-0.01, 0.1), r"margin \(m0, share\) needs m0 >= 0 \(m\) and 0 <= share < 1"),
+    ((0.05, 1.0), r"margin \(m0, share\) needs m0 >= 0 \(m\) and 0 <= share < 1"),
+    ((0.05, math.nan), r"margin \(m0, share\) needs"),
+    ("0.05", r"margin must be \(m0, share\), two real numbers, got '0.05'"),
+    ((True, 0.1), r"margin must be \(m0, share\), two real numbers"),
+])  # fmt: skip
+def test_rollout_margin_is_checked(bad, match):
+    env = gym.make("FourWS-Curve-v0").unwrapped
+    with pytest.raises(ValueError, match=match):
+        env.rollout(ACTION, margin=bad)

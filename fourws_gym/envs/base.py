@@ -114,13 +114,28 @@ class RunSummary:
     sum_F_yx: float  # F_yx summed over the steps (N)
     max_abs_beta: float  # the largest |beta| over the steps (rad)
     sum_cost: float  # the task's cost J summed over the valid steps, unclipped
-    worst_band: float  # the band's half-width at the step closest to its edge (m) ...
+    worst_band: float  # the band's half-width at the binding step (``rollout(margin=)``) ...
     worst_e_y: float  # ... and |e_y| there (m)
     truncated: bool  # the end of the path reached
     progress: float  # the share of the path driven, at most 1
     termination: str  # why the episode ended (``core.REASONS``; "" if it did not)
     episode: dict  # :func:`episode_stats`
     series: dict | None  # the recorded row fields, one array per name (``record``)
+
+
+def _margin(margin) -> tuple[float, float]:
+    """``rollout``'s ``margin`` (m0 >= 0 in m, 0 <= share < 1) as two floats; ValueError
+    naming the rule."""
+    ok = isinstance(margin, tuple | list) and len(margin) == 2 and all(
+        isinstance(v, int | float | np.floating | np.integer) and not isinstance(v, bool)
+        for v in margin)  # fmt: skip
+    if not ok:
+        raise ValueError(f"margin must be (m0, share), two real numbers, got {margin!r}")
+    m0, share = (float(v) for v in margin)
+    if not (math.isfinite(m0) and m0 >= 0.0 and math.isfinite(share) and 0.0 <= share < 1.0):
+        raise ValueError(f"margin (m0, share) needs m0 >= 0 (m) and 0 <= share < 1, got "
+                         f"{margin!r}")  # fmt: skip
+    return m0, share
 
 
 def parse_action(action) -> tuple[float, float]:
@@ -385,8 +400,8 @@ class FourWSEnv(HoldsEntries, gym.Env):
 
     def rollout(self, action, *, scenario: dict | None = None, seed: int = 0,
                 front_gains: tuple[float, float] | None = None, band_check: bool = True,
-                max_steps: int | None = None,
-                record: tuple[str, ...] = ()) -> RunSummary:  # fmt: skip
+                max_steps: int | None = None, record: tuple[str, ...] = (),
+                margin: tuple[float, float] = (0.0, 0.0)) -> RunSummary:  # fmt: skip
         """One episode under the constant ``action``, in the env's compiled loop (no Python
         per step): ``reset(seed=seed, options=scenario)`` (``scenario=None``: the
         configuration's nominal scenario), then steps until the episode ends or
@@ -395,8 +410,11 @@ class FourWSEnv(HoldsEntries, gym.Env):
         ``front_gains`` (k1f, k2f) replace the configuration's front steer law
         (delta_f = k1f theta_s + k2f dtheta_s, eq 43) for this episode; ``band_check=False``
         drives the whole path even outside the band (no ``"band_exit"``), so that the worst
-        |e_y| measures by how much a run leaves the band. The configuration is restored
-        afterwards. ``record`` names row fields (``core.B_INDEX``: ``"t"``, ``"s"``,
+        |e_y| measures by how much a run leaves the band. ``margin`` (m0, share): the
+        summary's ``worst_band`` and ``worst_e_y`` are the band and |e_y| at the step of least
+        room band - min(m0, share band) - |e_y| over the whole path (default (0, 0): the step
+        closest to the band's edge), computed in the compiled step. The configuration is
+        restored afterwards. ``record`` names row fields (``core.B_INDEX``: ``"t"``, ``"s"``,
         ``"beta"``, ``"X"``, ...) recorded after every step (a Python loop over the same
         compiled step) into :attr:`RunSummary.series`.
         """
@@ -410,13 +428,15 @@ class FourWSEnv(HoldsEntries, gym.Env):
                                       or not isinstance(max_steps, int | np.integer)
                                       or max_steps < 1):  # fmt: skip
             raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+        m0, share = _margin(margin)
         C = self._C
-        keep = (core.C_K1F, core.C_K2F, core.C_BANDCHK)
+        keep = (core.C_K1F, core.C_K2F, core.C_BANDCHK, core.C_EDGE, core.C_EDGESHR)
         saved = [C[i] for i in keep]
         try:
             if front_gains is not None:
                 C[core.C_K1F], C[core.C_K2F] = (float(g) for g in front_gains)
             C[core.C_BANDCHK] = 1.0 if band_check else 0.0
+            C[core.C_EDGE], C[core.C_EDGESHR] = m0, share
             self.reset(seed=seed, options=self._scn.nominal if scenario is None else scenario)
             return self._run(a0, a1, max_steps, record)
         finally:

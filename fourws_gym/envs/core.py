@@ -78,6 +78,8 @@ from .layout import (  # noqa: F401  - the layout's names, as this module's
     C_DRV_ZETA,
     C_DS,
     C_DT,
+    C_EDGE,
+    C_EDGESHR,
     C_K1F,
     C_K1R_HI,
     C_K1R_LO,
@@ -340,8 +342,12 @@ def _env_after(B, C, PATH, out, obs):
         B[B_RMSB] = math.sqrt(B[B_SB2] / max(B[B_T], 1e-12))
         B[B_DRAG] += max(0.0, -fyx) * U * T
         B[B_MAXEY] = max(B[B_MAXEY], abs(ey))
-        if B[B_BAND] - abs(ey) < B[B_WBAND] - B[B_WEY]:  # the step closest to the band's edge
-            B[B_WBAND], B[B_WEY] = B[B_BAND], abs(ey)  # (reset sets worst_band to +inf)
+        # the binding step: the least room band - margin(band) - |e_y| inside the band, the
+        # margin min(edge_margin, edge_share band) (0: the step closest to the band's edge)
+        room = B[B_BAND] - min(C[C_EDGE], C[C_EDGESHR] * B[B_BAND]) - abs(ey)
+        wb = B[B_WBAND]  # (reset sets worst_band to +inf)
+        if math.isinf(wb) or room < wb - min(C[C_EDGE], C[C_EDGESHR] * wb) - B[B_WEY]:
+            B[B_WBAND], B[B_WEY] = B[B_BAND], abs(ey)
         # the task's cost J, unclipped: w_beta (beta/beta_0)^2 + w_drag max(0, -F_yx)/F_0
         B[B_COST] += cost
     else:  # no NaN leaves the env: the failed step reports zeros (and "numerical")

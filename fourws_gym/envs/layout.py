@@ -129,7 +129,7 @@ C_FIELDS = (
     "k1r_lo", "k1r_hi", "k2r_lo", "k2r_hi",
     *(f"w_{name}" for name in REWARD_NAMES), *(f"{name}_scale" for name in REWARD_NAMES),
     "term_clip", "band_check", "beta_max", "preview_1", "preview_2", "ds",
-    "track_max", "road_mu_factor", "observe_mu",
+    "track_max", "road_mu_factor", "observe_mu", "edge_margin", "edge_share",
 )  # fmt: skip
 #: Index of each field of the configuration ``C`` by name.
 C_INDEX = index(C_FIELDS)
@@ -147,6 +147,10 @@ C_TMAX, C_MUROAD = _c["track_max"], _c["road_mu_factor"]
 #: 1.0 where the observation's ``mu`` entry is the scenario's mu, 0.0 where it is
 #: :data:`MU_NOMINAL` (``ObservationConfig.observe_mu``).
 C_OBSMU = _c["observe_mu"]
+#: The margin min(edge_margin, edge_share x band) (m) that the episode's binding step
+#: (``worst_band``, ``worst_e_y``) is measured with: the step of least room
+#: band - margin - |e_y| (0, 0: the step closest to the band's edge; ``rollout(margin=)``).
+C_EDGE, C_EDGESHR = _c["edge_margin"], _c["edge_share"]
 
 #: Observation layout and the scale each entry is divided by (``obs = value / scale``).
 OBS_FIELDS = (
