@@ -176,6 +176,9 @@ class BoxScheduledPolicy(RearSteerPolicy):
 PLANT_FIELDS = ("tire", "params", "road_mu_factor")
 #: Oracle gains already tuned: (tuning configuration, scenario, seed) -> (k1r, k2r).
 _ORACLE_CACHE: dict[tuple, tuple[float, float]] = {}
+#: Constant gains tuned on an oracle configuration's nominal scenario (a candidate of
+#: :meth:`BoxOraclePolicy.candidates_for`): config key -> (k1r, k2r) or None.
+_NOMINAL_GAINS: dict[str, tuple[float, float] | None] = {}
 ORACLE_FILE = "box_oracle.json"
 
 
@@ -186,11 +189,14 @@ class BoxOraclePolicy(RearSteerPolicy):
     It is given privileged information: the scenario of its env's current episode
     (``env.unwrapped.scenario``: U, R, mu, direction), read at each call of ``predict``.
     The gains are tuned on the first call for a scenario (:func:`agents.tuning.tune_constant`,
-    the same optimiser settings as ``box``, on the env's own configuration, or with the
-    plant fields ``tire``, ``params``, ``road_mu_factor`` replaced by ``plant``, e.g.
-    ``plant={}`` for the reference plant) and cached; the gains of the held-out test
-    scenarios under the default configuration ship in ``agents/pretrained/box_oracle.json``
-    (``fourws optimize --problem oracle --write-baseline``). One policy drives one env
+    the same optimiser settings and margin rule as ``box``, on the env's own configuration,
+    or with the plant fields ``tire``, ``params``, ``road_mu_factor`` replaced by ``plant``,
+    e.g. ``plant={}`` for the reference plant), starting from the best of the other
+    constant-gain laws' gains on that scenario that keeps the rule (:meth:`candidates_for`),
+    so that it is at most the J of each of them that keeps it, and cached; the gains of the
+    held-out test scenarios under the default configuration ship in
+    ``agents/pretrained/box_oracle.json`` (``fourws optimize --problem oracle
+    --write-baseline``). One policy drives one env
     (``per_env``): :meth:`for_env` gives the policy of another env, sharing the cache.
     """
 
@@ -221,16 +227,47 @@ class BoxOraclePolicy(RearSteerPolicy):
         """The same oracle (tuning configuration, seed, cache) for another env."""
         return type(self)(env, seed=self.seed, plant=self.plant)
 
+    def tuning_rollout(self):
+        """The compiled rollout its tunings run (:class:`agents.tuning.CurveRollout`, built
+        once)."""
+        from .tuning import CurveRollout
+
+        if self._rollout is None:
+            self._rollout = CurveRollout(env_id=self.env_id, **self.tuning_kwargs)
+        return self._rollout
+
+    def candidates_for(self, scenario: dict) -> list[tuple[float, float]]:
+        """The constant gains that the other constant-gain laws drive ``scenario`` with, on
+        the tuning's configuration: 2WS (0, 0), ``zero-sideslip`` (eq 9's ratio at U times
+        the front gains), ``box``'s shipped gains, ``box-scheduled``'s at the scenario's U
+        and mu, and the constant gains tuned by the same method on this env's nominal
+        scenario (``box-lane`` on the lane change; none where no gains keep its band)."""
+        from .tuning import scheduled_gains, tune_constant
+
+        roll = self.tuning_rollout()
+        U, mu = float(scenario["speed"]), float(scenario["mu"])
+        k = zero_sideslip_ratio(roll.env.params, U)
+        box = BoxTunedPolicy(roll.env)
+        sched = scheduled_gains(BoxScheduledPolicy(roll.env).coef, U, mu)
+        out = [(0.0, 0.0), (k / roll.env.params.steering_ratio, 0.0), (box.k1r, box.k2r),
+               (float(sched[0]), float(sched[1]))]  # fmt: skip
+        if self.config_key not in _NOMINAL_GAINS:
+            r = tune_constant(None, seed=self.seed, rollout=roll)
+            g = (r["gains"]["k1r"], r["gains"]["k2r"]) if r["success"] else None
+            _NOMINAL_GAINS[self.config_key] = g
+        if _NOMINAL_GAINS[self.config_key] is not None:
+            out.append(_NOMINAL_GAINS[self.config_key])
+        return out
+
     def gains_for(self, scenario: dict, retune: bool = False) -> tuple[float, float]:
         """The tuned constant gains of ``scenario`` (tuned once, then cached; ``retune``
         tunes again whatever the cache holds)."""
-        from .tuning import CurveRollout, tune_constant
+        from .tuning import tune_constant
 
         key = self.cache_key(scenario)
         if retune or key not in _ORACLE_CACHE:
-            if self._rollout is None:
-                self._rollout = CurveRollout(env_id=self.env_id, **self.tuning_kwargs)
-            r = tune_constant(scenario, seed=self.seed, rollout=self._rollout)
+            r = tune_constant(scenario, seed=self.seed, rollout=self.tuning_rollout(),
+                              candidates=self.candidates_for(scenario))  # fmt: skip
             if not r["success"]:
                 raise RuntimeError(f"box-oracle: no in-band gains for scenario {scenario}")
             _ORACLE_CACHE[key] = (r["gains"]["k1r"], r["gains"]["k2r"])
@@ -246,7 +283,8 @@ class BoxOraclePolicy(RearSteerPolicy):
         ``strict=False``: a scenario without in-band gains gives None (nothing cached)
         instead of the RuntimeError."""
         workers = os.cpu_count() or 1 if workers is None else workers
-        jobs = [(self.env_id, self.tuning_kwargs, sc, self.seed, strict) for sc in scenarios]
+        jobs = [(self.env_id, self.tuning_kwargs, sc, self.seed, strict, self.candidates_for(sc))
+                for sc in scenarios]  # fmt: skip
         if (workers <= 1 or len(scenarios) <= 1) and mapper is None:
             out = [_tune_one(job) for job in jobs]
         elif mapper is not None:
@@ -283,10 +321,11 @@ def _tune_one(job) -> tuple[float, float] | None:
 
     env_id, kwargs, scenario, seed, *rest = job
     strict = rest[0] if rest else True
+    candidates = rest[1] if len(rest) > 1 else ()
     key = repr((env_id, sorted(kwargs.items())))
     if key not in _ROLLOUTS:
         _ROLLOUTS[key] = CurveRollout(env_id=env_id, **kwargs)
-    r = tune_constant(scenario, seed=seed, rollout=_ROLLOUTS[key])
+    r = tune_constant(scenario, seed=seed, rollout=_ROLLOUTS[key], candidates=candidates)
     if not r["success"] and not strict:
         return None
     if not r["success"]:

@@ -278,26 +278,32 @@ def tune_constant(scenario: dict[str, Any] | None = None, seed: int = 0, maxfev:
                   candidates=()) -> dict[str, Any]:  # fmt: skip
     """Constant (k1r, k2r) tuned on one scenario (``None``: the env's nominal curve).
 
-    ``candidates``: (k1r, k2r) pairs (clipped to :data:`GAIN_BOUNDS`) run first, one run of
-    the budget each; Box's method starts from the one of least J that keeps the band and
-    the margin rule (phase 1 only where none does), and the result is never above its J:
+    ``candidates``: (k1r, k2r) pairs (clipped to :data:`GAIN_BOUNDS`), each run once after
+    the tuning; where one keeps the band and the margin rule with a J below the tuned gains'
+    (or no tuned gains kept it), Box's method runs again from the best of them, with the
+    same budget, and the result is the better of the two, never above that candidate's J:
     the tuned gains bound every candidate that keeps the rule on this scenario."""
     roll = rollout or CurveRollout(randomize=scenario is not None)
     bounds = [GAIN_BOUNDS["k1r"], GAIN_BOUNDS["k2r"]]
-    best = None  # (J, gains) of the best candidate that keeps the rule
+    r = tune(lambda x, sc: (x[0], x[1]), bounds, [scenario], seed, maxfev, roll)
+    best = None  # (J, gains, run) of the best candidate that keeps the rule
     for k1r, k2r in candidates:
         x = [float(np.clip(k1r, *bounds[0])), float(np.clip(k2r, *bounds[1]))]
         m = roll.run(k1r=x[0], k2r=x[1], scenario=scenario)
         if _violation(band_constraints([m])) <= 0.0 and (best is None or m.cost < best[0]):
             best = (m.cost, x, m)
-    n_cand = len(candidates)
-    r = tune(lambda x, sc: (x[0], x[1]), bounds, [scenario], seed, max(maxfev - n_cand, 50),
-             roll, x0=None if best is None else best[1])  # fmt: skip
-    r["nfev"] += n_cand
-    # (a guard: Box's best vertex is at most its first)
-    if best is not None and (not r["success"] or r["cost"] > best[0]):
-        r.update(success=True, x=best[1], cost=best[0], runs=[best[2]],
-                 message="the best candidate")  # fmt: skip
+    r["nfev"] += len(candidates)
+    if best is not None and (not r["success"] or best[0] < r["cost"]):
+        again = tune(lambda x, sc: (x[0], x[1]), bounds, [scenario], seed, maxfev, roll,
+                     x0=best[1])  # fmt: skip
+        nfev = r["nfev"] + again["nfev"]
+        if again["success"] and again["cost"] <= best[0]:
+            r = again
+        else:  # (a guard: Box's best vertex is at most its first)
+            r = {"success": True, "converged": False, "x": best[1], "cost": best[0],
+                 "runs": [best[2]], "message": "the best candidate"}  # fmt: skip
+        r["nfev"] = nfev
+        r["message"] += " (from the best candidate)"
     if r["success"]:
         r["gains"] = {"k1r": r["x"][0], "k2r": r["x"][1]}
     return r

@@ -349,3 +349,69 @@ def test_two_families_over_two_workers_give_the_serial_files(tmp_path):
     text = one["summary.md"].decode()
     assert "### The split-μ curve" in text and "### The ISO 3888-1 lane change" in text
     assert "– %" not in text
+
+
+# --- the oracle: a bound under the same margin rule ---------------------------------------------
+def test_the_oracle_bounds_every_constant_gain_law_that_keeps_the_rule():
+    """On the lane change at 21.1 m/s, mu 0.92 the oracle starts from the best of the other
+    constant-gain laws' gains (2WS, zero-sideslip, box, box-scheduled, box-lane) that keeps
+    the band and its margin over the whole path: its J is at most each of theirs."""
+    import gymnasium as gym
+
+    from agents.baselines import BoxOraclePolicy
+    from agents.tuning import band_constraints, tune_constant
+
+    oracle = BoxOraclePolicy(gym.make("FourWS-LaneChangeRandom-v0"))
+    sc = {"speed": 21.1, "mu": 0.92, "direction": 1}
+    cands = oracle.candidates_for(sc)
+    assert len(cands) == 5 and cands[0] == (0.0, 0.0)
+    lane = tune_constant(None, rollout=oracle.tuning_rollout())  # box-lane, the nominal's
+    assert cands[4] == (lane["gains"]["k1r"], lane["gains"]["k2r"])
+    roll = oracle.tuning_rollout()
+    runs = [roll.run(k1r=a, k2r=b, scenario=sc) for a, b in cands]
+    keep = [m.cost for m in runs if m.completed and band_constraints([m])[0] >= 0.0]
+    assert keep  # some law keeps the rule here
+    k1r, k2r = oracle.gains_for(sc, retune=True)
+    m = roll.run(k1r=k1r, k2r=k2r, scenario=sc)
+    assert m.completed and m.room >= 0.0
+    assert m.cost <= min(keep)
+    plain = tune_constant(sc, rollout=roll)  # here the tuning alone beats every candidate
+    assert (k1r, k2r) == (plain["gains"]["k1r"], plain["gains"]["k2r"])
+    # a short budget leaves the tuning above a candidate: it runs again from it, never above
+    short = tune_constant(sc, rollout=roll, maxfev=50)
+    assert short["success"] and short["cost"] > plain["cost"]
+    again = tune_constant(sc, rollout=roll, maxfev=50, candidates=[(k1r, k2r), (0.0, 0.0)])
+    assert again["cost"] <= plain["cost"] and "(from the best candidate)" in again["message"]
+    assert again["nfev"] > short["nfev"]
+
+
+def test_a_scenario_without_in_band_gains_is_an_oracle_failure(tmp_path):
+    """The split-mu scenario of seed 2,000,001 (1.27 mu g on the patch) has no constant gains
+    that keep the band: box-oracle's episode there is an oracle failure (not driven, not
+    completed, no metrics), not box's gains in disguise."""
+    import csv
+
+    import gymnasium as gym
+
+    from experiments import evaluate as E
+    from experiments.study.family import FAMILIES
+    from experiments.study.protocol import ORACLE_FAILURE
+
+    fam = FAMILIES["splitmu"]
+    bad = gym.make(fam.random_env).unwrapped.scenario_of(2_000_001)
+    ok = {"speed": 20.0, "radius": 120.0, "mu": 0.9, "direction": 1}
+    logs = []
+    st = E.Study(fam, E.expand_controllers(["box-oracle", "box"], fam=fam), scenarios=[ok, bad])
+    ((eps, _),) = E.evaluate_families([st], log=logs.append, traces=False)
+    by = {(e.agent, e.set, e.scenario_id): e for e in eps}
+    fail = by[("box-oracle", "test", 1)].metrics
+    assert fail["termination"] == ORACLE_FAILURE and not fail["completed"]
+    assert fail["length"] == 0 and fail["cost"] is None
+    assert by[("box-oracle", "test", 0)].metrics["completed"]
+    assert by[("box", "test", 1)].metrics["length"] > 0  # box drives it (and leaves the band)
+    assert any("reported as oracle failures" in line for line in logs)
+    E.write_results(eps, [ok, bad], tmp_path, figures=False)
+    rows = [r for r in csv.DictReader((tmp_path / "episodes.csv").open())
+            if r["agent"] == "box-oracle" and r["scenario_id"] == "1"]  # fmt: skip
+    assert rows[0]["termination"] == ORACLE_FAILURE and rows[0]["cost"] == ""
+    assert "nan" not in (tmp_path / "episodes.csv").read_text().lower()

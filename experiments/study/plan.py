@@ -21,7 +21,7 @@ import fourws_gym  # noqa: F401  (registers the envs)
 from experiments import parallel
 from experiments.study.family import CURVE, SETTINGS, TEST_SEED, Family, plant_kwargs
 from experiments.study.family import stratum as stratum_of
-from experiments.study.protocol import Agent, Episode, run_episodes
+from experiments.study.protocol import Agent, Episode, oracle_failure_metrics, run_episodes
 
 #: Scenarios per chunk of a classical controller's episodes (:func:`episode_chunks`).
 BLOCK = 25
@@ -84,22 +84,33 @@ def run_chunk(chunk: Chunk) -> tuple[list, float]:
         from agents import baselines
 
         baselines.load_shipped_oracle()
-        baselines.oracle_cache_put(chunk.oracle)
+        baselines.oracle_cache_put([(k, g) for k, g in chunk.oracle if g is not None])
     if not chunk.agent.classical:
         import torch
 
         torch.set_num_threads(1)
     t0 = time.perf_counter()
     plant = chunk_plant(chunk)
-    runs = run_episodes(chunk.agent, list(chunk.scenarios), chunk.env_id, None, chunk.traces,
-                        plant)  # fmt: skip
+    # an oracle's scenario without in-band gains is an oracle failure, not driven
+    drive = [j for j in range(len(chunk.scenarios))
+             if not chunk.oracle or chunk.oracle[j][1] is not None]  # fmt: skip
+    runs = run_episodes(chunk.agent, [chunk.scenarios[j] for j in drive], chunk.env_id, None,
+                        chunk.traces, plant) if drive else []  # fmt: skip
+    done = dict(zip(drive, runs, strict=True))
+    runs = [done.get(j) or (oracle_failure_metrics(), {}) for j in range(len(chunk.scenarios))]
     return runs, time.perf_counter() - t0
+
+
+#: Oracle cache keys of the scenarios on which its tuning found no in-band gains (this
+#: process's evaluations: not tuned again).
+_FAILED: set = set()
 
 
 def _oracle_gains(chunks: list[Chunk], pool: parallel.Workers, log=None) -> list[Chunk]:
     """Tune ``box-oracle`` on every scenario of its chunks not yet tuned (over ``pool``) and
     give each oracle chunk the gains of its scenarios. A scenario on which no constant gains
-    keep the band gets ``box``'s (the oracle drives it as ``box``; ``log`` names them)."""
+    keep the band and its margin gets None: an oracle failure (:data:`ORACLE_FAILURE`, not
+    driven; ``log`` names them)."""
     from dataclasses import replace
 
     from agents import baselines
@@ -116,30 +127,30 @@ def _oracle_gains(chunks: list[Chunk], pool: parallel.Workers, log=None) -> list
         for sc in c.scenarios:  # the scenario as the episode's env reads it (run_episodes)
             env.reset(seed=0, options=sc) if sc else env.reset(seed=0)
             scs.append(env.unwrapped.scenario)
-        box = baselines.BoxTunedPolicy(env)
         env.close()
-        cfg = todo.setdefault(oracle.config_key, (oracle, {}, (box.k1r, box.k2r)))
+        cfg = todo.setdefault(oracle.config_key, (oracle, {}))
         keys[id(c)] = [oracle.cache_key(sc) for sc in scs]
         for sc, k in zip(scs, keys[id(c)], strict=True):
-            if baselines.oracle_cache_get(k) is None:
+            if baselines.oracle_cache_get(k) is None and k not in _FAILED:
                 cfg[1][k[1]] = sc
     untuned = []
-    for oracle, missing, box_gains in todo.values():
+    for oracle, missing in todo.values():
         if missing:
             scs = list(missing.values())
             got = oracle.tune_many(scs, pool.workers, mapper=pool.map, strict=False)
             for sc, g in zip(scs, got, strict=True):
                 if g is None:
                     untuned.append(sc)
-                    baselines.oracle_cache_put([(oracle.cache_key(sc), box_gains)])
+                    _FAILED.add(oracle.cache_key(sc))
     if untuned and log:
-        log(f"box-oracle: no constant gains keep the band on {len(untuned)} scenario(s); it "
-            "drives them with box's gains: " + "; ".join(
+        log(f"box-oracle: no constant gains keep the band and its margin on {len(untuned)} "
+            "scenario(s), reported as oracle failures: " + "; ".join(
                 ", ".join(f"{k} {v:.4g}" for k, v in sc.items()) for sc in untuned[:4])
             + ("; ..." if len(untuned) > 4 else ""))  # fmt: skip
     get = baselines.oracle_cache_get
     return [replace(c, oracle=tuple((k, get(k)) for k in keys[id(c)])) if id(c) in keys else c
             for c in chunks]  # fmt: skip
+
 
 
 # --- compiling once, over the workers -------------------------------------------------------
@@ -282,7 +293,8 @@ def evaluate_families(
                 log(f" {st.fam.name}:")
             for name, dt in seconds.items():
                 log(f"  {name:<16} {dt:6.1f} s")
-        bad = [e for e in episodes if not math.isfinite(e.metrics["rms_beta"])]
+        bad = [e for e in episodes if e.metrics["rms_beta"] is not None
+               and not math.isfinite(e.metrics["rms_beta"])]  # fmt: skip
         if bad and log:
             log(
                 f"WARNING: {len(bad)} episode(s) with a non-finite state (the physics returned "

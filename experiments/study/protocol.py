@@ -288,6 +288,19 @@ def run_episodes(
     return out
 
 
+#: The termination of a ``box-oracle`` episode not driven: no constant gains keep the band
+#: and its margin on the scenario (an oracle failure, never completed).
+ORACLE_FAILURE = "oracle_failure"
+
+
+def oracle_failure_metrics() -> dict[str, Any]:
+    """The metrics of an oracle failure: not completed, no step driven, no figure of merit
+    (None: an empty cell in the files)."""
+    return {**dict.fromkeys((*M.METRICS, M.RATE_METRIC)), "band_exit": False,
+            "completed": False, "length": 0, "time": 0.0,
+            "termination": ORACLE_FAILURE}  # fmt: skip
+
+
 #: The metrics of a recorded nominal evaluation that are compared within its tolerance,
 #: and those that must reproduce exactly.
 RECORDED_METRICS = ("cost", "rms_beta", "max_abs_beta", "drag_work", "max_abs_e_y", "return",
