@@ -415,3 +415,31 @@ def test_a_scenario_without_in_band_gains_is_an_oracle_failure(tmp_path):
             if r["agent"] == "box-oracle" and r["scenario_id"] == "1"]  # fmt: skip
     assert rows[0]["termination"] == ORACLE_FAILURE and rows[0]["cost"] == ""
     assert "nan" not in (tmp_path / "episodes.csv").read_text().lower()
+
+
+def test_the_answer_per_family_is_one_paragraph_per_setting_and_stratum():
+    from experiments.study.family import FAMILIES
+    from experiments.study.protocol import Episode, oracle_failure_metrics
+    from experiments.study.report import document, family_answer
+
+    def m(cost, done=True):
+        return {"cost": cost, "rms_beta": 0.01, "drag_work": 1.0, "max_abs_beta": 0.01,
+                "max_abs_e_y": 0.1, "completed": done, "termination": ""}  # fmt: skip
+
+    eps = []
+    for setting in ("hidden-mu", "told-mu"):
+        for i, strat in enumerate(("below", "below", "above")):
+            o = oracle_failure_metrics() if i == 2 else m(0.1)
+            eps.append(Episode("box-oracle", "box-oracle", None, "test", i, {}, o,
+                               setting=setting, stratum=strat))  # fmt: skip
+            eps.append(Episode("box", "box", None, "test", i, {}, m((0.08, 0.1, 0.11)[i]),
+                               setting=setting, stratum=strat))  # fmt: skip
+    text = family_answer(eps, FAMILIES["curve"])
+    assert "\n" not in text and text.startswith("**The curve.** μ hidden: At ≤ 0.75 μg (2 "
+                                                "scenarios) the controllers complete box-oracle "
+                                                "2, box 2; ")  # fmt: skip
+    assert "box has the lowest J against box-oracle (-10.0 %)" in text  # 0.09 vs 0.10, paired
+    assert "At > 0.75 μg (1 scenario) the controllers complete box-oracle 0, box 1" in text
+    assert text.count("(oracle failures)") == 2 and text.index(" μ told: ") > 0
+    doc, _, _ = document(eps)
+    assert doc.startswith(text + "\n")  # the answer opens the document

@@ -1,11 +1,13 @@
 """The study's report: tables, the answer per family, ``summary.md`` / ``.csv`` and the
 sections of ``RESULTS.md``.
 
-Per family and information setting (:mod:`experiments.study.family`) the document opens
-with one plain paragraph generated from the numbers (:func:`answer`), then the nominal
-table and, per set (test, each plant's), one table per stratum of the peak lateral demand
-(an empty stratum says so): each controller's completion, its own metrics over the
-scenarios it completes and its J paired against the references within the stratum.
+The document opens with the answer per family, one plain paragraph generated from the
+numbers of its test set per setting and stratum (:func:`family_answer`). Then per family and
+information setting (:mod:`experiments.study.family`) a paragraph on its sets
+(:func:`answer`), the nominal table and, per set (test, each plant's), one table per
+stratum of the peak lateral demand (an empty stratum says so): each controller's
+completion, its own metrics over the scenarios it completes and its J paired against the
+references within the stratum.
 """
 
 from __future__ import annotations
@@ -184,6 +186,62 @@ def answer(rows: list[dict[str, Any]], fam: Family, setting: str = "told-mu") ->
     return text.strip()
 
 
+def _stratum_clause(sel: list[dict[str, Any]], title: str, ref: str = "box-oracle") -> str:
+    """One stratum's clause of :func:`family_answer`: who completes how many, then the lowest
+    J paired against ``ref`` among those completing at least as many as ``ref``, and the
+    learned agents' J against it."""
+    n = sel[0]["n_episodes"]
+    text = f"{title} ({n} scenario{'s' if n != 1 else ''})"
+    if not any(r["completed"] > 0 for r in sel):
+        return text + " no controller completes any"
+    comp = ", ".join(f"{r['controller']} {r['completed']:.3g}" for r in sel)
+    text += f" the controllers complete {comp}"
+    top, best, bar = _best(sel, ref)
+    if best is None:
+        return text + f"; none pairs with {ref}"
+    if best["controller"] == ref:
+        text += f"; of those completing at least {bar:.3g}, none has a J below {ref}'s"
+    else:
+        text += (f"; of those completing at least {bar:.3g}, {best['controller']} has the "
+                 f"lowest J against {ref} ({_pct(best, f'dJ_vs_{ref}')})")  # fmt: skip
+    learned = [r for r in sel if r["controller"] in ("ppo", "sac") and r is not best
+               and math.isfinite(r.get(f"dJ_vs_{ref}", math.nan))]  # fmt: skip
+    if learned:
+        text += "; the learned agents' J against it, paired: " + ", ".join(
+            f"{r['controller']} {_pct(r, f'dJ_vs_{ref}')}" for r in learned)  # fmt: skip
+    return text
+
+
+def family_answer(episodes: list[Episode], fam: Family) -> str:
+    """The answer for family ``fam`` as one plain paragraph from the numbers of its test
+    set, per information setting (the primary first) and per stratum of the peak lateral
+    demand: each controller's completion, then, among those completing at least as many
+    as box-oracle, the lowest J paired against it (within the stratum), and the learned
+    agents' J against it; where box-oracle has oracle failures, how many."""
+    from experiments.study.protocol import ORACLE_FAILURE
+
+    eps = [e for e in episodes if e.family == fam.name and e.set == "test"]
+    head = f"**{fam.title}.** "
+    if not eps:
+        return head + "No test set was evaluated."
+    parts = []
+    for setting in dict.fromkeys(e.setting for e in eps):
+        mine = [e for e in eps if e.setting == setting]
+        clauses = []
+        for k in STRATA:
+            sel = summarize(mine, stratum=k)
+            if sel:
+                clauses.append(_stratum_clause(sel, STRATUM_TITLES[k].replace("demand", "At")))
+        failed = len({e.scenario_id for e in mine
+                      if e.metrics.get("termination") == ORACLE_FAILURE})  # fmt: skip
+        text = f"{SETTING_TITLES[setting]}: " + ". ".join(clauses) + "."
+        if failed:
+            text += (f" box-oracle finds no constant gains that keep the band and its margin on "
+                     f"{failed} scenario{'s' if failed != 1 else ''} (oracle failures).")
+        parts.append(text)
+    return head + " ".join(parts)
+
+
 def target_report(rows: list[dict[str, Any]]) -> str:
     """The study's criteria for a learned controller on the curve's test set, each stated
     with its result: it completes every scenario; its J is at least 10 % below
@@ -250,6 +308,8 @@ def document(episodes: list[Episode],
     rows = summarize(episodes)
     parts = []
     wheres = list(dict.fromkeys((r["family"], r["setting"]) for r in rows))
+    for fam_name in dict.fromkeys(f for f, _ in wheres):  # the answers first, one per family
+        parts.append(family_answer(episodes, FAMILIES[fam_name]) + "\n")
     for fam_name, setting in wheres:
         fam = FAMILIES[fam_name]
         sel = [r for r in rows if (r["family"], r["setting"]) == (fam_name, setting)]
