@@ -34,19 +34,20 @@ def test_two_workers_give_the_files_of_one(tmp_path, monkeypatch):
     agents = E.expand_controllers(names)
     if shipped_agents("ppo"):
         agents += E.expand_controllers(["ppo"], seeds=[0])
-    # test scenarios 49 (in the oracle's shipped table) and 50 (not), the low-mu plant;
-    # blocks of 1 cut the classical controllers' episodes
+    # the stratified test set from seed 49: scenario 49 (0.53 mu g, in the oracle's shipped
+    # table) and 52 (0.78 mu g, not), the low-mu plant; blocks of 1 cut the classical
+    # controllers' episodes
     kw = dict(agents=agents, n_test=2, test_seed=E.TEST_SEED + 49, plants=("low-mu",), block=1)
     _fresh_oracle_cache(monkeypatch)
     two = _files(tmp_path, "two", workers=2, backend="process", **kw)
-    # the oracle's gains of the nominal curve and scenario 50 were tuned over the workers
+    # the oracle's gains of the nominal curve and scenario 52 were tuned over the workers
     # (equal to the serial tunings: test_task.py) and are now in this process's cache
     import gymnasium as gym
 
     nominal = baselines.BoxOraclePolicy(gym.make(E.NOMINAL_ENV)).config_key
     for k, sc in (
         (nominal, E.nominal_scenario()),
-        (baselines.default_oracle_key(), E.test_scenarios(1, E.TEST_SEED + 50)[0]),
+        (baselines.default_oracle_key(), E.test_scenarios(1, E.TEST_SEED + 52)[0]),
     ):
         assert (k, baselines.scenario_key(sc), 0) in baselines._ORACLE_CACHE
     one = _files(tmp_path, "one", workers=1, **kw)
