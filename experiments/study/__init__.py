@@ -55,8 +55,11 @@ section of ``DIR/RESULTS.md`` and copies three figures there (``report.write_doc
 Episodes of one controller run in lockstep (one batched ``predict`` per step over all its
 scenarios); the nominal episode runs alone, as ``protocol.nominal_record`` does, so that a
 shipped agent's recorded nominal evaluation is reproduced bit for bit. ``box-oracle`` is one
-policy per env (it reads its env's scenario); where its tuning finds no constant gains that
-keep the band, it drives that scenario with ``box``'s gains (the log names them).
+policy per env (it reads its env's scenario), tuned with the same margin rule, starting
+again from the other constant-gain laws' gains where one that keeps the rule beats it (so it
+bounds them); where no constant gains keep the band and its margin, that scenario is an
+oracle failure (``protocol.ORACLE_FAILURE``: not driven, not completed, empty metric cells;
+the log names them).
 
 ``--workers N`` (default: the CPU count) runs the episodes over N worker processes, or Ray
 tasks (``--backend``; :mod:`experiments.parallel`), in chunks (:mod:`experiments.study.plan`):
