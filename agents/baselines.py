@@ -191,10 +191,10 @@ class BoxOraclePolicy(RearSteerPolicy):
     The gains are tuned on the first call for a scenario (:func:`agents.tuning.tune_constant`,
     the same optimiser settings and margin rule as ``box``, on the env's own configuration,
     or with the plant fields ``tire``, ``params``, ``road_mu_factor`` replaced by ``plant``,
-    e.g. ``plant={}`` for the reference plant), starting from the best of the other
-    constant-gain laws' gains on that scenario that keeps the rule (:meth:`candidates_for`),
-    so that it is at most the J of each of them that keeps it, and cached; the gains of the
-    held-out test scenarios under the default configuration ship in
+    e.g. ``plant={}`` for the reference plant), then, where one of the other constant-gain
+    laws' gains on that scenario (:meth:`candidates_for`) keeps the rule with a lower J,
+    again from the best of them, so that it is at most the J of each that keeps it; cached;
+    the gains of held-out test scenarios under the default configuration ship in
     ``agents/pretrained/box_oracle.json`` (``fourws optimize --problem oracle
     --write-baseline``). One policy drives one env
     (``per_env``): :meth:`for_env` gives the policy of another env, sharing the cache.

@@ -152,7 +152,6 @@ def _oracle_gains(chunks: list[Chunk], pool: parallel.Workers, log=None) -> list
             for c in chunks]  # fmt: skip
 
 
-
 # --- compiling once, over the workers -------------------------------------------------------
 #: Rough seconds each compiled entry takes from an empty cache (the plan's order, largest
 #: first): the cars' reset / the single env's step, the vector env's SIMD or car-by-car step,
