@@ -200,10 +200,12 @@ def test_compare_one_family_writes_one_document_without_tables_of_dashes(tmp_pat
     assert main(["compare", "--scenario", "lanechange", "--n-test", "2", "--no-figures",
                  "--workers", "1", "--out", str(out)]) == 0  # fmt: skip
     text = (out / "summary.md").read_text()
-    assert text.startswith("### The ISO 3888-1 lane change, μ hidden\n\n**The ISO 3888-1 lane "
-                           "change, μ hidden.** On the 2 held-out test scenarios the "
-                           "controllers complete: ")  # fmt: skip
-    hidden, told = text.split("### The ISO 3888-1 lane change, μ told\n")
+    assert text.startswith("**The ISO 3888-1 lane change.** μ hidden: At ≤ 0.75 μg (1 "
+                           "scenario) the controllers complete 2ws ")  # the answer first
+    assert ("\n### The ISO 3888-1 lane change, μ hidden\n\n**The ISO 3888-1 lane change, μ "
+            "hidden.** On the 2 held-out test scenarios the controllers complete: ") in text
+    hidden, told = text.split("### The ISO 3888-1 lane change, μ hidden\n")[1].split(
+        "### The ISO 3888-1 lane change, μ told\n")  # fmt: skip
     # mu-told agents are evaluated with mu told only, and the hidden tables name them
     assert "| ppo |" in told and "| box-scheduled |" in told
     assert "| ppo |" not in hidden and "| box-scheduled |" not in hidden

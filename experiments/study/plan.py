@@ -120,6 +120,7 @@ def _oracle_gains(chunks: list[Chunk], pool: parallel.Workers, log=None) -> list
         return chunks
     todo: dict[str, tuple] = {}  # tuning configuration -> (oracle, {scenario key: scenario})
     keys: dict[int, list] = {}
+    seen: dict[tuple, dict] = {}  # every oracle scenario's cache key -> the scenario
     for c in oracle_chunks:
         env = gym.make(c.env_id, **c.agent.env_kwargs, **(chunk_plant(c) or {}))
         oracle = baselines.BoxOraclePolicy(env, plant={} if c.plant else None)
@@ -131,17 +132,17 @@ def _oracle_gains(chunks: list[Chunk], pool: parallel.Workers, log=None) -> list
         cfg = todo.setdefault(oracle.config_key, (oracle, {}))
         keys[id(c)] = [oracle.cache_key(sc) for sc in scs]
         for sc, k in zip(scs, keys[id(c)], strict=True):
+            seen.setdefault(k, sc)
             if baselines.oracle_cache_get(k) is None and k not in _FAILED:
                 cfg[1][k[1]] = sc
-    untuned = []
     for oracle, missing in todo.values():
         if missing:
             scs = list(missing.values())
             got = oracle.tune_many(scs, pool.workers, mapper=pool.map, strict=False)
             for sc, g in zip(scs, got, strict=True):
                 if g is None:
-                    untuned.append(sc)
                     _FAILED.add(oracle.cache_key(sc))
+    untuned = [sc for k, sc in seen.items() if k in _FAILED]
     if untuned and log:
         log(f"box-oracle: no constant gains keep the band and its margin on {len(untuned)} "
             "scenario(s), reported as oracle failures: " + "; ".join(
