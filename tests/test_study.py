@@ -99,11 +99,17 @@ def test_demand_is_u2_kappa_over_mu_g():
     assert stratum("FourWS-CurveRandom-v0", fast) == "above"
 
 
-def test_todays_test_sets_lie_below_the_limit():
-    from experiments.study.family import FAMILIES, stratum
+def test_every_distribution_reaches_the_adhesion_limit():
+    """RandomConfig.max_lateral_acc is 0.9 by default: every family's randomised env draws
+    demands above the stratum limit, up to 0.9 mu g and never beyond."""
+    from experiments.study.family import FAMILIES, demand
+    from fourws_gym.envs.config import RandomConfig
 
+    assert RandomConfig().max_lateral_acc == 0.9
     for fam in FAMILIES.values():
-        assert {stratum(fam.random_env, sc) for sc in fam.test_scenarios(20)} == {"below"}
+        d = [demand(fam.random_env, sc) for sc in fam.test_scenarios(60)]
+        assert max(d) <= 0.9 + 1e-12, fam.name
+        assert max(d) > 0.85 and sum(x > 0.75 for x in d) >= 5, (fam.name, max(d))
 
 
 def test_stratified_draw_puts_a_third_above_the_limit():
@@ -122,7 +128,20 @@ def test_stratified_draw_puts_a_third_above_the_limit():
         env = gym.make(env_id, **kw).unwrapped
         assert all(env.scenario_of(s) == sc for s, sc in drawn)  # what reset(seed=s) drives
     with pytest.raises(ValueError, match=r"0 of the 3 scenarios demand > 0.75 μg in 500 draws"):
-        stratified_scenarios("FourWS-CurveRandom-v0", 9, max_draws=500)  # stops at 0.75 μg
+        stratified_scenarios("FourWS-CurveRandom-v0", 9, max_draws=500,
+                             env_kwargs={"max_lateral_acc": 0.75})  # stops at 0.75 μg
+
+
+def test_the_study_draws_its_test_set_stratified():
+    from experiments.study.family import FAMILIES, demand, stratified_scenarios
+    from experiments.study.plan import Study
+
+    fam = FAMILIES["curve"]
+    st = Study(fam, [], n_test=9)
+    scs = st.draw()
+    assert list(zip(st.seeds, scs, strict=True)) == stratified_scenarios(fam.random_env, 9)
+    assert sum(demand(fam.random_env, sc) > 0.75 for sc in scs) == 3
+    assert st.draw() is scs  # drawn once
 
 
 def test_an_empty_stratum_reads_no_scenarios():
@@ -173,14 +192,27 @@ def test_every_episode_reports_its_rear_rate_from_its_own_trace():
 def test_compare_one_family_writes_one_document_without_tables_of_dashes(tmp_path):
     import csv
 
+    import gymnasium as gym
+
     from experiments.cli import main
 
     out = tmp_path / "lc"
     assert main(["compare", "--scenario", "lanechange", "--n-test", "2", "--no-figures",
                  "--workers", "1", "--out", str(out)]) == 0  # fmt: skip
     text = (out / "summary.md").read_text()
-    assert text.startswith("**The ISO 3888-1 lane change, μ told.** On the 2 held-out test "
-                           "scenarios the controllers complete: ")  # fmt: skip
+    assert text.startswith("**The ISO 3888-1 lane change.** μ hidden: At ≤ 0.75 μg (1 "
+                           "scenario) the controllers complete 2ws ")  # the answer first
+    assert ("\n### The ISO 3888-1 lane change, μ hidden\n\n**The ISO 3888-1 lane change, μ "
+            "hidden.** On the 2 held-out test scenarios the controllers complete: ") in text
+    hidden, told = text.split("### The ISO 3888-1 lane change, μ hidden\n")[1].split(
+        "### The ISO 3888-1 lane change, μ told\n")  # fmt: skip
+    # mu-told agents are evaluated with mu told only, and the hidden tables name them
+    assert "| ppo |" in told and "| box-scheduled |" in told
+    assert "| ppo |" not in hidden and "| box-scheduled |" not in hidden
+    assert ("μ told agents, evaluated in the μ told tables only: box-scheduled, ppo (3 seeds), "
+            "sac (3 seeds).") in hidden  # fmt: skip
+    for c in ("box", "box-lane", "box-oracle", "2ws", "zero-sideslip"):  # read no mu: both
+        assert f"| {c} |" in hidden and f"| {c} |" in told
     for title in ("Nominal ISO 3888-1 lane change (80 km/h, μ 1)", "Held-out test set",
                   "Test set on a plant nobody was tuned or trained on: mass and yaw inertia"):
         assert f"**{title}" in text
@@ -191,12 +223,38 @@ def test_compare_one_family_writes_one_document_without_tables_of_dashes(tmp_pat
             assert cells[3] != "–", line
     rows = list(csv.DictReader((out / "summary.csv").open()))
     assert {r["family"] for r in rows} == {"lanechange"}
+    assert {r["setting"] for r in rows} == {"hidden-mu", "told-mu"}
     assert {r["set"] for r in rows} == {"nominal", "test", "plant:calspan", "plant:heavy",
                                         "plant:low-mu"}  # fmt: skip
-    assert (out / "test_scenarios_lanechange.csv").is_file()
+    drawn = list(csv.DictReader((out / "test_scenarios_lanechange.csv").open()))
+    env = gym.make("FourWS-LaneChangeRandom-v0").unwrapped
+    assert [env.scenario_of(int(r["seed"]))["speed"] for r in drawn] == [
+        float(r["speed"]) for r in drawn]  # each scenario with the seed it was drawn from
     eps = list(csv.DictReader((out / "episodes.csv").open()))
-    assert {e["stratum"] for e in eps} == {"below"} and "radius_m" not in eps[0]
+    test = {e["scenario_id"]: e["stratum"] for e in eps if e["set"] == "test"}
+    assert sorted(test.values()) == ["above", "below"] and "radius_m" not in eps[0]
+    for set_ in ("Held-out test set", "Test set on a plant nobody was tuned or trained on: "
+                 "CALSPAN tyre instead of the Magic Formula"):  # every set per stratum
+        assert f"**{set_}, demand ≤ 0.75 μg** (1 scenario;" in text
+        assert f"**{set_}, demand > 0.75 μg** (1 scenario;" in text
     assert all(float(e["rear_rate_rms_rad"]) >= 0.0 for e in eps)
+
+
+def test_each_agent_declares_its_information_setting():
+    from experiments.study.family import SETTINGS, setting_of
+    from experiments.study.protocol import Agent, expand_controllers
+
+    assert list(SETTINGS) == ["hidden-mu", "told-mu"]  # the primary setting first
+    assert SETTINGS["hidden-mu"] == {"observe_mu": False}
+    assert setting_of({"observe_mu": False}) == "hidden-mu"
+    assert setting_of({}) == setting_of({"observe_mu": True}) == "told-mu"
+    got = {a.name: a.setting for a in expand_controllers(["box", "box-scheduled", "box-oracle",
+                                                          "2ws", "ppo_seed0"])}  # fmt: skip
+    assert got == {"box": None, "box-scheduled": "told-mu", "box-oracle": None, "2ws": None,
+                   "ppo_seed0": "told-mu"}  # fmt: skip
+    hidden = Agent("ppo", "x.zip", 0, {"observe_mu": False}, setting="hidden-mu")
+    assert hidden.runs_in("hidden-mu") and not hidden.runs_in("told-mu")
+    assert Agent("box", "box").runs_in("hidden-mu") and Agent("box", "box").runs_in("told-mu")
 
 
 def test_compare_refuses_an_unknown_family(capsys):
@@ -293,3 +351,97 @@ def test_two_families_over_two_workers_give_the_serial_files(tmp_path):
     text = one["summary.md"].decode()
     assert "### The split-μ curve" in text and "### The ISO 3888-1 lane change" in text
     assert "– %" not in text
+
+
+# --- the oracle: a bound under the same margin rule ---------------------------------------------
+def test_the_oracle_bounds_every_constant_gain_law_that_keeps_the_rule():
+    """On the lane change at 21.1 m/s, mu 0.92 the oracle starts from the best of the other
+    constant-gain laws' gains (2WS, zero-sideslip, box, box-scheduled, box-lane) that keeps
+    the band and its margin over the whole path: its J is at most each of theirs."""
+    import gymnasium as gym
+
+    from agents.baselines import BoxOraclePolicy
+    from agents.tuning import band_constraints, tune_constant
+
+    oracle = BoxOraclePolicy(gym.make("FourWS-LaneChangeRandom-v0"))
+    sc = {"speed": 21.1, "mu": 0.92, "direction": 1}
+    cands = oracle.candidates_for(sc)
+    assert len(cands) == 5 and cands[0] == (0.0, 0.0)
+    lane = tune_constant(None, rollout=oracle.tuning_rollout())  # box-lane, the nominal's
+    assert cands[4] == (lane["gains"]["k1r"], lane["gains"]["k2r"])
+    roll = oracle.tuning_rollout()
+    runs = [roll.run(k1r=a, k2r=b, scenario=sc) for a, b in cands]
+    keep = [m.cost for m in runs if m.completed and band_constraints([m])[0] >= 0.0]
+    assert keep  # some law keeps the rule here
+    k1r, k2r = oracle.gains_for(sc, retune=True)
+    m = roll.run(k1r=k1r, k2r=k2r, scenario=sc)
+    assert m.completed and m.room >= 0.0
+    assert m.cost <= min(keep)
+    plain = tune_constant(sc, rollout=roll)  # here the tuning alone beats every candidate
+    assert (k1r, k2r) == (plain["gains"]["k1r"], plain["gains"]["k2r"])
+    # a short budget leaves the tuning above a candidate: it runs again from it, never above
+    short = tune_constant(sc, rollout=roll, maxfev=50)
+    assert short["success"] and short["cost"] > plain["cost"]
+    again = tune_constant(sc, rollout=roll, maxfev=50, candidates=[(k1r, k2r), (0.0, 0.0)])
+    assert again["cost"] <= plain["cost"] and "(from the best candidate)" in again["message"]
+    assert again["nfev"] > short["nfev"]
+
+
+def test_a_scenario_without_in_band_gains_is_an_oracle_failure(tmp_path):
+    """The split-mu scenario of seed 2,000,001 (1.27 mu g on the patch) has no constant gains
+    that keep the band: box-oracle's episode there is an oracle failure (not driven, not
+    completed, no metrics), not box's gains in disguise."""
+    import csv
+
+    import gymnasium as gym
+
+    from experiments import evaluate as E
+    from experiments.study.family import FAMILIES
+    from experiments.study.protocol import ORACLE_FAILURE
+
+    fam = FAMILIES["splitmu"]
+    bad = gym.make(fam.random_env).unwrapped.scenario_of(2_000_001)
+    ok = {"speed": 20.0, "radius": 120.0, "mu": 0.9, "direction": 1}
+    logs = []
+    st = E.Study(fam, E.expand_controllers(["box-oracle", "box"], fam=fam), scenarios=[ok, bad])
+    ((eps, _),) = E.evaluate_families([st], log=logs.append, traces=False)
+    by = {(e.agent, e.set, e.scenario_id): e for e in eps}
+    fail = by[("box-oracle", "test", 1)].metrics
+    assert fail["termination"] == ORACLE_FAILURE and not fail["completed"]
+    assert fail["length"] == 0 and fail["cost"] is None
+    assert by[("box-oracle", "test", 0)].metrics["completed"]
+    assert by[("box", "test", 1)].metrics["length"] > 0  # box drives it (and leaves the band)
+    assert any("reported as oracle failures" in line for line in logs)
+    E.write_results(eps, [ok, bad], tmp_path, figures=False)
+    rows = [r for r in csv.DictReader((tmp_path / "episodes.csv").open())
+            if r["agent"] == "box-oracle" and r["scenario_id"] == "1"]  # fmt: skip
+    assert rows[0]["termination"] == ORACLE_FAILURE and rows[0]["cost"] == ""
+    assert "nan" not in (tmp_path / "episodes.csv").read_text().lower()
+
+
+def test_the_answer_per_family_is_one_paragraph_per_setting_and_stratum():
+    from experiments.study.family import FAMILIES
+    from experiments.study.protocol import Episode, oracle_failure_metrics
+    from experiments.study.report import document, family_answer
+
+    def m(cost, done=True):
+        return {"cost": cost, "rms_beta": 0.01, "drag_work": 1.0, "max_abs_beta": 0.01,
+                "max_abs_e_y": 0.1, "completed": done, "termination": ""}  # fmt: skip
+
+    eps = []
+    for setting in ("hidden-mu", "told-mu"):
+        for i, strat in enumerate(("below", "below", "above")):
+            o = oracle_failure_metrics() if i == 2 else m(0.1)
+            eps.append(Episode("box-oracle", "box-oracle", None, "test", i, {}, o,
+                               setting=setting, stratum=strat))  # fmt: skip
+            eps.append(Episode("box", "box", None, "test", i, {}, m((0.08, 0.1, 0.11)[i]),
+                               setting=setting, stratum=strat))  # fmt: skip
+    text = family_answer(eps, FAMILIES["curve"])
+    assert "\n" not in text and text.startswith("**The curve.** μ hidden: At ≤ 0.75 μg (2 "
+                                                "scenarios) the controllers complete box-oracle "
+                                                "2, box 2; ")  # fmt: skip
+    assert "box has the lowest J against box-oracle (-10.0 %)" in text  # 0.09 vs 0.10, paired
+    assert "At > 0.75 μg (1 scenario) the controllers complete box-oracle 0, box 1" in text
+    assert text.count("(oracle failures)") == 2 and text.index(" μ told: ") > 0
+    doc, _, _ = document(eps)
+    assert doc.startswith(text + "\n")  # the answer opens the document

@@ -6,14 +6,21 @@ lane change) names its nominal and randomised env ids, its scenario keys, its te
 its default controllers and its plants. Every controller (``box``, ``box-scheduled``,
 ``box-oracle``, ``2ws``, ``zero-sideslip``, a family's own ``box-lane``, the shipped ``ppo`` /
 ``sac`` agents of every seed, the path of an SB3 ``.zip`` or of an RLlib run folder) drives,
-deterministically, per family and information setting (today one: "μ told", the observation
-holds the road's mu):
+deterministically, per family and information setting (``family.SETTINGS``): "μ hidden",
+the study's primary setting (``observe_mu=False``: the observation's mu entry is the nominal
+constant), and "μ told" (the observation holds the road's mu). A controller tuned or trained
+in one setting is evaluated in that setting only (``Agent.setting``: the shipped agents and
+``box-scheduled`` are told-mu; a hidden table names them); the laws that read no mu, and
+``box-oracle``, which keeps full knowledge, are evaluated in both. Every setting drives the
+same test set:
 
 (a) the nominal scenario: the family's nominal env at its defaults;
-(b) the test set: ``n_test`` scenarios of the family's randomised env, scenario i drawn by
-    the env's own randomisation from seed ``TEST_SEED + i`` (2,000,000 + i; training cars
-    use seeds < 1,000,000, the validation set 1,000,000 + i and the scheduled law's tuning
-    scenarios 500,000 + i), saved as ``test_scenarios.csv`` (other families:
+(b) the test set: ``n_test`` scenarios of the family's randomised env (whose distribution
+    reaches 0.9 mu g), each drawn by the env's own randomisation from a seed
+    ``TEST_SEED + j`` (2,000,000 + j; training cars use seeds < 1,000,000, the validation
+    set 1,000,000 + j and the scheduled law's tuning scenarios 500,000 + j), taken in seed
+    order so that a third lie above 0.75 mu g and the rest at or below
+    (``Family.test_set``), saved with their seeds as ``test_scenarios.csv`` (other families:
     ``test_scenarios_<family>.csv``);
 (c) with the plants (on in ``compare``), the test set on plants no controller was tuned or
     trained on (``family.PLANT_LABELS``): the CALSPAN tyre instead of the Magic Formula, mass
@@ -29,10 +36,9 @@ The protocol (:mod:`experiments.study.protocol`), per set:
    controller completes (paired; ``summary.csv``);
 3. J of each controller against ``box-scheduled`` and ``box-oracle``, paired over the
    scenarios both complete. Metrics of truncated episodes never enter a figure of merit.
-RL rows are mean +/- std (ddof 1) over training seeds of each seed's mean. The test set is
-also reported per stratum: a scenario's peak steady-state lateral demand U^2 kappa_max /
-(mu g) at or below, or above, 0.75 (``family.stratum``; ``family.stratified_scenarios``
-draws a test set with a third of its scenarios above).
+RL rows are mean +/- std (ddof 1) over training seeds of each seed's mean. Every set but
+the nominal one is reported per stratum, paired within it: a scenario's peak steady-state
+lateral demand U^2 kappa_max / (mu g) at or below, or above, 0.75 (``family.stratum``).
 
 Outputs in ``--out`` (:mod:`experiments.study.report`): ``summary.md`` (per family one plain
 paragraph generated from the numbers, then the tables), ``summary.csv``,
@@ -49,8 +55,11 @@ section of ``DIR/RESULTS.md`` and copies three figures there (``report.write_doc
 Episodes of one controller run in lockstep (one batched ``predict`` per step over all its
 scenarios); the nominal episode runs alone, as ``protocol.nominal_record`` does, so that a
 shipped agent's recorded nominal evaluation is reproduced bit for bit. ``box-oracle`` is one
-policy per env (it reads its env's scenario); where its tuning finds no constant gains that
-keep the band, it drives that scenario with ``box``'s gains (the log names them).
+policy per env (it reads its env's scenario), tuned with the same margin rule, starting
+again from the other constant-gain laws' gains where one that keeps the rule beats it (so it
+bounds them); where no constant gains keep the band and its margin, that scenario is an
+oracle failure (``protocol.ORACLE_FAILURE``: not driven, not completed, empty metric cells;
+the log names them).
 
 ``--workers N`` (default: the CPU count) runs the episodes over N worker processes, or Ray
 tasks (``--backend``; :mod:`experiments.parallel`), in chunks (:mod:`experiments.study.plan`):

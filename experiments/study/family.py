@@ -6,7 +6,8 @@ robustness sets. Everything else (episodes, pairing, tables, figures) is the pro
 (:mod:`experiments.study`), the same for every family. The band drawn in the figures is
 read from the family's course (``Course.band_at``), and a scenario's stratum is its peak
 steady-state lateral demand U^2 kappa_max / (mu g) (:func:`demand`) below or above
-:data:`STRATUM_LIMIT`.
+:data:`STRATUM_LIMIT`; a family's test set (:meth:`Family.test_set`) holds a third of its
+scenarios above.
 """
 
 from __future__ import annotations
@@ -31,11 +32,22 @@ PLANT_LABELS = {
     "heavy": "mass and yaw inertia +15 %",
     "low-mu": "road mu 20 % below the observed value",
 }
-#: Information settings: what the controllers observe, as env arguments. "told-mu" is
-#: today's observation (the road's mu is an observation element).
-SETTINGS = {"told-mu": {}}
-SETTING_TITLES = {"told-mu": "μ told"}
-CURVE_CONTROLLERS = ("box", "box-scheduled", "box-oracle", "2ws", "zero-sideslip", "ppo", "sac")
+#: Information settings: what the controllers observe, as env arguments, the study's primary
+#: one first. "hidden-mu": the observation's mu entry is the nominal constant (what on-board
+#: sensors and a beta estimator give); "told-mu": the road's mu is an observation element.
+SETTINGS = {"hidden-mu": {"observe_mu": False}, "told-mu": {}}
+SETTING_TITLES = {"hidden-mu": "μ hidden", "told-mu": "μ told"}
+
+
+def setting_of(env_kwargs: dict[str, Any]) -> str:
+    """The information setting that an agent recorded with env arguments ``env_kwargs`` was
+    trained in: ``"hidden-mu"`` where they say ``observe_mu=False``, else ``"told-mu"``."""
+    return "hidden-mu" if env_kwargs.get("observe_mu") is False else "told-mu"
+#: The curve's controllers; the other families add their own laws. ``ppo`` / ``sac``: the
+#: curve's agents trained with mu told; ``ppo-curve``: with mu hidden (on the other families:
+#: transfer).
+CURVE_CONTROLLERS = ("box", "box-scheduled", "state-feedback", "box-oracle", "2ws",
+                     "zero-sideslip", "ppo", "sac", "ppo-curve")  # fmt: skip
 
 
 def plant_kwargs(name: str) -> dict[str, Any]:
@@ -89,10 +101,16 @@ class Family:
         return gym.make(self.nominal_env).unwrapped.scenario_of(0)
 
     def test_scenarios(self, n: int | None = None, seed: int = TEST_SEED) -> list[dict]:
-        """The held-out scenarios: scenario i from ``<random_env>.reset(seed=seed + i)``
-        (drawn without running the car)."""
+        """Scenarios drawn as a new user draws them: scenario i from
+        ``<random_env>.reset(seed=seed + i)`` (without running the car)."""
         env = gym.make(self.random_env).unwrapped
         return [env.scenario_of(seed + i) for i in range(self.n_test if n is None else n)]
+
+    def test_set(self, n: int | None = None, seed: int = TEST_SEED) -> list[tuple[int, dict]]:
+        """The study's held-out test set: ``n`` (default :attr:`n_test`) (seed, scenario)
+        pairs of ``<random_env>``, a third of them above :data:`STRATUM_LIMIT` mu g
+        (:func:`stratified_scenarios` from ``seed``)."""
+        return stratified_scenarios(self.random_env, self.n_test if n is None else n, seed)
 
     def course(self, scenario: dict[str, Any] | None = None):
         """The course of ``scenario`` (default: the nominal one)."""
@@ -120,13 +138,16 @@ FAMILIES = {
     "splitmu": Family(
         "splitmu", "The split-μ curve (μ × 0.5 from 20 m to 80 m)", "FourWS-CurveSplitMu-v0",
         "FourWS-CurveSplitMuRandom-v0", ("speed", "radius", "mu", "direction"), 30,
-        CURVE_CONTROLLERS,
+        ("box", "box-splitmu", "box-scheduled", "box-scheduled-splitmu", "state-feedback-splitmu",
+         "box-oracle", "2ws", "zero-sideslip", "ppo", "sac", "ppo-curve"),
         nominal_title="Nominal split-μ curve (U 25 m/s, R 100 m, μ 1, × 0.5 on 20-80 m)",
     ),
     "lanechange": Family(
         "lanechange", "The ISO 3888-1 lane change", "FourWS-LaneChange-v0",
         "FourWS-LaneChangeRandom-v0", ("speed", "mu", "direction"), 30,
-        ("2ws", "zero-sideslip", "box", "box-scheduled", "box-lane", "box-oracle", "ppo", "sac"),
+        ("2ws", "zero-sideslip", "box", "box-scheduled", "box-lane", "box-lanechange",
+         "box-scheduled-lanechange", "state-feedback-lanechange", "box-oracle", "ppo", "sac",
+         "ppo-curve"),
         tuned=("box-lane",),
         nominal_title="Nominal ISO 3888-1 lane change (80 km/h, μ 1)",
     ),

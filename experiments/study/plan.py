@@ -21,7 +21,7 @@ import fourws_gym  # noqa: F401  (registers the envs)
 from experiments import parallel
 from experiments.study.family import CURVE, SETTINGS, TEST_SEED, Family, plant_kwargs
 from experiments.study.family import stratum as stratum_of
-from experiments.study.protocol import Agent, Episode, run_episodes
+from experiments.study.protocol import Agent, Episode, oracle_failure_metrics, run_episodes
 
 #: Scenarios per chunk of a classical controller's episodes (:func:`episode_chunks`).
 BLOCK = 25
@@ -84,22 +84,33 @@ def run_chunk(chunk: Chunk) -> tuple[list, float]:
         from agents import baselines
 
         baselines.load_shipped_oracle()
-        baselines.oracle_cache_put(chunk.oracle)
+        baselines.oracle_cache_put([(k, g) for k, g in chunk.oracle if g is not None])
     if not chunk.agent.classical:
         import torch
 
         torch.set_num_threads(1)
     t0 = time.perf_counter()
     plant = chunk_plant(chunk)
-    runs = run_episodes(chunk.agent, list(chunk.scenarios), chunk.env_id, None, chunk.traces,
-                        plant)  # fmt: skip
+    # an oracle's scenario without in-band gains is an oracle failure, not driven
+    drive = [j for j in range(len(chunk.scenarios))
+             if not chunk.oracle or chunk.oracle[j][1] is not None]  # fmt: skip
+    runs = run_episodes(chunk.agent, [chunk.scenarios[j] for j in drive], chunk.env_id, None,
+                        chunk.traces, plant) if drive else []  # fmt: skip
+    done = dict(zip(drive, runs, strict=True))
+    runs = [done.get(j) or (oracle_failure_metrics(), {}) for j in range(len(chunk.scenarios))]
     return runs, time.perf_counter() - t0
+
+
+#: Oracle cache keys of the scenarios on which its tuning found no in-band gains (this
+#: process's evaluations: not tuned again).
+_FAILED: set = set()
 
 
 def _oracle_gains(chunks: list[Chunk], pool: parallel.Workers, log=None) -> list[Chunk]:
     """Tune ``box-oracle`` on every scenario of its chunks not yet tuned (over ``pool``) and
     give each oracle chunk the gains of its scenarios. A scenario on which no constant gains
-    keep the band gets ``box``'s (the oracle drives it as ``box``; ``log`` names them)."""
+    keep the band and its margin gets None: an oracle failure (:data:`ORACLE_FAILURE`, not
+    driven; ``log`` names them)."""
     from dataclasses import replace
 
     from agents import baselines
@@ -109,6 +120,7 @@ def _oracle_gains(chunks: list[Chunk], pool: parallel.Workers, log=None) -> list
         return chunks
     todo: dict[str, tuple] = {}  # tuning configuration -> (oracle, {scenario key: scenario})
     keys: dict[int, list] = {}
+    seen: dict[tuple, dict] = {}  # every oracle scenario's cache key -> the scenario
     for c in oracle_chunks:
         env = gym.make(c.env_id, **c.agent.env_kwargs, **(chunk_plant(c) or {}))
         oracle = baselines.BoxOraclePolicy(env, plant={} if c.plant else None)
@@ -116,25 +128,24 @@ def _oracle_gains(chunks: list[Chunk], pool: parallel.Workers, log=None) -> list
         for sc in c.scenarios:  # the scenario as the episode's env reads it (run_episodes)
             env.reset(seed=0, options=sc) if sc else env.reset(seed=0)
             scs.append(env.unwrapped.scenario)
-        box = baselines.BoxTunedPolicy(env)
         env.close()
-        cfg = todo.setdefault(oracle.config_key, (oracle, {}, (box.k1r, box.k2r)))
+        cfg = todo.setdefault(oracle.config_key, (oracle, {}))
         keys[id(c)] = [oracle.cache_key(sc) for sc in scs]
         for sc, k in zip(scs, keys[id(c)], strict=True):
-            if baselines.oracle_cache_get(k) is None:
+            seen.setdefault(k, sc)
+            if baselines.oracle_cache_get(k) is None and k not in _FAILED:
                 cfg[1][k[1]] = sc
-    untuned = []
-    for oracle, missing, box_gains in todo.values():
+    for oracle, missing in todo.values():
         if missing:
             scs = list(missing.values())
             got = oracle.tune_many(scs, pool.workers, mapper=pool.map, strict=False)
             for sc, g in zip(scs, got, strict=True):
                 if g is None:
-                    untuned.append(sc)
-                    baselines.oracle_cache_put([(oracle.cache_key(sc), box_gains)])
+                    _FAILED.add(oracle.cache_key(sc))
+    untuned = [sc for k, sc in seen.items() if k in _FAILED]
     if untuned and log:
-        log(f"box-oracle: no constant gains keep the band on {len(untuned)} scenario(s); it "
-            "drives them with box's gains: " + "; ".join(
+        log(f"box-oracle: no constant gains keep the band and its margin on {len(untuned)} "
+            "scenario(s), reported as oracle failures: " + "; ".join(
                 ", ".join(f"{k} {v:.4g}" for k, v in sc.items()) for sc in untuned[:4])
             + ("; ..." if len(untuned) > 4 else ""))  # fmt: skip
     get = baselines.oracle_cache_get
@@ -203,8 +214,9 @@ def compile_plan(chunks: list[Chunk], scan: bool = True) -> list[tuple]:
 @dataclass
 class Study:
     """One family's part of an evaluation: ``agents`` on its nominal scenario, on its test
-    set (``scenarios``, or ``n_test`` drawn from ``test_seed``: ``Family.test_scenarios``)
-    and on the test set of each plant in ``plants``, in the information setting ``setting``."""
+    set (``scenarios``, or ``n_test`` drawn from ``test_seed``: ``Family.test_set``, a third
+    above the stratum limit; their seeds in ``seeds``) and on the test set of each plant in
+    ``plants``, in the information setting ``setting``."""
 
     fam: Family
     agents: list[Agent]
@@ -213,6 +225,15 @@ class Study:
     plants: tuple[str, ...] = ()
     setting: str = "told-mu"
     scenarios: list[dict[str, Any]] | None = None
+    seeds: list[int] | None = None
+
+    def draw(self) -> list[dict[str, Any]]:
+        """The test set's scenarios (drawn once: ``scenarios`` and ``seeds`` filled)."""
+        if self.scenarios is None:
+            pairs = self.fam.test_set(self.n_test, self.test_seed)
+            self.seeds = [s for s, _ in pairs]
+            self.scenarios = [sc for _, sc in pairs]
+        return self.scenarios
 
 
 def evaluate_families(
@@ -234,8 +255,7 @@ def evaluate_families(
             raise ValueError(f"unknown information setting {st.setting!r}; valid: "
                              f"{', '.join(SETTINGS)}")  # fmt: skip
         nominal = st.fam.nominal_scenario()
-        scenarios = st.scenarios if st.scenarios is not None else st.fam.test_scenarios(
-            st.n_test, st.test_seed)  # fmt: skip
+        scenarios = st.draw()
         mine = episode_chunks(st.agents, nominal, scenarios, st.plants, traces, block, st.fam,
                               st.setting)  # fmt: skip
         parts.append((nominal, scenarios, len(mine)))
@@ -273,7 +293,8 @@ def evaluate_families(
                 log(f" {st.fam.name}:")
             for name, dt in seconds.items():
                 log(f"  {name:<16} {dt:6.1f} s")
-        bad = [e for e in episodes if not math.isfinite(e.metrics["rms_beta"])]
+        bad = [e for e in episodes if e.metrics["rms_beta"] is not None
+               and not math.isfinite(e.metrics["rms_beta"])]  # fmt: skip
         if bad and log:
             log(
                 f"WARNING: {len(bad)} episode(s) with a non-finite state (the physics returned "

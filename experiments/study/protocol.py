@@ -22,7 +22,7 @@ import fourws_gym  # noqa: F401  (registers the envs)
 from agents.rl import CLASSICAL
 from experiments import metrics as M
 from experiments.checks import usage_error
-from experiments.study.family import CURVE, FAMILIES, Family
+from experiments.study.family import CURVE, FAMILIES, Family, setting_of
 from fourws_gym.envs.task import OBS_INDEX, OBS_SCALES, REASONS
 
 NOMINAL_ENV = CURVE.nominal_env
@@ -74,11 +74,18 @@ class Agent:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     #: constant (k1r, k2r) of a controller the study tunes itself (``Family.tuned``)
     gains: tuple | None = None
+    #: the information setting it was tuned or trained in (``family.SETTINGS``), where it is
+    #: evaluated; None: every setting (it reads no mu)
+    setting: str | None = None
 
     @property
     def classical(self) -> bool:
         """A classical controller (gains computed row by row, no network)."""
         return self.name in CLASSICAL or self.gains is not None
+
+    def runs_in(self, setting: str) -> bool:
+        """Whether it is evaluated in the information setting ``setting``."""
+        return self.setting is None or self.setting == setting
 
 
 def tune_on_nominal(fam: Family, seed: int = 0) -> dict:
@@ -97,7 +104,11 @@ def expand_controllers(names, seeds=None, fam: Family = CURVE, log=None) -> list
     """Agents to evaluate: ``ppo`` / ``sac`` expand to every shipped seed (or ``seeds``),
     ``ppo_seed1`` (a name of ``agents.rl.valid_names``, in any case) is that shipped seed;
     an agent named twice is evaluated once. A name of ``fam.tuned`` (``box-lane``) is tuned
-    here (:func:`tune_on_nominal`)."""
+    here (:func:`tune_on_nominal`). Each agent declares its information setting
+    (``Agent.setting``): an RL agent's from its recorded env arguments
+    (``family.setting_of``); a classical controller runs in every setting (a scheduled
+    law schedules on U and mu where mu is told and on U alone where it is hidden,
+    :mod:`agents.registry`; the oracle reads its scenario)."""
     from agents import load_policy
     from agents.rl import agent_meta, policy_env_kwargs, shipped_agents, shipped_groups
 
@@ -120,7 +131,8 @@ def expand_controllers(names, seeds=None, fam: Family = CURVE, log=None) -> list
             if seeds is not None and int(seed) not in seeds:
                 usage_error(f"--controllers {name}: seed {seed} is not among --seeds "
                             f"{' '.join(map(str, seeds))}")  # fmt: skip
-            out.append(Agent(algo, stem, int(seed), policy_env_kwargs(stem)))
+            kw = policy_env_kwargs(stem)
+            out.append(Agent(algo, stem, int(seed), kw, setting=setting_of(kw)))
         elif name in CLASSICAL:
             out.append(Agent(name, name, None, policy_env_kwargs(name)))
         elif name in groups:
@@ -134,7 +146,8 @@ def expand_controllers(names, seeds=None, fam: Family = CURVE, log=None) -> list
                             f"that seed (have {', '.join(map(str, have))})")  # fmt: skip
             for s, stem in have.items():
                 if seeds is None or s in seeds:
-                    out.append(Agent(name, stem, s, policy_env_kwargs(stem)))
+                    kw = policy_env_kwargs(stem)
+                    out.append(Agent(name, stem, s, kw, setting=setting_of(kw)))
         else:
             from agents.rl import rllib_policy_file
 
@@ -164,7 +177,8 @@ def expand_controllers(names, seeds=None, fam: Family = CURVE, log=None) -> list
                 label = f"{p.parent.name}/{p.stem}"
             else:
                 label = p.stem
-            out.append(Agent(label, str(p), meta.get("seed"), policy_env_kwargs(p)))
+            kw = policy_env_kwargs(p)
+            out.append(Agent(label, str(p), meta.get("seed"), kw, setting=setting_of(kw)))
     return list({a.name: a for a in out}.values())
 
 
@@ -271,6 +285,19 @@ def run_episodes(
             d["t"] = dt * np.arange(1, len(d["beta"]) + 1)
         out.append((m, d if traces else {}))
     return out
+
+
+#: The termination of a ``box-oracle`` episode not driven: no constant gains keep the band
+#: and its margin on the scenario (an oracle failure, never completed).
+ORACLE_FAILURE = "oracle_failure"
+
+
+def oracle_failure_metrics() -> dict[str, Any]:
+    """The metrics of an oracle failure: not completed, no step driven, no figure of merit
+    (None: an empty cell in the files)."""
+    return {**dict.fromkeys((*M.METRICS, M.RATE_METRIC)), "band_exit": False,
+            "completed": False, "length": 0, "time": 0.0,
+            "termination": ORACLE_FAILURE}  # fmt: skip
 
 
 #: The metrics of a recorded nominal evaluation that are compared within its tolerance,

@@ -1,11 +1,13 @@
 """The study's report: tables, the answer per family, ``summary.md`` / ``.csv`` and the
 sections of ``RESULTS.md``.
 
-Per family and information setting (:mod:`experiments.study.family`) the document opens
-with one plain paragraph generated from the numbers (:func:`answer`), then one table per
-set (nominal, test, each plant's): each controller's completion, its own metrics over the
-scenarios it completes and its J paired against the references; then the test set per
-stratum of the peak lateral demand (an empty stratum says so).
+The document opens with the answer per family, one plain paragraph generated from the
+numbers of its test set per setting and stratum (:func:`family_answer`). Then per family and
+information setting (:mod:`experiments.study.family`) a paragraph on its sets
+(:func:`answer`), the nominal table and, per set (test, each plant's), one table per
+stratum of the peak lateral demand (an empty stratum says so): each controller's
+completion, its own metrics over the scenarios it completes and its J paired against the
+references within the stratum.
 """
 
 from __future__ import annotations
@@ -104,11 +106,13 @@ def _table(sel: list[dict[str, Any]], title: str) -> list[str]:
 
 def strata_table(episodes: list[Episode], set_: str = "test") -> str:
     """The set ``set_`` per stratum of the peak lateral demand (:data:`STRATUM_LIMIT`): a
-    table per stratum, or a line saying it holds no scenarios."""
+    table per stratum (completion first, paired within the stratum), or a line saying it
+    holds no scenarios."""
     lines = []
+    family = next((e.family for e in episodes if e.set == set_), "curve")
     for k in STRATA:
         rows = [r for r in summarize(episodes, stratum=k) if r["set"] == set_]
-        title = f"{set_title(set_)}, {STRATUM_TITLES[k]}"
+        title = f"{set_title(set_, family)}, {STRATUM_TITLES[k]}"
         if not rows:
             lines += [f"**{title}**: no scenarios.", ""]
         else:
@@ -182,18 +186,77 @@ def answer(rows: list[dict[str, Any]], fam: Family, setting: str = "told-mu") ->
     return text.strip()
 
 
+def _stratum_clause(sel: list[dict[str, Any]], title: str, ref: str = "box-oracle") -> str:
+    """One stratum's clause of :func:`family_answer`: who completes how many, then the lowest
+    J paired against ``ref`` among those completing at least as many as ``ref``, and the
+    learned agents' J against it."""
+    n = sel[0]["n_episodes"]
+    text = f"{title} ({n} scenario{'s' if n != 1 else ''})"
+    if not any(r["completed"] > 0 for r in sel):
+        return text + " no controller completes any"
+    comp = ", ".join(f"{r['controller']} {r['completed']:.3g}" for r in sel)
+    text += f" the controllers complete {comp}"
+    top, best, bar = _best(sel, ref)
+    if best is None:
+        return text + f"; none pairs with {ref}"
+    if best["controller"] == ref:
+        text += f"; of those completing at least {bar:.3g}, none has a J below {ref}'s"
+    else:
+        text += (f"; of those completing at least {bar:.3g}, {best['controller']} has the "
+                 f"lowest J against {ref} ({_pct(best, f'dJ_vs_{ref}')})")  # fmt: skip
+    learned = [r for r in sel if r["controller"] in ("ppo", "sac") and r is not best
+               and math.isfinite(r.get(f"dJ_vs_{ref}", math.nan))]  # fmt: skip
+    if learned:
+        text += "; the learned agents' J against it, paired: " + ", ".join(
+            f"{r['controller']} {_pct(r, f'dJ_vs_{ref}')}" for r in learned)  # fmt: skip
+    return text
+
+
+def family_answer(episodes: list[Episode], fam: Family) -> str:
+    """The answer for family ``fam`` as one plain paragraph from the numbers of its test
+    set, per information setting (the primary first) and per stratum of the peak lateral
+    demand: each controller's completion, then, among those completing at least as many
+    as box-oracle, the lowest J paired against it (within the stratum), and the learned
+    agents' J against it; where box-oracle has oracle failures, how many."""
+    from experiments.study.protocol import ORACLE_FAILURE
+
+    eps = [e for e in episodes if e.family == fam.name and e.set == "test"]
+    head = f"**{fam.title}.** "
+    if not eps:
+        return head + "No test set was evaluated."
+    parts = []
+    for setting in dict.fromkeys(e.setting for e in eps):
+        mine = [e for e in eps if e.setting == setting]
+        clauses = []
+        for k in STRATA:
+            sel = summarize(mine, stratum=k)
+            if sel:
+                clauses.append(_stratum_clause(sel, STRATUM_TITLES[k].replace("demand", "At")))
+        failed = len({e.scenario_id for e in mine
+                      if e.metrics.get("termination") == ORACLE_FAILURE})  # fmt: skip
+        text = f"{SETTING_TITLES[setting]}: " + ". ".join(clauses) + "."
+        if failed:
+            text += (f" box-oracle finds no constant gains that keep the band and its margin on "
+                     f"{failed} scenario{'s' if failed != 1 else ''} (oracle failures).")
+        parts.append(text)
+    return head + " ".join(parts)
+
+
 def target_report(rows: list[dict[str, Any]]) -> str:
     """The study's criteria for a learned controller on the curve's test set, each stated
     with its result: it completes every scenario; its J is at least 10 % below
     box-scheduled's; its J is within 2 % of box-oracle's (both paired over the scenarios both
     complete)."""
-    by = {(r["controller"], r["set"]): r for r in rows if r.get("family", "curve") == "curve"}
+    by = {(r.get("setting", "told-mu"), r["controller"], r["set"]): r for r in rows
+          if r.get("family", "curve") == "curve"}  # fmt: skip
     out = []
-    for algo in ("ppo", "sac"):
-        a = by.get((algo, "test"))
+    settings = list(dict.fromkeys(r.get("setting", "told-mu") for r in rows))
+    for setting, algo in ((s, a) for s in settings for a in ("ppo", "sac")):
+        a = by.get((setting, algo, "test"))
         if a is None:
             continue
-        parts = [f"{algo}: completes {a['completed']:.3g} of {a['n_episodes']} test "
+        where = f" ({SETTING_TITLES[setting]})" if len(settings) > 1 else ""
+        parts = [f"{algo}{where}: completes {a['completed']:.3g} of {a['n_episodes']} test "
                  f"scenarios (criterion: all)"]  # fmt: skip
         for ref, crit, ok in (
             ("box-scheduled", "at least 10 % below", lambda d: d <= -0.10),
@@ -236,12 +299,17 @@ def scenarios_file(fam: Family) -> str:
     return "test_scenarios.csv" if fam is CURVE else f"test_scenarios_{fam.name}.csv"
 
 
-def document(episodes: list[Episode]) -> tuple[str, list[dict[str, Any]], str]:
+def document(episodes: list[Episode],
+             notes: dict[tuple[str, str], str] | None = None,
+             ) -> tuple[str, list[dict[str, Any]], str]:  # fmt: skip
     """(the results document, the summary rows, the curve's target report) of
-    ``episodes`` (any families and settings, in their order)."""
+    ``episodes`` (any families and settings, in their order); ``notes``: (family, setting)
+    -> a line under that setting's tables (e.g. the agents evaluated in another setting)."""
     rows = summarize(episodes)
     parts = []
     wheres = list(dict.fromkeys((r["family"], r["setting"]) for r in rows))
+    for fam_name in dict.fromkeys(f for f, _ in wheres):  # the answers first, one per family
+        parts.append(family_answer(episodes, FAMILIES[fam_name]) + "\n")
     for fam_name, setting in wheres:
         fam = FAMILIES[fam_name]
         sel = [r for r in rows if (r["family"], r["setting"]) == (fam_name, setting)]
@@ -249,10 +317,14 @@ def document(episodes: list[Episode]) -> tuple[str, list[dict[str, Any]], str]:
         if len(wheres) > 1:
             parts.append(f"### {fam.title}, {SETTING_TITLES[setting]}\n")
         parts.append(answer(sel, fam, setting) + "\n")
-        tables = [line for line in markdown_table(sel).split("\n") if line != LEGEND]
-        parts.append("\n".join(tables).rstrip("\n") + "\n")
-        if any(e.set == "test" for e in eps):
-            parts.append(strata_table(eps).rstrip("\n") + "\n")
+        for set_ in dict.fromkeys(r["set"] for r in sel):  # the nominal table, then per stratum
+            if set_ == "nominal":
+                parts.append("\n".join(_table([r for r in sel if r["set"] == set_],
+                                              set_title(set_, fam_name))).rstrip("\n") + "\n")
+            else:
+                parts.append(strata_table(eps, set_).rstrip("\n") + "\n")
+        if (notes or {}).get((fam_name, setting)):
+            parts.append(notes[(fam_name, setting)] + "\n")
     parts.append(LEGEND + f" Strata: the peak steady lateral demand U²κ_max/(μg) of the scenario "
                  f"at or below / above {STRATUM_LIMIT:g}.")  # fmt: skip
     return "\n".join(parts), rows, target_report(rows)
