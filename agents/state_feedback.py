@@ -205,7 +205,8 @@ class FeedbackRollout:
                 max_abs_beta=float(max_beta[i]), min_F_yx=float(min_fyx[i]),
                 mean_F_yx=float(sum_fyx[i] / steps[i]), drag_work=float(end["drag"][i]),
                 max_abs_e_y=float(end["ey"][i]), worst_band=float(w_band[i]),
-                worst_e_y=float(w_ey[i]), completed=completed, progress=float(progress[i]),
+                worst_e_y=float(w_ey[i]), room=float(slack[i]), completed=completed,
+                progress=float(progress[i]),
                 termination=layout.REASONS[int(end["reason"][i])],
             ))  # fmt: skip
         return out

@@ -399,12 +399,12 @@ def run(args) -> int:
             print(f"wrote {_pretrained('box_scheduled.json')}")
     if args.problem in ("all", "oracle"):
         from agents.baselines import BoxOraclePolicy
-        from experiments.evaluate import N_TEST, TEST_SEED, test_scenarios
+        from experiments.study.family import CURVE, TEST_SEED
         from fourws_gym.envs.curve import FourWSCurveEnv
 
         t0 = time.perf_counter()
         oracle = BoxOraclePolicy(FourWSCurveEnv(), seed=args.seed)
-        scenarios = test_scenarios(N_TEST)
+        scenarios = [sc for _, sc in CURVE.test_set()]  # (the study's, stratified)
         workers = args.workers or parallel.default_workers()
         with parallel.Workers(workers, "process") as pool:  # (its workers die with this one)
             gains = oracle.tune_many(scenarios, workers=workers, mapper=pool.map)

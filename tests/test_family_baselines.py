@@ -25,7 +25,6 @@ from agents.state_feedback import (
     tune_state_feedback,
 )
 from agents.tuning import (
-    BAND_MARGIN,
     MAXFEV_PER_PARAM,
     SCHEDULE_TERMS,
     SCHEDULE_TERMS_U,
@@ -167,7 +166,7 @@ def test_a_short_state_feedback_tuning_keeps_the_band_within_its_bounds():
     assert r["success"] and r["nfev"] <= 80 and set(r["gains"]) == set(PARAMS)
     for p in PARAMS:
         assert BOUNDS[p][0] <= r["gains"][p] <= BOUNDS[p][1], p
-    assert band_constraints(r["runs"], BAND_MARGIN).min() >= 0.0
+    assert band_constraints(r["runs"]).min() >= 0.0
     assert r["cost"] == pytest.approx(np.mean([m.cost for m in r["runs"]]), rel=1e-12)
 
 
