@@ -36,8 +36,8 @@ from agents.limit import GRID_KMH, TOL_KMH, PassSpeed, search  # noqa: F401
 ENV_ID = "FourWS-ObstacleAvoidance-v0"
 MUS = (1.0, 0.5)
 TITLE = "The ISO 3888-2 obstacle avoidance: pass speed"
-CONTROLLERS = ("2ws", "zero-sideslip", "box", "box-scheduled", "box-obstacle",
-               "box-scheduled-obstacle", "ppo", "sac")  # fmt: skip
+CONTROLLERS = ("2ws", "zero-sideslip", "box", "box-scheduled", "state-feedback",
+               "box-obstacle", "box-scheduled-obstacle", "ppo", "sac", "ppo-curve")  # fmt: skip
 
 
 def _runner(agent, mu: float, env_id: str = ENV_ID):
