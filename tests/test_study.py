@@ -207,11 +207,11 @@ def test_compare_one_family_writes_one_document_without_tables_of_dashes(tmp_pat
     hidden, told = text.split("### The ISO 3888-1 lane change, μ hidden\n")[1].split(
         "### The ISO 3888-1 lane change, μ told\n")  # fmt: skip
     # mu-told agents are evaluated with mu told only, and the hidden tables name them
-    assert "| ppo |" in told and "| box-scheduled |" in told
-    assert "| ppo |" not in hidden and "| box-scheduled |" not in hidden
-    assert ("μ told agents, evaluated in the μ told tables only: box-scheduled, ppo (3 seeds), "
-            "sac (3 seeds).") in hidden  # fmt: skip
-    for c in ("box", "box-lane", "box-oracle", "2ws", "zero-sideslip"):  # read no mu: both
+    assert "| ppo |" in told and "| ppo |" not in hidden
+    note = "μ told agents, evaluated in the μ told tables only: ppo (3 seeds), sac (3 seeds)."
+    assert note in hidden
+    # the classical laws run in both (box-scheduled on U alone where mu is hidden)
+    for c in ("box", "box-scheduled", "box-lane", "box-oracle", "2ws", "zero-sideslip"):
         assert f"| {c} |" in hidden and f"| {c} |" in told
     for title in ("Nominal ISO 3888-1 lane change (80 km/h, μ 1)", "Held-out test set",
                   "Test set on a plant nobody was tuned or trained on: mass and yaw inertia"):
@@ -249,9 +249,11 @@ def test_each_agent_declares_its_information_setting():
     assert setting_of({"observe_mu": False}) == "hidden-mu"
     assert setting_of({}) == setting_of({"observe_mu": True}) == "told-mu"
     got = {a.name: a.setting for a in expand_controllers(["box", "box-scheduled", "box-oracle",
-                                                          "2ws", "ppo_seed0"])}  # fmt: skip
-    assert got == {"box": None, "box-scheduled": "told-mu", "box-oracle": None, "2ws": None,
-                   "ppo_seed0": "told-mu"}  # fmt: skip
+                                                          "2ws", "ppo_seed0", "ppo-curve"])}
+    # (box-scheduled: U and mu where mu is told, U alone where hidden: every setting)
+    assert got == {"box": None, "box-scheduled": None, "box-oracle": None, "2ws": None,
+                   "ppo_seed0": "told-mu", "ppo-curve_seed0": "hidden-mu",
+                   "ppo-curve_seed1": "hidden-mu", "ppo-curve_seed2": "hidden-mu"}  # fmt: skip
     hidden = Agent("ppo", "x.zip", 0, {"observe_mu": False}, setting="hidden-mu")
     assert hidden.runs_in("hidden-mu") and not hidden.runs_in("told-mu")
     assert Agent("box", "box").runs_in("hidden-mu") and Agent("box", "box").runs_in("told-mu")
