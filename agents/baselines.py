@@ -258,12 +258,12 @@ class BoxOraclePolicy(RearSteerPolicy):
         return type(self)(env, seed=self.seed, plant=self.plant)
 
     def tuning_rollout(self):
-        """The compiled rollout its tunings run (:class:`agents.tuning.CurveRollout`, built
+        """The compiled rollout its tunings run (:class:`agents.tuning.TuningRollout`, built
         once)."""
-        from .tuning import CurveRollout
+        from .tuning import TuningRollout
 
         if self._rollout is None:
-            self._rollout = CurveRollout(env_id=self.env_id, **self.tuning_kwargs)
+            self._rollout = TuningRollout(env_id=self.env_id, **self.tuning_kwargs)
         return self._rollout
 
     def candidates_for(self, scenario: dict) -> list[tuple[float, float]]:
@@ -347,14 +347,14 @@ _ROLLOUTS: dict[str, object] = {}  # a worker process's tuning rollouts, by conf
 def _tune_one(job) -> tuple[float, float] | None:
     """One oracle tuning in a worker process (:meth:`BoxOraclePolicy.tune_many`): the gains,
     or (not ``strict``) None where no gains keep the band."""
-    from .tuning import CurveRollout, tune_constant
+    from .tuning import TuningRollout, tune_constant
 
     env_id, kwargs, scenario, seed, *rest = job
     strict = rest[0] if rest else True
     candidates = rest[1] if len(rest) > 1 else ()
     key = repr((env_id, sorted(kwargs.items())))
     if key not in _ROLLOUTS:
-        _ROLLOUTS[key] = CurveRollout(env_id=env_id, **kwargs)
+        _ROLLOUTS[key] = TuningRollout(env_id=env_id, **kwargs)
     r = tune_constant(scenario, seed=seed, rollout=_ROLLOUTS[key], candidates=candidates)
     if not r["success"] and not strict:
         return None

@@ -75,7 +75,7 @@ SCHEDULE_BOUNDS = {
 #: The scheduled law of the hidden-mu setting (``observe_mu=False``): the terms of
 #: :data:`SCHEDULE_TERMS` in U alone, with the same search bounds.
 SCHEDULE_TERMS_U = {"k1r": ("1", "u", "u^2"), "k2r": ("1", "u")}
-#: Series recorded by ``CurveRollout.run(record=True)``.
+#: Series recorded by ``TuningRollout.run(record=True)``.
 SERIES = ("t", "s", "V", "r", "phi", "beta", "a_y", "F_yx", "e_y", "delta_f", "delta_r", "X", "Y")
 
 
@@ -145,7 +145,7 @@ class RunMetrics:
         return dict(self.__dict__)
 
 
-class CurveRollout:
+class TuningRollout:
     """Runs the env's compiled step with constant steering gains (no Python env plumbing).
 
     ``env_kwargs`` configure the env (default: FourWS-Curve-v0's defaults); ``run(...,
@@ -232,7 +232,7 @@ def tune(
     scenarios: list[dict[str, Any] | None],
     seed: int = 0,
     maxfev: int = MAXFEV,
-    rollout: CurveRollout | None = None,
+    rollout: TuningRollout | None = None,
     x0=None,
 ) -> dict[str, Any]:
     """Minimise the mean cost J over ``scenarios`` subject to band-keeping on each.
@@ -240,7 +240,7 @@ def tune(
     ``gains_of(x, scenario) -> (k1r, k2r)`` maps the parameters ``x`` (within ``bounds``)
     to the rear gains used on a scenario; each run is ``rollout``'s (:func:`tune_runs`).
     """
-    roll = rollout or CurveRollout(randomize=True)
+    roll = rollout or TuningRollout(randomize=True)
 
     def runs_at(x):
         out = []
@@ -321,7 +321,7 @@ def tune_runs(runs_at, bounds: list[tuple[float, float]], seed: int = 0, maxfev:
 
 
 def tune_constant(scenario: dict[str, Any] | None = None, seed: int = 0, maxfev: int = MAXFEV,
-                  rollout: CurveRollout | None = None,
+                  rollout: TuningRollout | None = None,
                   candidates=()) -> dict[str, Any]:  # fmt: skip
     """Constant (k1r, k2r) tuned on one scenario (``None``: the env's nominal curve).
 
@@ -330,7 +330,7 @@ def tune_constant(scenario: dict[str, Any] | None = None, seed: int = 0, maxfev:
     (or no tuned gains kept it), Box's method runs again from the best of them, with the
     same budget, and the result is the better of the two, never above that candidate's J:
     the tuned gains bound every candidate that keeps the rule on this scenario."""
-    roll = rollout or CurveRollout(randomize=scenario is not None)
+    roll = rollout or TuningRollout(randomize=scenario is not None)
     bounds = [GAIN_BOUNDS["k1r"], GAIN_BOUNDS["k2r"]]
     r = tune(lambda x, sc: (x[0], x[1]), bounds, [scenario], seed, maxfev, roll)
     best = None  # (J, gains, run) of the best candidate that keeps the rule
@@ -357,10 +357,10 @@ def tune_constant(scenario: dict[str, Any] | None = None, seed: int = 0, maxfev:
 
 
 def tune_shared(scenarios: list[dict[str, Any]], seed: int = 0, maxfev: int = MAXFEV,
-                rollout: CurveRollout | None = None) -> dict[str, Any]:  # fmt: skip
+                rollout: TuningRollout | None = None) -> dict[str, Any]:  # fmt: skip
     """One pair of constant (k1r, k2r) tuned on all of ``scenarios`` at once (a family's
     ``box-<family>``: its mean J over them, every run in the band), in ``rollout``'s env."""
-    roll = rollout or CurveRollout(randomize=True)
+    roll = rollout or TuningRollout(randomize=True)
     bounds = [GAIN_BOUNDS["k1r"], GAIN_BOUNDS["k2r"]]
     r = tune(lambda x, sc: (x[0], x[1]), bounds, scenarios, seed, maxfev, roll)
     if r["success"]:
@@ -370,13 +370,13 @@ def tune_shared(scenarios: list[dict[str, Any]], seed: int = 0, maxfev: int = MA
 
 
 def in_band_scenarios(scenarios: list[dict[str, Any]], seed: int = 0,
-                      rollout: CurveRollout | None = None) -> tuple[list[dict], list[dict]]:
+                      rollout: TuningRollout | None = None) -> tuple[list[dict], list[dict]]:
     """``scenarios`` split into those that some constant rear gains drive in the band (the
     margin kept; phase 1 of :func:`tune_runs` on the scenario alone, at most :data:`MAXFEV`
     runs) and those that none does (e.g. a split-mu curve whose low-friction patch lies
     beyond the adhesion limit): a law tuned over a distribution is tuned on the first, as no
     law keeps the band on the second."""
-    roll = rollout or CurveRollout(randomize=True)
+    roll = rollout or TuningRollout(randomize=True)
     bounds = [GAIN_BOUNDS["k1r"], GAIN_BOUNDS["k2r"]]
     kept, dropped = [], []
     for sc in scenarios:
@@ -403,7 +403,7 @@ def training_scenarios(n: int = N_TRAIN_SCENARIOS, seed: int = SCHEDULE_SEED,
 
 def tune_scheduled(scenarios: list[dict] | None = None, seed: int = 0,
                    maxfev: int | None = None, terms: dict = SCHEDULE_TERMS,
-                   rollout: CurveRollout | None = None) -> dict[str, Any]:  # fmt: skip
+                   rollout: TuningRollout | None = None) -> dict[str, Any]:  # fmt: skip
     """The scheduled law's coefficients, tuned on ``scenarios`` (default
     :func:`training_scenarios`) in ``rollout``'s env (default: the curve's). ``terms``:
     :data:`SCHEDULE_TERMS` (U and mu, the told-mu setting) or :data:`SCHEDULE_TERMS_U` (U

@@ -37,14 +37,14 @@ from agents.registry import BASELINES
 from agents.tuning import (
     BAND_MARGIN,
     GAIN_BOUNDS,
-    CurveRollout,
     RunMetrics,
+    TuningRollout,
     tune_constant,
 )
 from experiments import atomic, parallel
 from experiments.checks import nonnegative_int, output_dir, positive_int, usage_error
 
-__all__ = ["BAND_MARGIN", "CurveRollout", "RunMetrics", "optimize", "paper_optimisation"]
+__all__ = ["BAND_MARGIN", "TuningRollout", "RunMetrics", "optimize", "paper_optimisation"]
 
 #: Search ranges of the gains (n = 16: k1f = 1/n reproduces the kinematic steer).
 PAPER_BOUNDS = {
@@ -94,7 +94,7 @@ def optimize(reading="strict", seed=0, maxfev=4000, progress=None, gains=None, p
     env_kwargs = {**PAPER_DRIVER, **env_kwargs}
     bounds = dict(PAPER_BOUNDS if gains is None else gains)
     names = list(bounds)
-    roll = CurveRollout(k1r_bounds=bounds["k1r"], k2r_bounds=bounds["k2r"], margin=BAND_MARGIN,
+    roll = TuningRollout(k1r_bounds=bounds["k1r"], k2r_bounds=bounds["k2r"], margin=BAND_MARGIN,
                         **env_kwargs)  # fmt: skip
     box = [bounds[n] for n in names]
 
@@ -283,7 +283,7 @@ def tune_baseline(name: str, hidden_mu: bool = False, seed: int = 0) -> tuple[di
         raise ValueError(f"--hidden-mu: {name}'s law does not read mu (one law serves both "
                          "settings); only a scheduled law has a hidden-mu setting")  # fmt: skip
     env_id = FAMILIES[b.family].nominal_env
-    roll = CurveRollout(env_id=env_id, randomize=True)
+    roll = TuningRollout(env_id=env_id, randomize=True)
     scenarios, excluded = in_band_scenarios(training_scenarios(env_id=env_id), seed, roll)
     if b.kind == "constant":
         r = tune_shared(scenarios, seed, rollout=roll)

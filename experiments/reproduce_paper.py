@@ -22,7 +22,7 @@ import numpy as np
 
 from experiments import atomic
 from experiments.checks import nonnegative_int, output_dir
-from experiments.optimize import PAPER_DRIVER, CurveRollout, paper_optimisation
+from experiments.optimize import PAPER_DRIVER, TuningRollout, paper_optimisation
 
 FIGURES = (
     ("fig1_V", "V", "lateral velocity V (m/s)", 1.0),
@@ -39,7 +39,7 @@ def simulate_models(gains: dict, **env_kwargs) -> dict[str, dict[str, np.ndarray
     env_kwargs = {**PAPER_DRIVER, **env_kwargs}
     out = {}
     for model in ("I", "II", "III"):
-        roll = CurveRollout(k1r_bounds=(-0.2, 0.2), k2r_bounds=(-0.2, 0.2), model=model,
+        roll = TuningRollout(k1r_bounds=(-0.2, 0.2), k2r_bounds=(-0.2, 0.2), model=model,
                             **env_kwargs)  # fmt: skip
         _, series = roll.run(**gains, record=True)
         out[model] = series

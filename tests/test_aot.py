@@ -163,10 +163,10 @@ def test_the_vector_env_reads_actions_of_any_layout_and_dtype(monkeypatch, built
 
 
 def test_the_rollout_the_course_and_simulate_give_the_same_bits(monkeypatch, built):
-    from agents.tuning import CurveRollout
+    from agents.tuning import TuningRollout
 
     def run():
-        roll = CurveRollout(randomize=True)
+        roll = TuningRollout(randomize=True)
         metrics = [roll.run(k1r=k, k2r=0.01) for k in (-0.02, 0.1)]
         course = _lane_change_course()
         path = np.zeros((N_ROWS, course.capacity()))
@@ -186,7 +186,7 @@ def test_the_rollout_the_course_and_simulate_give_the_same_bits(monkeypatch, bui
 def test_the_callers_pass_the_exports_argument_types(monkeypatch):
     """What the package passes each export is exactly its signature's types (the
     ahead-of-time functions do not check them, as numba's dispatchers do)."""
-    from agents.tuning import CurveRollout
+    from agents.tuning import TuningRollout
 
     sigs = aot._signatures()
     seen = {}
@@ -216,7 +216,7 @@ def test_the_callers_pass_the_exports_argument_types(monkeypatch):
             vec.step(np.zeros((n, 2), np.float32))
             for odd, _ in ACTION_FORMS.values():  # (any layout and dtype: C-ordered float64)
                 vec.step(odd(np.full((n, 2), 0.5)))
-        CurveRollout(randomize=True, **kw).run(k1r=0.05)
+        TuningRollout(randomize=True, **kw).run(k1r=0.05)
     F.simulate(F.VehicleParams.reference(), speed=20, delta_f=0.01, t_end=0.1)
     for signal in (lambda t: np.asfortranarray(0.01 * t), lambda t: (0.01 * t.T).T,
                    lambda t: (0.01 * t).astype(">f8"), lambda t: np.float32(0.01) * t):  # fmt: skip

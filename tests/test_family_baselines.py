@@ -28,7 +28,7 @@ from agents.tuning import (
     MAXFEV_PER_PARAM,
     SCHEDULE_TERMS,
     SCHEDULE_TERMS_U,
-    CurveRollout,
+    TuningRollout,
     band_constraints,
     in_band_scenarios,
     schedule_bounds,
@@ -152,7 +152,7 @@ def test_the_feedback_rollout_of_zero_gains_is_the_env_s_own_rollout():
     episode's statistics."""
     scenarios = training_scenarios(3, env_id="FourWS-LaneChange-v0")
     runs = FeedbackRollout(scenarios, "FourWS-LaneChange-v0").run(dict.fromkeys(PARAMS, 0.0))
-    roll = CurveRollout(env_id="FourWS-LaneChange-v0", randomize=True)
+    roll = TuningRollout(env_id="FourWS-LaneChange-v0", randomize=True)
     for sc, m in zip(scenarios, runs, strict=True):
         ref = roll.run(k1r=0.0, k2r=0.0, scenario=sc)
         for key in ("cost", "rms_beta", "drag_work", "max_abs_e_y", "min_F_yx", "mean_F_yx"):
@@ -173,7 +173,7 @@ def test_a_short_state_feedback_tuning_keeps_the_band_within_its_bounds():
 def test_in_band_scenarios_drop_only_those_no_constant_gains_drive_in_the_band():
     """The split-mu curve's nominal scenario (25 m/s on R 100 m over a mu 0.5 patch: 0.64 g
     against 0.5 g of friction) is beyond every law; a gentle one is kept."""
-    roll = CurveRollout(env_id="FourWS-CurveSplitMu-v0", randomize=True)
+    roll = TuningRollout(env_id="FourWS-CurveSplitMu-v0", randomize=True)
     hard = {"speed": 25.0, "radius": 100.0, "mu": 1.0, "direction": 1}
     easy = {"speed": 16.0, "radius": 200.0, "mu": 0.9, "direction": -1}
     kept, dropped = in_band_scenarios([hard, easy], rollout=roll)
@@ -193,7 +193,7 @@ def drives():
     out = {}
     for fam in FAMILIES:
         f = STUDY_FAMILIES[fam]
-        roll = CurveRollout(env_id=f.nominal_env, randomize=True)
+        roll = TuningRollout(env_id=f.nominal_env, randomize=True)
         nominal = f.nominal_scenario()
         kept, _ = in_band_scenarios([nominal], rollout=roll)
         if kept:

@@ -10,7 +10,7 @@ import pytest
 import fourws_gym  # noqa: F401
 from agents.baselines import BoxTunedPolicy, TwoWSPolicy, ZeroSideslipPolicy, _default_box_file
 from agents.tuning import MAXFEV, tune_constant
-from experiments.optimize import BAND_MARGIN, CurveRollout, optimize
+from experiments.optimize import BAND_MARGIN, TuningRollout, optimize
 from experiments.reproduce_paper import compare, simulate_models
 from fourws_gym import zero_sideslip_ratio
 
@@ -37,7 +37,7 @@ def test_rear_gain_tuning_is_reproducible_and_matches_the_shipped_gains():
     assert shipped["rear"]["k2r"] == pytest.approx(a["gains"]["k2r"], rel=1e-6)
     assert shipped["metrics"]["cost"] == pytest.approx(m.cost, rel=1e-6)
     # the optimum beats 2WS and the eq 9 law on the cost it was tuned for
-    roll = CurveRollout()
+    roll = TuningRollout()
     k9 = zero_sideslip_ratio(roll.env.params, 25.0) / roll.env.params.steering_ratio
     assert m.cost < roll.run(k1r=0.0).cost and m.cost < roll.run(k1r=k9).cost
 
@@ -109,7 +109,7 @@ def test_policies_follow_the_sb3_protocol():
 
 
 def test_rollout_measures_the_band_without_ending_the_run():
-    roll = CurveRollout(driver="kinematic")
+    roll = TuningRollout(driver="kinematic")
     m = roll.run()  # 2WS: the kinematic driver runs wide
     assert m.completed and m.max_abs_e_y > 1.5 and m.termination == ""
     assert m.mean_F_yx < 0  # a steady 2WS curve has F_yx < 0 (MODEL.md §8)

@@ -104,7 +104,7 @@ def test_compile_gives_the_signature_a_run_uses(numba_only):
     import gymnasium as gym
     import numpy as np
 
-    from agents.tuning import CurveRollout
+    from agents.tuning import TuningRollout
     from fourws_gym.envs import task
 
     env = gym.make("FourWS-Curve-v0").unwrapped
@@ -112,7 +112,7 @@ def test_compile_gives_the_signature_a_run_uses(numba_only):
                        vectorization_mode="vector_entry_point").unwrapped  # fmt: skip
     cars = gym.make_vec("FourWS-CurveRandom-v0", num_envs=2,
                         vectorization_mode="vector_entry_point").unwrapped  # fmt: skip
-    roll = CurveRollout(randomize=True)
+    roll = TuningRollout(randomize=True)
     for x in (env, vec, cars, roll):
         x.compile()
     entries = (task.env_step_info_mf, task.env_step_blocks, task.env_step_batch_mf,

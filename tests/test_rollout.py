@@ -100,7 +100,7 @@ def test_the_margin_rule_binds_over_the_whole_path_not_at_the_nearest_edge():
     a band's edge lies in lane 3 and keeps its margin; lane 5's step breaks it. The rollout's
     ``margin`` reads the least room band - min(m0, share band) - |e_y| over every step, and
     the tuning's constraint is that least room."""
-    from agents.tuning import BAND_MARGIN, CurveRollout, band_constraints, band_margin
+    from agents.tuning import BAND_MARGIN, TuningRollout, band_constraints, band_margin
 
     env = gym.make("FourWS-LaneChange-v0", randomize=True, action_mode="gains").unwrapped
     action = env.config.actuator.gains_to_action(0.0224, -0.0066)
@@ -116,7 +116,7 @@ def test_the_margin_rule_binds_over_the_whole_path_not_at_the_nearest_edge():
     assert edge.worst_band == pytest.approx(0.219, abs=1e-3)  # lane 3 ...
     assert bind.worst_band == pytest.approx(0.300, abs=1e-3)  # ... and lane 5
     assert room[i0] > 1e-4 and room[i1] < -1e-3  # the nearest edge keeps the margin: not enough
-    m = CurveRollout(env_id="FourWS-LaneChange-v0", randomize=True).run(k1r=0.0224, k2r=-0.0066,
+    m = TuningRollout(env_id="FourWS-LaneChange-v0", randomize=True).run(k1r=0.0224, k2r=-0.0066,
                                                                          scenario=sc)
     assert m.room == pytest.approx(float(room.min()), abs=1e-12)
     assert m.room == m.worst_band - band_margin(m.worst_band) - m.worst_e_y

@@ -14,7 +14,7 @@ import fourws_gym as F
 from agents.baselines import BoxOraclePolicy, BoxScheduledPolicy, BoxTunedPolicy
 from agents.tuning import (
     BAND_MARGIN,
-    CurveRollout,
+    TuningRollout,
     scheduled_gains,
     training_scenarios,
     tune_constant,
@@ -28,7 +28,7 @@ from fourws_gym.envs.curve import FourWSCurveEnv
 
 @pytest.fixture(scope="module")
 def roll():
-    return CurveRollout(randomize=True)
+    return TuningRollout(randomize=True)
 
 
 @pytest.fixture(scope="module")

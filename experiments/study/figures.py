@@ -35,9 +35,9 @@ def gain_scan(scenarios: list[dict[str, Any] | None], n: int = 13) -> list[dict[
     """Constant k1r (k2r = 0) from -0.03 to eq 9's zero-sideslip ratio k(U) / n_steer,
     point f of ``n`` at k1r = -0.03 + f (k(U) / n_steer + 0.03) on each scenario; per point
     the mean RMS beta, drag work and J over ``scenarios`` and how many complete."""
-    from agents.tuning import CurveRollout
+    from agents.tuning import TuningRollout
 
-    roll = CurveRollout(randomize=any(s is not None for s in scenarios))
+    roll = TuningRollout(randomize=any(s is not None for s in scenarios))
     car = roll.env.params
     out = []
     for f in np.linspace(0.0, 1.0, n):

@@ -164,12 +164,12 @@ def compile_task(task: tuple) -> None:
     """Compile one entry, or load it from numba's cache, without running it: ``task`` is
     (part, env id, env arguments, cars), part ``"reset"`` (the cars' reset: the single env's
     entry), ``"simd"`` / ``"cars"`` (the vector env's step) or ``"rollout"`` (the gain scan's
-    compiled rollout, :class:`agents.tuning.CurveRollout`)."""
+    compiled rollout, :class:`agents.tuning.TuningRollout`)."""
     part, env_id, kw, n = task
     if part == "rollout":
-        from agents.tuning import CurveRollout
+        from agents.tuning import TuningRollout
 
-        CurveRollout(randomize=True).compile()
+        TuningRollout(randomize=True).compile()
     elif part == "reset":
         gym.make(env_id, **kw).unwrapped.compile()
     else:
@@ -185,7 +185,7 @@ def compile_plan(chunks: list[Chunk], scan: bool = True) -> list[tuple]:
     each once, where numba's cache does not hold it yet. The entries compile independently
     of each other: on two workers, the first run's compile takes about half as long. Empty
     where everything is cached."""
-    from agents.tuning import CurveRollout
+    from agents.tuning import TuningRollout
     from fourws_gym.compiled import stepper
 
     tasks: dict = {}  # entry -> task
@@ -205,7 +205,7 @@ def compile_plan(chunks: list[Chunk], scan: bool = True) -> list[tuple]:
                     tasks[entry] = (part, c.env_id, kw, n)
             vec.close()
         if scan:
-            pending = CurveRollout(randomize=True).env.pending_compiles(rollout=True)
+            pending = TuningRollout(randomize=True).env.pending_compiles(rollout=True)
             if "rollout" in pending:
                 tasks[pending["rollout"]] = ("rollout", None, {}, 1)
     return sorted(tasks.values(), key=lambda t: -_COMPILE_SECONDS[t[0]])

@@ -92,9 +92,9 @@ def tune_on_nominal(fam: Family, seed: int = 0) -> dict:
     """Constant (k1r, k2r) tuned on ``fam``'s nominal scenario by the same method and budget
     as ``box`` on the curve (``box-lane`` on the lane change); RuntimeError when no gains
     keep the band."""
-    from agents.tuning import CurveRollout, tune_constant
+    from agents.tuning import TuningRollout, tune_constant
 
-    r = tune_constant(None, seed=seed, rollout=CurveRollout(env_id=fam.nominal_env))
+    r = tune_constant(None, seed=seed, rollout=TuningRollout(env_id=fam.nominal_env))
     if not r["success"]:
         raise RuntimeError(f"{fam.name}: no in-band constant gains: {r['message']}")
     return r
