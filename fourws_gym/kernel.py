@@ -557,14 +557,17 @@ BLOCK_FIELDS = (
 #: loops over the cars never store where they read (and needs no run-time alias checks).
 BLOCK_ROW = {name: k * BLOCK for k, name in enumerate(BLOCK_FIELDS)}
 BLOCK_LEN = len(BLOCK_FIELDS) * BLOCK
-_ZX, _ZK1, _ZK2 = (BLOCK_ROW[k] for k in ("V", "k1_V", "k2_V"))
+#: The offsets of the rows the task's batched step fills and reads (``envs/task.py``): ZX
+#: (the state, from V), ZDF, ZDR, ZU, ZMU and ZOUT (the outputs); the others are the
+#: kernel's own.
+ZX, _ZK1, _ZK2 = (BLOCK_ROW[k] for k in ("V", "k1_V", "k2_V"))
 _ZK3, _ZK4, _ZAT, _ZSMX = (BLOCK_ROW[k] for k in ("k3_V", "k4_V", "at_V", "sum_Mx"))
 _ZWF, _ZWR, _ZAYL, _ZS, _ZDLT = (BLOCK_ROW[k] for k in ("w_front", "w_rear", "a_y_lin",
                                                        "F_front", "d_a_y"))  # fmt: skip
-_ZDF, _ZDR, _ZCDF, _ZSDF = (BLOCK_ROW[k] for k in ("delta_f", "delta_r", "cos_delta_f",
+ZDF, ZDR, _ZCDF, _ZSDF = (BLOCK_ROW[k] for k in ("delta_f", "delta_r", "cos_delta_f",
                                                    "sin_delta_f"))  # fmt: skip
-_ZCDR, _ZSDR, _ZU, _ZMU = (BLOCK_ROW[k] for k in ("cos_delta_r", "sin_delta_r", "U", "mu"))
-_ZOUT = BLOCK_ROW[OUTPUT_FIELDS[0]]
+_ZCDR, _ZSDR, ZU, ZMU = (BLOCK_ROW[k] for k in ("cos_delta_r", "sin_delta_r", "U", "mu"))
+ZOUT = BLOCK_ROW[OUTPUT_FIELDS[0]]
 _BS = BLOCK  # (the block size: lanes per SIMD block)
 
 
@@ -598,8 +601,8 @@ def _block_wheels(Z, P):
     for j in range(4):
         for i in range(_BS):
             F, g = _wheel(P, j, None, Z[_ZAT + S_V * _BS + i], Z[_ZAT + S_R * _BS + i],
-                          Z[_ZU + i], Z[_ZDF + i], Z[_ZDR + i], Z[_ZAYL + i], Z[_ZWF + i],
-                          Z[_ZWR + i], Z[_ZMU + i])[2:]  # fmt: skip
+                          Z[ZU + i], Z[ZDF + i], Z[ZDR + i], Z[_ZAYL + i], Z[_ZWF + i],
+                          Z[_ZWR + i], Z[ZMU + i])[2:]  # fmt: skip
             s = _axle_add(P, j, F, g, Z[_ZS + i], Z[_ZS + _BS + i], Z[_ZS + 2 * _BS + i],
                           Z[_ZS + 3 * _BS + i], Z[_ZS + 4 * _BS + i], Z[_ZS + 5 * _BS + i],
                           Z[_ZS + 6 * _BS + i], Z[_ZS + 7 * _BS + i])  # fmt: skip
@@ -630,13 +633,13 @@ def _stage_block(Z, c, P):
     shift = c != 0.0  # (as rhs: the slopes are never read otherwise)
     for i in range(_BS):
         for s in (S_V, S_P, S_R, S_PHI, S_PSI):
-            x = Z[_ZX + s * _BS + i]
+            x = Z[ZX + s * _BS + i]
             Z[_ZAT + s * _BS + i] = x + c * Z[_ZK4 + s * _BS + i] if shift else x
     _block_wheels(Z, P)
     for i in range(_BS):
         ay, dp, dlt, sfy, smz, fyx = _block_resolve(Z, P, i)
         d = _derivatives(None, P, Z[_ZAT + S_V * _BS + i], Z[_ZAT + S_P * _BS + i],
-                         Z[_ZAT + S_R * _BS + i], Z[_ZAT + S_PSI * _BS + i], Z[_ZU + i], ay, dp,
+                         Z[_ZAT + S_R * _BS + i], Z[_ZAT + S_PSI * _BS + i], Z[ZU + i], ay, dp,
                          smz)  # fmt: skip
         for s in range(N_STATE):
             Z[_ZK4 + s * _BS + i] = d[s]
@@ -648,31 +651,31 @@ def _outputs_block(Z, P):
     OUTPUT_FIELDS (the slopes there go to the rows ``k4``)."""
     for i in range(_BS):
         for s in (S_V, S_P, S_R, S_PHI, S_PSI):
-            Z[_ZAT + s * _BS + i] = Z[_ZX + s * _BS + i]
+            Z[_ZAT + s * _BS + i] = Z[ZX + s * _BS + i]
     _block_wheels(Z, P)
     for i in range(_BS):
         ay, dp, dlt, sfy, smz, fyx = _block_resolve(Z, P, i)
-        V, p, r = Z[_ZX + S_V * _BS + i], Z[_ZX + S_P * _BS + i], Z[_ZX + S_R * _BS + i]
-        U = Z[_ZU + i]
-        d = _derivatives(None, P, V, p, r, Z[_ZX + S_PSI * _BS + i], U, ay, dp, smz)
+        V, p, r = Z[ZX + S_V * _BS + i], Z[ZX + S_P * _BS + i], Z[ZX + S_R * _BS + i]
+        U = Z[ZU + i]
+        d = _derivatives(None, P, V, p, r, Z[ZX + S_PSI * _BS + i], U, ay, dp, smz)
         for s in range(N_STATE):
             Z[_ZK4 + s * _BS + i] = d[s]
         Z[_ZDLT + i] = dlt
-        Z[_ZOUT + O_AY * _BS + i] = ay
+        Z[ZOUT + O_AY * _BS + i] = ay
         _outputs(P, V, p, r, U, ay, fyx, sfy, smz, Z[_ZSMX + i], d[S_V], dp, d[S_R], False,
-                 Z, _ZOUT + i, _BS)  # fmt: skip
+                 Z, ZOUT + i, _BS)  # fmt: skip
     for j in range(4):  # per-wheel outputs at the resolved a_y, as _wheel_outputs
         for i in range(_BS):
             alpha, Fy, Fz, lift = _wheel_row(
-                P, j, None, Z[_ZX + S_V * _BS + i], Z[_ZX + S_R * _BS + i], Z[_ZU + i],
-                Z[_ZDF + i], Z[_ZDR + i], Z[_ZAYL + i], Z[_ZOUT + O_AY * _BS + i], Z[_ZDLT + i],
-                Z[_ZWF + i], Z[_ZWR + i], Z[_ZMU + i],
+                P, j, None, Z[ZX + S_V * _BS + i], Z[ZX + S_R * _BS + i], Z[ZU + i],
+                Z[ZDF + i], Z[ZDR + i], Z[_ZAYL + i], Z[ZOUT + O_AY * _BS + i], Z[_ZDLT + i],
+                Z[_ZWF + i], Z[_ZWR + i], Z[ZMU + i],
             )  # fmt: skip
-            Z[_ZOUT + (O_ALPHA + j) * _BS + i] = alpha
-            Z[_ZOUT + (O_FY + j) * _BS + i] = Fy
-            Z[_ZOUT + (O_FZ + j) * _BS + i] = Fz
+            Z[ZOUT + (O_ALPHA + j) * _BS + i] = alpha
+            Z[ZOUT + (O_FY + j) * _BS + i] = Fy
+            Z[ZOUT + (O_FZ + j) * _BS + i] = Fz
             if lift:
-                Z[_ZOUT + O_LIFT * _BS + i] = 1.0
+                Z[ZOUT + O_LIFT * _BS + i] = 1.0
 
 
 @njit(error_model="numpy", fastmath=_FM, forceinline=True, **NO_NRT)
@@ -691,8 +694,8 @@ def step_block(Z, P, h, n_sub):
     for Model III with Magic Formula tyres and one Newton step (:func:`batch_supported`):
     the same bits. Columns of unused cars must hold a finite state and inputs."""
     for i in range(_BS):  # the steer's trigonometry, as rk4_step (held over the step)
-        Z[_ZSDF + i], Z[_ZCDF + i] = fsincos(Z[_ZDF + i])
-        Z[_ZSDR + i], Z[_ZCDR + i] = fsincos(Z[_ZDR + i])
+        Z[_ZSDF + i], Z[_ZCDF + i] = fsincos(Z[ZDF + i])
+        Z[_ZSDR + i], Z[_ZCDR + i] = fsincos(Z[ZDR + i])
     for _ in range(n_sub):
         _stage_block(Z, 0.0, P)  # each stage's slopes in the rows k4, copied to k1..k3
         _copy_k4(Z, _ZK1)
@@ -702,7 +705,7 @@ def step_block(Z, P, h, n_sub):
         _copy_k4(Z, _ZK3)
         _stage_block(Z, h, P)
         for m in range(N_STATE * _BS):  # (state variable m // BLOCK of car m % BLOCK)
-            Z[_ZX + m] = _rk4_update(Z[_ZX + m], h, Z[_ZK1 + m], Z[_ZK2 + m], Z[_ZK3 + m],
+            Z[ZX + m] = _rk4_update(Z[ZX + m], h, Z[_ZK1 + m], Z[_ZK2 + m], Z[_ZK3 + m],
                                      Z[_ZK4 + m])  # fmt: skip
     _outputs_block(Z, P)
 

@@ -429,8 +429,6 @@ env_step_batch, env_step_batch_mf = _entry_pair(
 
 #: Rows of a kernel block (kernel.BLOCK_FIELDS) that the batched step fills and reads.
 _BS = K.BLOCK
-_ZX, _ZDF, _ZDR = K.BLOCK_ROW["V"], K.BLOCK_ROW["delta_f"], K.BLOCK_ROW["delta_r"]
-_ZU, _ZMU, _ZOUT = K.BLOCK_ROW["U"], K.BLOCK_ROW["mu"], K.BLOCK_ROW[K.OUTPUT_FIELDS[0]]
 
 
 @njit(error_model="numpy", **NO_NRT)
@@ -444,16 +442,16 @@ def _env_block(BB, C, PATHS, P, Z, out, OBS, ACT, lo):
         B = BB[i]
         dr = _rear_steer(B, C, ACT[i, 0], ACT[i, 1])
         for s in range(K.N_STATE):
-            Z[_ZX + s * _BS + k] = B[B_STATE + s]
-        Z[_ZDF + k], Z[_ZDR + k], Z[_ZU + k], Z[_ZMU + k] = B[B_DF], dr, B[B_U], B[B_MUROAD]
+            Z[K.ZX + s * _BS + k] = B[B_STATE + s]
+        Z[K.ZDF + k], Z[K.ZDR + k], Z[K.ZU + k], Z[K.ZMU + k] = B[B_DF], dr, B[B_U], B[B_MUROAD]
     K.step_block(Z, P, C[C_DT], int(C[C_NSUB]))
     for k in range(n):
         i = lo + k
         B = BB[i]
         for s in range(K.N_STATE):
-            B[B_STATE + s] = Z[_ZX + s * _BS + k]
+            B[B_STATE + s] = Z[K.ZX + s * _BS + k]
         for m in range(K.N_OUT):
-            out[m] = Z[_ZOUT + m * _BS + k]
+            out[m] = Z[K.ZOUT + m * _BS + k]
         _env_after(B, C, PATHS[i], out, OBS[i])
 
 
