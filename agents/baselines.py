@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import math
 import os
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -116,12 +115,17 @@ class ZeroSideslipPolicy(RearSteerPolicy):
         return k * k1f, k * d.k2f
 
 
-def _pretrained_file(name: str) -> Path:
-    return Path(str(resources.files("agents").joinpath(f"pretrained/{name}")))
+def _shipped(name: str, hidden: bool = False) -> Path:
+    """The shipped file of the classical law ``name`` (``hidden``: of its hidden-mu
+    setting), as :mod:`agents.registry` lists it."""
+    from .registry import baseline, pretrained_file
+
+    b = baseline(name)
+    return pretrained_file(b.hidden_file if hidden else b.file)
 
 
 def _default_box_file() -> Path:
-    return _pretrained_file("box_gains.json")
+    return _shipped("box")
 
 
 class BoxTunedPolicy(RearSteerPolicy):
@@ -168,9 +172,6 @@ class BoxScheduledPolicy(RearSteerPolicy):
     """
 
     name = "box-scheduled"
-    #: The shipped coefficient files of the curve: told mu, hidden mu.
-    FILES = ("box_scheduled.json", "box_scheduled_hidden.json")
-
     def __init__(self, env, coef=None, path=None, hidden_path=None):
         super().__init__(env)
         from .tuning import SCHEDULE_TERMS, SCHEDULE_TERMS_U, scheduled_gains
@@ -180,9 +181,8 @@ class BoxScheduledPolicy(RearSteerPolicy):
         self.observes_mu = bool(self.config.observation.observe_mu)
         self.terms = SCHEDULE_TERMS if self.observes_mu else SCHEDULE_TERMS_U
         if coef is None:
-            told, hidden = self.FILES
-            file = Path(path or _pretrained_file(told)) if self.observes_mu else \
-                Path(hidden_path or _pretrained_file(hidden))  # fmt: skip
+            file = Path(path or _shipped(self.name)) if self.observes_mu else \
+                Path(hidden_path or _shipped(self.name, hidden=True))  # fmt: skip
             data = json.loads(file.read_text())
             want = {g: list(t) for g, t in self.terms.items()}
             if data.get("terms", want) != want:
@@ -209,7 +209,6 @@ _ORACLE_CACHE: dict[tuple, tuple[float, float]] = {}
 #: Constant gains tuned on an oracle configuration's nominal scenario (a candidate of
 #: :meth:`BoxOraclePolicy.candidates_for`): config key -> (k1r, k2r) or None.
 _NOMINAL_GAINS: dict[str, tuple[float, float] | None] = {}
-ORACLE_FILE = "box_oracle.json"
 
 
 class BoxOraclePolicy(RearSteerPolicy):
@@ -427,7 +426,7 @@ def default_oracle_key() -> str:
 def load_shipped_oracle() -> None:
     """Seed the cache with the shipped oracle gains (tuned for the default configuration);
     once per process."""
-    path = _pretrained_file(ORACLE_FILE)
+    path = _shipped("box-oracle")
     if getattr(load_shipped_oracle, "done", False) or not path.exists():
         return
     data = json.loads(path.read_text())

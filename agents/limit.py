@@ -40,7 +40,6 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +48,7 @@ import numpy as np
 
 from agents.baselines import BoxTunedPolicy, RearSteerPolicy
 from agents.box import minimize
+from agents.registry import BASELINES, pretrained_file
 from agents.tuning import GAIN_BOUNDS, MAXFEV_PER_PARAM
 
 ENV_ID = "FourWS-ObstacleAvoidance-v0"
@@ -68,8 +68,8 @@ SCHEDULE_BOUNDS = {
     "k1r": (GAIN_BOUNDS["k1r"], (-0.04, 0.04), (-0.02, 0.02)),
     "k2r": (GAIN_BOUNDS["k2r"], (-0.05, 0.05)),
 }
-FILES = {"box-obstacle": "box_obstacle.json",
-         "box-scheduled-obstacle": "box_scheduled_obstacle.json"}  # fmt: skip
+#: The limit-tuned laws' shipped files, as :mod:`agents.registry` lists them.
+FILES = {b.name: b.file for b in BASELINES.values() if b.tuned_on == "pass speed"}
 
 
 #: The pass-speed table's search (:mod:`experiments.study.passspeed`): its grid (km/h) and
@@ -119,7 +119,7 @@ def search(passes: Callable[[list[float]], list[bool]], grid=None,
 
 def shipped_file(name: str) -> Path:
     """The shipped file of the limit-tuned law ``name`` (:data:`FILES`)."""
-    return Path(str(resources.files("agents").joinpath(f"pretrained/{FILES[name]}")))
+    return pretrained_file(FILES[name])
 
 
 def schedule_gains(coef: dict[str, list[float]], U) -> tuple[np.ndarray, np.ndarray]:
