@@ -13,7 +13,8 @@ deterministic episodes on the fixed validation scenarios (seeds ``VALIDATION_SEE
 env's default reward), evaluated ``--n-evaluations`` times during the trial; each
 evaluation is reported to the pruner (``median``: Optuna's MedianPruner, ``halving``:
 successive halving, ``none``), which stops a trial below the others; the last
-evaluation is the trial's value (maximised).
+evaluation is the trial's value (maximised). ``--backend sbx`` trains SAC trials with SBX
+(JAX), as ``fourws train --backend sbx`` does.
 
 The search space (:data:`SPACES`) follows the RL Zoo's samplers (``rl_zoo3.hyperparams_opt``):
 the same parameter names and forms (``one_minus_gamma`` log-uniform, ``batch_size_pow`` and
@@ -110,6 +111,8 @@ SPACES: dict[str, tuple[Dim, ...]] = {
     ),
 }
 PRUNERS = ("median", "halving", "none")
+#: The training backends a trial can use (those of ``fourws train`` that run in-process).
+TUNE_BACKENDS = ("sb3", "sbx")
 SAMPLERS = ("tpe", "random")
 
 
@@ -232,7 +235,8 @@ def objective(optuna, args: argparse.Namespace, base: dict[str, Any], dims: tupl
         algo_kwargs, run = T.prepare(args, hp)
         try:
             model, env, eval_env = T.build(args.algo, args.env, args.seed, algo_kwargs, run,
-                                           min(args.eval_episodes, 10))  # fmt: skip
+                                           min(args.eval_episodes, 10),
+                                           backend=args.backend)  # fmt: skip
         except ValueError as e:
             trial.set_user_attr("error", str(e))
             raise optuna.TrialPruned(str(e)) from None
@@ -317,7 +321,9 @@ class _NoInterruptTraceback(logging.Filter):
 
 
 #: Settings a resumed study must share with the call that resumes it.
-STUDY_KEYS = ("algo", "env", "timesteps", "n_evaluations", "eval_episodes", "seed")
+STUDY_KEYS = ("algo", "backend", "env", "timesteps", "n_evaluations", "eval_episodes", "seed")
+#: The value of a setting in a study stored before the setting existed.
+STUDY_DEFAULTS = {"backend": "sb3"}
 
 
 def _study_settings(args: argparse.Namespace, base: dict[str, Any]) -> dict[str, Any]:
@@ -331,7 +337,7 @@ def _check_resumed(study, settings: dict[str, Any]) -> None:
         study.set_user_attr("settings", settings)
         return
     for k, v in settings.items():
-        if old.get(k) == v:
+        if old.get(k, STUDY_DEFAULTS.get(k)) == v:
             continue
         if k == "base":
             keys = sorted(x for x in {*v, *old[k]} if v.get(x) != old[k].get(x))
@@ -376,6 +382,9 @@ def write_trials_csv(path: Path, study) -> None:
 # --- command line ------------------------------------------------------------------------------
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", choices=T.ALGOS, required=True)
+    p.add_argument("--backend", choices=TUNE_BACKENDS, default="sb3",
+                   help="sb3, or sbx (SAC on JAX, the optional extra fourws-gym[sbx]), as in "
+                   "fourws train")  # fmt: skip
     p.add_argument("--env", default="FourWS-CurveRandom-v0", choices=T.ENV_IDS,
                    help=f"one of {', '.join(T.ENV_IDS)} (also as fourws_gym:<id>)",
                    metavar="ENV_ID", type=R.base_env_id)  # fmt: skip
@@ -438,6 +447,7 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     optuna = _optuna()
     base = T.resolve_hyperparams(args)
+    R.algo_class(args.algo, args.backend)  # usage error: SBX for PPO, or SBX not installed
     T.prepare(args, base)  # the file's values and the env arguments are valid
     if args.env_kwargs:  # into the trials' (and the best file's) env_kwargs
         base["env_kwargs"] = {**(base.get("env_kwargs") or {}),

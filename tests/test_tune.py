@@ -279,3 +279,22 @@ def test_killed_sweep_resumes_with_its_trial_failed_and_an_interrupted_one_fails
     assert [t.state.name for t in study.trials] == ["FAIL", "COMPLETE", "FAIL"]
     rows = (out / "trials.csv").read_text().splitlines()
     assert [r.split(",")[1] for r in rows[1:]] == ["FAIL", "COMPLETE", "FAIL"]
+
+
+def test_sbx_backend_is_for_sac_only_and_a_study_stored_without_it_resumes_as_sb3(tmp_path):
+    msg = _cli_error(["tune", "--algo", "ppo", "--backend", "sbx", "--trials", "1",
+                      "--out", str(tmp_path / "x")])  # fmt: skip
+    assert msg == "fourws: error: --backend sbx: SAC only (got --algo ppo)"
+    assert not (tmp_path / "x").exists()
+    # a study whose stored settings predate --backend: resumed by the default backend (sb3)
+    out = tmp_path / "old"
+    code, text = _tune("--algo", "ppo", "--trials", "1", "--out", str(out), *TINY)
+    assert code == 0, text
+    storage = f"sqlite:///{(out / 'study.db').resolve()}"
+    study = optuna.load_study(study_name=f"ppo-{ENV}", storage=storage)
+    settings = dict(study.user_attrs["settings"])
+    assert settings.pop("backend") == "sb3"
+    study.set_user_attr("settings", settings)
+    code, text = _tune("--algo", "ppo", "--trials", "1", "--out", str(out), *TINY)
+    assert code == 0, text
+    assert "1 trial(s) stored" in text

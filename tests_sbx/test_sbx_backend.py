@@ -55,3 +55,31 @@ def test_sbx_run_ships_an_sb3_model_with_the_same_actions_and_values(tmp_path):
     np.testing.assert_allclose(
         policy.predict(obs[:3])[0], x.predict(obs[:3], deterministic=True)[0], atol=1e-5
     )
+
+
+def test_tune_with_sbx_trains_its_trials_on_sbx_and_keeps_the_backend_with_the_study(tmp_path):
+    """``fourws tune --backend sbx``: the trial trains SBX's SAC; the study records the
+    backend, and resuming it with SB3 is refused."""
+    import contextlib
+    import io
+
+    import optuna
+    import pytest
+
+    from experiments.cli import main
+
+    out = tmp_path / "sweep"
+    argv = ["tune", "--algo", "sac", "--backend", "sbx", "--trials", "1", "--out", str(out),
+            "--timesteps", "64", "--n-evaluations", "1", "--eval-episodes", "1", "--n-envs", "2",
+            "--env-kwargs", "max_episode_steps=20", "--hyperparams", "learning_starts=16",
+            "batch_size=32"]  # fmt: skip
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(argv) == 0
+    storage = f"sqlite:///{(out / 'study.db').resolve()}"
+    study = optuna.load_study(study_name="sac-FourWS-CurveRandom-v0", storage=storage)
+    assert study.user_attrs["settings"]["backend"] == "sbx"
+    assert [t.state.name for t in study.trials] == ["COMPLETE"]
+    with pytest.raises(SystemExit) as e, contextlib.redirect_stderr(io.StringIO()) as err:
+        main([a for a in argv if a not in ("--backend", "sbx")])
+    assert e.value.code == 2
+    assert "the stored study was run with other --backend ('sbx', now 'sb3')" in err.getvalue()
