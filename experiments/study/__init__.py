@@ -9,10 +9,11 @@ its default controllers and its plants. Every controller (``box``, ``box-schedul
 deterministically, per family and information setting (``family.SETTINGS``): "μ hidden",
 the study's primary setting (``observe_mu=False``: the observation's mu entry is the nominal
 constant), and "μ told" (the observation holds the road's mu). A controller tuned or trained
-in one setting is evaluated in that setting only (``Agent.setting``: the shipped agents and
-``box-scheduled`` are told-mu; a hidden table names them); the laws that read no mu, and
-``box-oracle``, which keeps full knowledge, are evaluated in both. Every setting drives the
-same test set:
+in one setting is evaluated in that setting only (``Agent.setting``: an RL agent's is read
+from the env arguments it was trained with, so the curve's ``ppo`` / ``sac`` are told-mu and
+the ``<algo>-<family>`` agents hidden-mu; ``box-scheduled`` schedules on mu where it is told
+and on U alone where it is hidden); the laws that read no mu, and ``box-oracle``, which
+keeps full knowledge, are evaluated in both. Every setting drives the same test set:
 
 (a) the nominal scenario: the family's nominal env at its defaults;
 (b) the test set: ``n_test`` scenarios of the family's randomised env (whose distribution
