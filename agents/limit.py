@@ -3,13 +3,18 @@ ISO 3888-2 obstacle avoidance (``FourWS-ObstacleAvoidance-v0``) without touching
 
 The pass speed of a law at one friction mu is the search of the pass-speed table
 (:func:`search`, :mod:`experiments.study.passspeed`: a grid, then the first failure
-bisected), on
-a coarser grid (:data:`TUNING_GRID_KMH`, 20-100 km/h, bisected to :data:`TUNING_TOL_KMH`),
-each run the env's compiled step (:meth:`fourws_gym.envs.base.FourWSEnv.rollout`) under the
-law's constant ``gains`` action, judged as the table judges it: the env's band kept and no
-corner of the body past a cone (``ObstacleScenario.body_room``). Tuning is lexicographic,
-with :func:`agents.box.minimize` twice on one budget (:data:`MAXFEV_PER_PARAM` distinct
-points per parameter, as every Box law of the project; two thirds for the first phase):
+bisected), on a coarser grid (:data:`TUNING_GRID_KMH`, 20-100 km/h, bisected to
+:data:`TUNING_TOL_KMH`), at every tuning mu in lockstep (:func:`search_many`,
+:func:`law_pass_speeds`: the grids of both mu in one batch of runs, then each bisection
+step of both mu in one batch), each run judged as the table judges it: the env's band kept
+and no corner of the body past a cone (``ObstacleScenario.body_room``). A law's runs are
+its runner's (:class:`PassRunner`): :class:`GainsRunner` for a law of rear gains (one car
+after the other, each the env's compiled step under the law's constant ``gains`` action,
+:class:`PassRollout`), :class:`FeedbackPassRollout` for the state-feedback law (a batch in
+one episode of the native vector env, one car per run). Tuning is lexicographic
+(:func:`tune_pass_speed`, the one method of every law here), with
+:func:`agents.box.minimize` twice on one budget (:data:`MAXFEV_PER_PARAM` distinct points
+per parameter, as every Box law of the project; two thirds for the first phase):
 
 1. from 2WS (all parameters 0: delta_r = 0, the complex's first vertex, so that the tuned
    law never passes slower than 2WS at a tuning mu), maximise
@@ -21,27 +26,33 @@ points per parameter, as every Box law of the project; two thirds for the first 
    averaged over the runs at phase 1's pass speeds, subject to the pass speed at every
    tuning mu being at least phase 1's (the constraint; phase 1's optimum is feasible).
 
-The laws, both in the gains action space (``k1r_range``, ``k2r_range``):
+The laws (:data:`TUNINGS`):
 
-- ``box-obstacle``: constant (k1r, k2r);
+- ``box-obstacle``: constant (k1r, k2r), in the gains action space (``k1r_range``,
+  ``k2r_range``);
 - ``box-scheduled-obstacle``: k1r = c0 + c1 u + c2 u^2, k2r = d0 + d1 u with
-  u = (U - 12.5 m/s) / 5 m/s (:data:`SCHEDULE_TERMS`): scheduled on the observed speed U
-  alone, never on mu, so it is the same law in the told-mu and the hidden-mu settings.
+  u = (U - 12.5 m/s) / 5 m/s (:data:`SCHEDULE_TERMS`), in the gains action space:
+  scheduled on the observed speed U alone, never on mu, so it is the same law in the
+  told-mu and the hidden-mu settings;
+- ``state-feedback-obstacle``: the state-feedback law of :mod:`agents.state_feedback`
+  (delta_r = k1(U) theta_s + k2 dtheta_s/dt + K_beta beta + K_r (r - U kappa), its five
+  gains in :data:`agents.state_feedback.BOUNDS`, ``action_mode="delta_r"``), mu never read.
 
-Both are tuned at the table's conditions: mu 1.0 and 0.5 (the ends of
+All are tuned at the table's conditions: mu 1.0 and 0.5 (the ends of
 ``FourWS-ObstacleAvoidanceRandom-v0``'s mu range), lane 3 to the left. The shipped files
-(``agents/pretrained/box_obstacle.json``, ``box_scheduled_obstacle.json``) are written by
-``fourws optimize --problem obstacle --write-baseline`` (``scheduled-obstacle``).
+(``agents/pretrained/box_obstacle.json``, ``box_scheduled_obstacle.json``,
+``state_feedback_obstacle.json``) are written by ``fourws optimize --problem obstacle
+--write-baseline`` (``scheduled-obstacle``, ``feedback-obstacle``).
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -49,7 +60,11 @@ import numpy as np
 from agents.baselines import BoxTunedPolicy, RearSteerPolicy
 from agents.box import minimize
 from agents.registry import BASELINES, pretrained_file
+from agents.state_feedback import BOUNDS as FEEDBACK_BOUNDS
+from agents.state_feedback import PARAMS as FEEDBACK_PARAMS
+from agents.state_feedback import UNCLIPPED, StateFeedbackPolicy
 from agents.tuning import GAIN_BOUNDS, MAXFEV_PER_PARAM
+from fourws_gym.envs import layout
 
 ENV_ID = "FourWS-ObstacleAvoidance-v0"
 #: The frictions the laws are tuned at (the pass-speed table's).
@@ -70,6 +85,9 @@ SCHEDULE_BOUNDS = {
 }
 #: The limit-tuned laws' shipped files, as :mod:`agents.registry` lists them.
 FILES = {b.name: b.file for b in BASELINES.values() if b.tuned_on == "pass speed"}
+#: The observation's heading error (the body criterion's yaw) and its scale.
+_E_PSI = layout.OBS_INDEX["e_psi"]
+_E_PSI_SCALE = float(layout.OBS_SCALES[_E_PSI])
 
 
 #: The pass-speed table's search (:mod:`experiments.study.passspeed`): its grid (km/h) and
@@ -91,17 +109,20 @@ class PassSpeed:
     evaluated: dict[float, bool] = field(default_factory=dict, repr=False)
 
 
-def search(passes: Callable[[list[float]], list[bool]], grid=None,
-           tol: float = TOL_KMH) -> PassSpeed:  # fmt: skip
-    """The pass speed of ``passes`` (speeds in km/h -> pass or fail, one batch per call):
-    the grid (default :data:`GRID_KMH`) in one call, then bisection of the first failure's
-    bracket to ``tol``."""
+def _checked_grid(grid, tol) -> list[float]:
     grid = [float(v) for v in (GRID_KMH if grid is None else grid)]
     if len(grid) < 1 or any(b <= a for a, b in zip(grid, grid[1:], strict=False)):
         raise ValueError(f"grid must be increasing speeds, got {grid}")
     if not tol > 0:
         raise ValueError(f"tol must be > 0, got {tol!r}")
-    ok = dict(zip(grid, (bool(v) for v in passes(grid)), strict=True))
+    return grid
+
+
+def _search_steps(grid: list[float], tol: float) -> Generator[list[float], list, PassSpeed]:
+    """The search of :func:`search` as a generator: it yields the speeds (km/h) to run next
+    and is sent their outcomes (pass or fail, in order); it returns the :class:`PassSpeed`."""
+    results = yield list(grid)
+    ok = dict(zip(grid, (bool(v) for v in results), strict=True))
     first_fail = next((i for i, v in enumerate(grid) if not ok[v]), None)
     if first_fail is None:
         return PassSpeed(grid[-1], None, (), ok)
@@ -111,10 +132,45 @@ def search(passes: Callable[[list[float]], list[bool]], grid=None,
     lo, hi = grid[first_fail - 1], grid[first_fail]
     while hi - lo > tol + 1e-9:
         mid = 0.5 * (lo + hi)
-        (res,) = passes([mid])
+        (res,) = yield [mid]
         ok[mid] = bool(res)
         lo, hi = (mid, hi) if res else (lo, mid)
     return PassSpeed(lo, hi, above, ok)
+
+
+def search(passes: Callable[[list[float]], list[bool]], grid=None,
+           tol: float = TOL_KMH) -> PassSpeed:  # fmt: skip
+    """The pass speed of ``passes`` (speeds in km/h -> pass or fail, one batch per call):
+    the grid (default :data:`GRID_KMH`) in one call, then bisection of the first failure's
+    bracket to ``tol``."""
+    return search_many(lambda want: {k: passes(v) for k, v in want.items()}, (0,), grid,
+                       tol)[0]  # fmt: skip
+
+
+def search_many(passes: Callable[[dict], dict], keys, grid=None,
+                tol: float = TOL_KMH) -> dict[Any, PassSpeed]:  # fmt: skip
+    """:func:`search` of each of ``keys`` (the tuning mu, say) in lockstep, one batch of
+    every key's runs per round: ``passes({key: speeds}) -> {key: outcomes}`` is called with
+    the grid of every key, then with one bisection step of each key still bisecting (the
+    same runs, and the same results, as one :func:`search` per key)."""
+    grid = _checked_grid(grid, tol)
+    steps = {k: _search_steps(grid, tol) for k in keys}
+    want = {k: next(g) for k, g in steps.items()}
+    found: dict[Any, PassSpeed] = {}
+    while want:
+        got = passes(want)
+        ahead = {}
+        for k, speeds in want.items():
+            res = list(got[k])
+            if len(res) != len(speeds):
+                raise ValueError(f"passes gave {len(res)} outcomes for {len(speeds)} speeds "
+                                 f"({k!r})")  # fmt: skip
+            try:
+                ahead[k] = steps[k].send(res)
+            except StopIteration as done:
+                found[k] = done.value
+        want = ahead
+    return {k: found[k] for k in keys}
 
 
 def shipped_file(name: str) -> Path:
@@ -190,87 +246,248 @@ def _clipped(k1r, k2r) -> tuple[float, float]:
     return float(np.clip(k1r, lo1, hi1)), float(np.clip(k2r, lo2, hi2))
 
 
-def tune_pass_speed(gains_of, bounds, seed: int = 0, maxfev: int | None = None,
-                    mus=TUNING_MUS, rollout: PassRollout | None = None, log=None,
-                    grid=TUNING_GRID_KMH, tol=TUNING_TOL_KMH) -> dict[str, Any]:  # fmt: skip
-    """The lexicographic tuning of the module docstring: ``gains_of(x, U) -> (k1r, k2r)`` on
-    parameters ``x`` within ``bounds`` (``gains_of(0, U)`` is 2WS's (0, 0)); ``maxfev``
-    distinct points in all (default :data:`MAXFEV_PER_PARAM` per parameter), each pass
-    speed searched over ``grid`` to ``tol`` (km/h). Returns ``x``, the pass speeds
-    (km/h) per tuning mu (``pass_kmh``, phase 1's ``phase1_kmh``), 2WS's, ``J``,
-    ``nfev`` and each phase's message."""
-    roll = rollout or PassRollout()
+class GainsRunner:
+    """The runs of a law of rear gains ``gains_of(x, U) -> (k1r, k2r)`` on parameters ``x``
+    (the gains clipped to the action range), one car after the other in the compiled loop
+    of ``rollout`` (a :class:`PassRollout`): a runner of :func:`tune_pass_speed`."""
+
+    def __init__(self, gains_of, rollout: PassRollout | None = None, direction: int = 1):
+        self.gains_of = gains_of
+        self.rollout = rollout or PassRollout()
+        self.direction = direction
+
+    @property
+    def n_runs(self) -> int:
+        return self.rollout.n_runs
+
+    def law(self, x):
+        """``U -> (k1r, k2r)`` of parameters ``x``."""
+        return lambda U: _clipped(*self.gains_of(x, U))
+
+    def run(self, x, cars) -> list[dict[str, Any]]:
+        """One run per (speed km/h, mu) of ``cars``: :meth:`PassRollout.run`'s result."""
+        f = self.law(x)
+        return [self.rollout.run(f, kmh, mu, self.direction) for kmh, mu in cars]
+
+
+class FeedbackPassRollout:
+    """The runs of the state-feedback law (:class:`agents.state_feedback.StateFeedbackPolicy`,
+    its gains :data:`agents.state_feedback.PARAMS` in that order) on the obstacle
+    avoidance, a batch at once: one car per (speed, mu) in one episode of the native vector
+    env of ``env_id`` (``action_mode="delta_r"``, the reward clip at
+    :data:`agents.state_feedback.UNCLIPPED`, ``env_kwargs`` for the rest; a vector env per
+    batch size, made on first use), the actions from the law's
+    :meth:`~agents.state_feedback.StateFeedbackPolicy.predict` on all the cars'
+    observations, one call of the batched step per control step: a runner of
+    :func:`tune_pass_speed`.
+
+    Each run is judged as the pass-speed table judges it: the course completed (the env's
+    band kept, no spin-out, to the end of the path) and no corner of the body past a cone
+    (``ObstacleScenario.body_room`` of the run's ``s``, ``e_y`` and the observed
+    ``e_psi``); J is the mean over the run's steps of the reward's cost terms
+    (``layout.REWARD_TERMS`` with ``cost``), unclipped: the task's cost, as
+    :meth:`PassRollout.run`'s.
+    """
+
+    def __init__(self, env_id: str = ENV_ID, direction: int = 1, **env_kwargs):
+        self.env_id, self.direction = env_id, int(direction)
+        self.env_kwargs = dict(env_kwargs, action_mode="delta_r", term_clip=UNCLIPPED)
+        env = gym.make(env_id, **self.env_kwargs).unwrapped
+        self.scn = env.scenario_class(env.config, env.params)
+        self.policy = StateFeedbackPolicy(env, gains=dict.fromkeys(FEEDBACK_PARAMS, 0.0))
+        self.cost_terms = tuple(t.name for t in layout.REWARD_TERMS if t.cost)
+        self.envs: dict[int, Any] = {}
+        self.n_runs = 0
+
+    def _env(self, n: int):
+        if n not in self.envs:
+            self.envs[n] = gym.make_vec(self.env_id, num_envs=n,
+                                        vectorization_mode="vector_entry_point",
+                                        **self.env_kwargs)  # fmt: skip
+        return self.envs[n]
+
+    def close(self) -> None:
+        for env in self.envs.values():
+            env.close()
+        self.envs.clear()
+
+    def run(self, x, cars) -> list[dict[str, Any]]:
+        """One run per (speed km/h, mu) of ``cars`` under the gains ``x``, all in one
+        episode: per run ``passed``, ``band`` (the course completed), ``body_room`` (m,
+        +inf where not completed: not computed), ``J`` and ``steps``."""
+        if not cars:
+            return []
+        self.policy.set_gains(dict(zip(FEEDBACK_PARAMS, (float(v) for v in x), strict=True)))
+        n = len(cars)
+        env = self._env(n)
+        scen = [{"speed": kmh / 3.6, "mu": mu, "direction": self.direction} for kmh, mu in cars]
+        obs, _ = env.reset(seed=0, options={"scenarios": scen})
+        length = np.array([c.length for c in env.unwrapped.courses])
+        active = np.ones(n, dtype=bool)
+        steps, cost, end_s = np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n)
+        kept = np.zeros(n, dtype=bool)
+        trace = []  # (s, e_y, e_psi) of every car, per step
+        while active.any():
+            act, _ = self.policy.predict(obs)
+            obs, _, term, trunc, info = env.step(act)
+            a = active
+            steps += a
+            cost += np.where(a, -sum(info["rewards"][t] for t in self.cost_terms), 0.0)
+            trace.append((info["s"], info["lateral_error"],
+                          obs[:, _E_PSI].astype(np.float64) * _E_PSI_SCALE))  # fmt: skip
+            done = a & (term | trunc)
+            end_s = np.where(done, info["s"], end_s)
+            kept |= done & trunc & ~term
+            active = a & ~done
+        self.n_runs += n
+        tr = np.asarray(trace)  # (steps, 3, cars)
+        out = []
+        for i in range(n):
+            band = bool(kept[i] and end_s[i] >= length[i])
+            room = math.inf
+            if band:
+                k = int(steps[i])
+                room = self.scn.body_room(tr[:k, 0, i], tr[:k, 1, i], tr[:k, 2, i],
+                                          self.direction)  # fmt: skip
+            out.append({"passed": band and room >= 0.0, "band": band, "body_room": room,
+                        "J": float(cost[i] / max(1, steps[i])),
+                        "steps": int(steps[i])})  # fmt: skip
+        return out
+
+
+class PassRunner(Protocol):
+    """What :func:`tune_pass_speed` runs a law with (:class:`GainsRunner`,
+    :class:`FeedbackPassRollout`): ``run(x, cars)`` one run of the law of parameters ``x``
+    per (speed km/h, mu) of ``cars``, each a dict with ``passed`` and ``J``; ``n_runs`` the
+    runs so far."""
+
+    n_runs: int
+
+    def run(self, x, cars) -> list[dict[str, Any]]: ...
+
+
+def law_pass_speeds(runner: PassRunner, x, mus=TUNING_MUS, grid=TUNING_GRID_KMH,
+                    tol=TUNING_TOL_KMH, at=None) -> tuple[dict, dict]:  # fmt: skip
+    """The pass speed (:class:`PassSpeed`) of the law ``x`` of ``runner`` at each mu of
+    ``mus``, by :func:`search_many` (one ``runner.run`` per round: the grid at every mu,
+    then the bisection steps of every mu together) and, with ``at`` ({mu: km/h}), J of a
+    run at each of those speeds, in the first round's batch. Returns both dicts, by mu."""
+    extra = [] if at is None else [(float(at[mu]), mu) for mu in mus]
+    J: dict[float, float] = {}
+
+    def passes(want):
+        nonlocal extra
+        cars = [(v, mu) for mu, speeds in want.items() for v in speeds]
+        res = runner.run(x, cars + extra)
+        J.update({mu: r["J"] for (_, mu), r in zip(extra, res[len(cars):], strict=True)})
+        extra = []
+        out, k = {}, 0
+        for mu, speeds in want.items():
+            out[mu] = [r["passed"] for r in res[k : k + len(speeds)]]
+            k += len(speeds)
+        return out
+
+    return search_many(passes, mus, grid, tol), J
+
+
+def tune_pass_speed(runner: PassRunner, bounds, seed: int = 0, maxfev: int | None = None,
+                    mus=TUNING_MUS, log=None, grid=TUNING_GRID_KMH,
+                    tol=TUNING_TOL_KMH) -> dict[str, Any]:  # fmt: skip
+    """The lexicographic tuning of the module docstring of the law of ``runner``
+    (:class:`PassRunner`) on parameters ``x`` within ``bounds``, ``x = 0`` being 2WS
+    (delta_r = 0); ``maxfev`` distinct points in all (default :data:`MAXFEV_PER_PARAM` per
+    parameter), each pass speed searched over ``grid`` to ``tol`` (km/h) at every mu of
+    ``mus`` (:func:`law_pass_speeds`). Returns ``x``, the pass speeds (km/h) per tuning mu
+    (``pass_kmh``, phase 1's ``phase1_kmh``), 2WS's, ``J``, ``nfev``, each phase's message
+    and the runs."""
     maxfev = MAXFEV_PER_PARAM * len(bounds) if maxfev is None else int(maxfev)
-    ref = {mu: roll.pass_speed(lambda U: (0.0, 0.0), mu, grid, tol)[0].pass_kmh for mu in mus}
+
+    def speeds(x, at=None):
+        p, J = law_pass_speeds(runner, x, mus, grid, tol, at)
+        kmh = {mu: (p[mu].pass_kmh or 0.0) for mu in mus}
+        return kmh, (float(np.mean([J[mu] for mu in mus])) if at is not None else None)
+
+    ref = {mu: p.pass_kmh for mu, p in
+           law_pass_speeds(runner, np.zeros(len(bounds)), mus, grid, tol)[0].items()}  # fmt: skip
     if any(v is None for v in ref.values()):
         raise RuntimeError(f"2ws fails at the tuning grid's first speed: {ref}")
-
-    def law(x):
-        return lambda U: _clipped(*gains_of(x, U))
-
-    def speeds(x):
-        return {mu: (roll.pass_speed(law(x), mu, grid, tol)[0].pass_kmh or 0.0) for mu in mus}
 
     def share(p):
         rho = [p[mu] / ref[mu] for mu in mus]
         return float(min(rho) + MEAN_WEIGHT * np.mean(rho))
 
     n1 = max(2 * len(bounds) + 1, int(round(PHASE1_SHARE * maxfev)))
-    res1 = minimize(lambda x: -share(speeds(x)), bounds, x0=np.zeros(len(bounds)),
+    res1 = minimize(lambda x: -share(speeds(x)[0]), bounds, x0=np.zeros(len(bounds)),
                     seed=seed, maxfev=n1)  # fmt: skip
     x1 = np.asarray(res1.x, dtype=float)
-    p1 = speeds(x1)
+    p1, _ = speeds(x1)
     if log:
         log(f"  phase 1 (pass speed): {res1.nfev} points, "
             + ", ".join(f"mu {mu:g} {p1[mu]:.2f} km/h (2ws {ref[mu]:.2f})" for mu in mus))
 
-    def cost(x):
-        f = law(x)
-        return float(np.mean([roll.run(f, p1[mu], mu)["J"] for mu in mus]))
-
     def fun(x):
-        p = speeds(x)
-        return cost(x), np.array([p[mu] - p1[mu] for mu in mus])
+        p, J = speeds(x, at=p1)
+        return J, np.array([p[mu] - p1[mu] for mu in mus])
 
     res2 = minimize(fun, bounds, x0=x1, combined=True, seed=seed + 1,
                     maxfev=max(2 * len(bounds) + 1, maxfev - int(res1.nfev)))  # fmt: skip
     ok2 = res2.constraint_violation == 0.0 and math.isfinite(res2.fun)
     x = np.asarray(res2.x if ok2 else x1, dtype=float)
-    p = speeds(x)
-    J = cost(x)
+    p, J = speeds(x, at=p1)
     if log:
         log(f"  phase 2 (J at those speeds): {res2.nfev} points, J {J:.4f} "
-            f"(phase 1's {cost(x1):.4f})")
+            f"(phase 1's {speeds(x1, at=p1)[1]:.4f})")
     return {"x": [float(v) for v in x], "pass_kmh": {f"{mu:g}": p[mu] for mu in mus},
             "phase1_kmh": {f"{mu:g}": p1[mu] for mu in mus},
             "ref_2ws_kmh": {f"{mu:g}": ref[mu] for mu in mus}, "J": J,
             "nfev": int(res1.nfev) + int(res2.nfev),
-            "message": [str(res1.message), str(res2.message)], "runs": roll.n_runs}  # fmt: skip
+            "message": [str(res1.message), str(res2.message)], "runs": runner.n_runs}  # fmt: skip
 
 
 def tune_constant(seed: int = 0, maxfev: int | None = None, log=None,
-                  **kwargs) -> dict[str, Any]:  # fmt: skip
+                  rollout: PassRollout | None = None, **kwargs) -> dict[str, Any]:  # fmt: skip
     """``box-obstacle``: constant (k1r, k2r) by :func:`tune_pass_speed` (``kwargs``: its
-    own)."""
+    own), run by :class:`GainsRunner` over ``rollout``."""
     bounds = [GAIN_BOUNDS["k1r"], GAIN_BOUNDS["k2r"]]
-    r = tune_pass_speed(lambda x, U: (x[0], x[1]), bounds, seed, maxfev, log=log, **kwargs)
+    runner = GainsRunner(lambda x, U: (x[0], x[1]), rollout)
+    r = tune_pass_speed(runner, bounds, seed, maxfev, log=log, **kwargs)
     r["rear"] = {"k1r": r["x"][0], "k2r": r["x"][1]}
     return r
 
 
 def tune_scheduled(seed: int = 0, maxfev: int | None = None, log=None,
-                   **kwargs) -> dict[str, Any]:  # fmt: skip
+                   rollout: PassRollout | None = None, **kwargs) -> dict[str, Any]:  # fmt: skip
     """``box-scheduled-obstacle``: the coefficients of :data:`SCHEDULE_TERMS` by
-    :func:`tune_pass_speed` (``kwargs``: its own)."""
+    :func:`tune_pass_speed` (``kwargs``: its own), run by :class:`GainsRunner` over
+    ``rollout``."""
     n1 = len(SCHEDULE_TERMS["k1r"])
     bounds = [*SCHEDULE_BOUNDS["k1r"], *SCHEDULE_BOUNDS["k2r"]]
 
     def gains_of(x, U):
         return schedule_gains({"k1r": x[:n1], "k2r": x[n1:]}, U)
 
-    r = tune_pass_speed(gains_of, bounds, seed, maxfev, log=log, **kwargs)
+    r = tune_pass_speed(GainsRunner(gains_of, rollout), bounds, seed, maxfev, log=log, **kwargs)
     r["coef"] = {"k1r": r["x"][:n1], "k2r": r["x"][n1:]}
     return r
+
+
+def tune_feedback(seed: int = 0, maxfev: int | None = None, log=None,
+                  rollout: FeedbackPassRollout | None = None,
+                  **kwargs) -> dict[str, Any]:  # fmt: skip
+    """``state-feedback-obstacle``: the five gains of the state-feedback law
+    (:data:`agents.state_feedback.PARAMS` in :data:`agents.state_feedback.BOUNDS`) by
+    :func:`tune_pass_speed` (``kwargs``: its own), run batched by
+    :class:`FeedbackPassRollout` (``rollout``)."""
+    bounds = [FEEDBACK_BOUNDS[p] for p in FEEDBACK_PARAMS]
+    r = tune_pass_speed(rollout or FeedbackPassRollout(), bounds, seed, maxfev, log=log,
+                        **kwargs)  # fmt: skip
+    r["gains"] = dict(zip(FEEDBACK_PARAMS, r["x"], strict=True))
+    return r
+
+
+#: The limit-tuned laws' tunings, by name.
+TUNINGS = {"box-obstacle": tune_constant, "box-scheduled-obstacle": tune_scheduled,
+           "state-feedback-obstacle": tune_feedback}  # fmt: skip
 
 
 class BoxObstaclePolicy(BoxTunedPolicy):
