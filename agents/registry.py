@@ -14,6 +14,7 @@ files are written by ``fourws optimize`` (the ``command`` each file records):
 | state-feedback-<family> | <family> | state-feedback | state_feedback_<family>.json |
 | box-obstacle | obstacle | pass-constant | box_obstacle.json (for the pass speed) |
 | box-scheduled-obstacle | obstacle | pass-scheduled | box_scheduled_obstacle.json (U alone) |
+| state-feedback-obstacle | obstacle | state-feedback | state_feedback_obstacle.json (pass speed) |
 | box-oracle | any | oracle | box_oracle.json (the curve's test set, pre-tuned) |
 | 2ws, zero-sideslip | any | 2ws, zero-sideslip | none |
 
@@ -89,6 +90,9 @@ def _entries():
                    tuned_on="pass speed")  # fmt: skip
     yield Baseline("box-scheduled-obstacle", "obstacle", "pass-scheduled",
                    "box_scheduled_obstacle.json", tuned_on="pass speed")  # fmt: skip
+    yield Baseline("state-feedback-obstacle", "obstacle", "state-feedback",
+                   "state_feedback_obstacle.json", tuned_on="pass speed",
+                   env_kwargs={"action_mode": "delta_r"})  # fmt: skip
     yield Baseline("box-oracle", "any", "oracle", "box_oracle.json")
     yield Baseline("2ws", "any", "2ws")
     yield Baseline("zero-sideslip", "any", "zero-sideslip")

@@ -26,7 +26,10 @@ once in the native vector env (:class:`FeedbackRollout`), the law computed by
 
 Shipped gains: ``agents/pretrained/state_feedback.json`` (the curve's),
 ``state_feedback_lanechange.json``, ``state_feedback_splitmu.json``, written by
-``fourws optimize --problem baseline --controller <name> --write-baseline``.
+``fourws optimize --problem baseline --controller <name> --write-baseline``; and
+``state_feedback_obstacle.json`` (``state-feedback-obstacle``), the same law tuned for the
+pass speed on the ISO 3888-2 obstacle avoidance (:mod:`agents.limit`), written by
+``fourws optimize --problem feedback-obstacle --write-baseline``.
 """
 
 from __future__ import annotations

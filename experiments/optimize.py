@@ -202,9 +202,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "constraints on constant rear gains alone (default driver); rear: constant "
                    "rear gains (box); scheduled: rear gains scheduled on U and mu "
                    "(box-scheduled); oracle: constant gains re-tuned on each held-out test "
-                   "scenario (box-oracle); obstacle, scheduled-obstacle: constant or "
-                   "U-scheduled rear gains for the highest pass speed on the ISO 3888-2 "
-                   "obstacle avoidance (box-obstacle, box-scheduled-obstacle); baseline: the "
+                   "scenario (box-oracle); obstacle, scheduled-obstacle, feedback-obstacle: "
+                   "constant or U-scheduled rear gains or the state-feedback law for the "
+                   "highest pass speed on the ISO 3888-2 obstacle avoidance (box-obstacle, "
+                   "box-scheduled-obstacle, state-feedback-obstacle); baseline: the "
                    "law of --controller on its family's training scenarios (not part of "
                    "'all')")  # fmt: skip
     p.add_argument("--controller", choices=TUNED_BASELINES, default=None,
@@ -223,7 +224,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 #: The laws tuned for the pass speed (:mod:`agents.limit`): problem -> controller name.
-LIMIT_PROBLEMS = {"obstacle": "box-obstacle", "scheduled-obstacle": "box-scheduled-obstacle"}
+LIMIT_PROBLEMS = {"obstacle": "box-obstacle", "scheduled-obstacle": "box-scheduled-obstacle",
+                  "feedback-obstacle": "state-feedback-obstacle"}
 OBSTACLE_OBJECTIVE = ("the pass speed on FourWS-ObstacleAvoidance-v0 relative to 2ws: the "
                       "least over the tuning mu plus a quarter of the mean; then J at those "
                       "speeds, the pass speeds held (agents.limit)")  # fmt: skip
@@ -235,15 +237,14 @@ def _limit(problem: str, name: str, args, command: str) -> dict:
     from agents import limit
 
     t0 = time.perf_counter()
-    tune = limit.tune_constant if problem == "obstacle" else limit.tune_scheduled
-    r = tune(seed=args.seed, log=print)
+    r = limit.TUNINGS[name](seed=args.seed, log=print)
     r["wall_time_s"] = time.perf_counter() - t0
     speeds = ", ".join(f"mu {mu} {v:.2f} km/h (2ws {r['ref_2ws_kmh'][mu]:.2f})"
                        for mu, v in r["pass_kmh"].items())  # fmt: skip
     print(f"{problem:<18} nfev={r['nfev']} wall={r['wall_time_s']:.1f}s: {speeds}, "
-          f"J {r['J']:.4f}")  # fmt: skip
+          f"J {r['J']:.4f}, {r['runs']} runs")  # fmt: skip
     if args.write_baseline:
-        law = {"rear": r["rear"]} if "rear" in r else {"coef": r["coef"]}
+        law = {k: r[k] for k in ("rear", "coef", "gains") if k in r}
         data = {**law, "objective": OBSTACLE_OBJECTIVE,
                 "tuning_mus": list(limit.TUNING_MUS), "grid_kmh": list(limit.TUNING_GRID_KMH),
                 "tol_kmh": limit.TUNING_TOL_KMH, "pass_kmh": r["pass_kmh"],

@@ -1,5 +1,6 @@
 """The rear-steer laws tuned for the pass speed on the ISO 3888-2 obstacle avoidance
-(:mod:`agents.limit`: ``box-obstacle``, ``box-scheduled-obstacle``)."""
+(:mod:`agents.limit`: ``box-obstacle``, ``box-scheduled-obstacle``; the state-feedback law's
+``state-feedback-obstacle`` in test_feedback_obstacle.py)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 import fourws_gym  # noqa: F401
 from agents import limit as L
 from agents import load_policy
+from agents.registry import baseline
 from agents.rl import valid_names
 from experiments.study import passspeed as PS
 from fourws_gym.envs.task import OBS_INDEX, OBS_SCALES
@@ -26,17 +28,19 @@ def roll():
 
 
 def test_the_limit_laws_load_by_name_from_their_shipped_files():
-    env = gym.make(ID)
+    assert set(L.FILES) == set(L.TUNINGS)
     for name in L.FILES:
         assert name in valid_names() and name in PS.CONTROLLERS
         data = json.loads(L.shipped_file(name).read_text())
         assert data["command"].startswith("fourws optimize --problem ")
         assert data["command"].endswith(" --write-baseline")
+        env = gym.make(ID, **baseline(name).env_kwargs)
         p = load_policy(name, env)
         assert p.name == name
         obs, _ = env.reset(seed=0)
         act, _ = p.predict(obs)
         assert act.shape == (2,) and act.dtype == np.float32 and np.all(np.abs(act) <= 1.0)
+    env = gym.make(ID)
     rear = json.loads(L.shipped_file("box-obstacle").read_text())["rear"]
     p = load_policy("box-obstacle", env)
     assert (p.k1r, p.k2r) == (rear["k1r"], rear["k2r"])

@@ -17,10 +17,11 @@ the body at the axles past a cone wherever it lies within a lane
 ``e_y`` and ``e_psi``): the pass speed is by both; the table also gives the pass speed
 by the band alone.
 ``box-oracle`` is left out: it re-tunes its gains on each scenario, and at the speeds the
-search visits no constant gains keep the band. ``box-obstacle`` and
-``box-scheduled-obstacle`` are tuned for this table's pass speed at its two mu
-(:mod:`agents.limit`); ``box`` and ``box-scheduled`` are the curve's. The RL agents are the
-shipped ones, trained on the curve (transfer).
+search visits no constant gains keep the band. ``box-obstacle``,
+``box-scheduled-obstacle`` and ``state-feedback-obstacle`` are tuned for this table's pass
+speed at its two mu (:mod:`agents.limit`); ``box``, ``box-scheduled`` and
+``state-feedback`` are the curve's. The RL agents are the shipped ones, trained on the
+curve (transfer).
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ ENV_ID = "FourWS-ObstacleAvoidance-v0"
 MUS = (1.0, 0.5)
 TITLE = "The ISO 3888-2 obstacle avoidance: pass speed"
 CONTROLLERS = ("2ws", "zero-sideslip", "box", "box-scheduled", "state-feedback",
-               "box-obstacle", "box-scheduled-obstacle", "ppo", "sac", "ppo-curve")  # fmt: skip
+               "box-obstacle", "box-scheduled-obstacle", "state-feedback-obstacle", "ppo",
+               "sac", "ppo-curve")  # fmt: skip
 
 
 def _runner(agent, mu: float, env_id: str = ENV_ID):
