@@ -89,6 +89,19 @@ def test_2ws_passes_at_the_same_speeds_by_either_runner(feedback):
     assert pf[0.5].fail_kmh is not None  # (the small grid brackets mu 0.5's limit)
 
 
+def test_the_tuning_s_pass_speed_is_the_tables(feedback):
+    """The batched runner's lockstep search of the shipped law equals the pass-speed table's
+    (one car per speed and mu in its own vector env) on the same grid and tolerance."""
+    gains = json.loads(L.shipped_file(NAME).read_text())["gains"]
+    ours, _ = L.law_pass_speeds(feedback, [gains[p] for p in PARAMS], grid=SMALL_GRID, tol=1.0)
+    rows, _ = PS.pass_speeds((NAME,), grid=SMALL_GRID, tol=1.0, log=None)
+    assert [r["mu"] for r in rows] == list(L.TUNING_MUS)
+    for row in rows:
+        got = ours[row["mu"]]
+        assert (got.pass_kmh, got.fail_kmh) == (row["pass_kmh"], row["fail_kmh"])
+    assert ours[0.5].fail_kmh is not None  # (the grid brackets mu 0.5's limit)
+
+
 def test_the_lockstep_search_is_one_search_per_key():
     """search_many runs every key's grid in one batch, then one bisection step of every key
     still bisecting per batch, with the result of one search per key (non-monotone
