@@ -323,24 +323,31 @@ class FeedbackPassRollout:
         scen = [{"speed": kmh / 3.6, "mu": mu, "direction": self.direction} for kmh, mu in cars]
         obs, _ = env.reset(seed=0, options={"scenarios": scen})
         length = np.array([c.length for c in env.unwrapped.courses])
+        dt = env.unwrapped.config.vehicle.control_period
+        U = np.array([sc["speed"] for sc in scen])
+        # (s, e_y, e_psi) of every car at every step: room for the slowest car's path
+        tr = np.empty((int(np.max(length / (U * dt))) + 8, 3, n))
         active = np.ones(n, dtype=bool)
         steps, cost, end_s = np.zeros(n, dtype=np.int64), np.zeros(n), np.zeros(n)
         kept = np.zeros(n, dtype=bool)
-        trace = []  # (s, e_y, e_psi) of every car, per step
+        k = 0
         while active.any():
             act, _ = self.policy.predict(obs)
             obs, _, term, trunc, info = env.step(act)
+            if k == len(tr):
+                tr = np.concatenate([tr, np.empty_like(tr)])
+            tr[k, 0], tr[k, 1] = info["s"], info["lateral_error"]
+            np.multiply(obs[:, _E_PSI], _E_PSI_SCALE, out=tr[k, 2], dtype=np.float64)
+            k += 1
             a = active
             steps += a
-            cost += np.where(a, -sum(info["rewards"][t] for t in self.cost_terms), 0.0)
-            trace.append((info["s"], info["lateral_error"],
-                          obs[:, _E_PSI].astype(np.float64) * _E_PSI_SCALE))  # fmt: skip
+            np.subtract(cost, sum(info["rewards"][t] for t in self.cost_terms), out=cost,
+                        where=a)  # fmt: skip
             done = a & (term | trunc)
-            end_s = np.where(done, info["s"], end_s)
+            np.copyto(end_s, info["s"], where=done)
             kept |= done & trunc & ~term
-            active = a & ~done
+            active &= ~done
         self.n_runs += n
-        tr = np.asarray(trace)  # (steps, 3, cars)
         out = []
         for i in range(n):
             band = bool(kept[i] and end_s[i] >= length[i])
