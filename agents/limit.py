@@ -315,6 +315,10 @@ class FeedbackPassRollout:
         """One run per (speed km/h, mu) of ``cars`` under the gains ``x``, all in one
         episode: per run ``passed``, ``band`` (the course completed), ``body_room`` (m,
         +inf where not completed: not computed), ``J`` and ``steps``."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != (len(FEEDBACK_PARAMS),):
+            raise ValueError(f"x must hold the {len(FEEDBACK_PARAMS)} gains "
+                             f"{', '.join(FEEDBACK_PARAMS)}, got shape {x.shape}")  # fmt: skip
         if not cars:
             return []
         self.policy.set_gains(dict(zip(FEEDBACK_PARAMS, (float(v) for v in x), strict=True)))
@@ -486,8 +490,12 @@ def tune_feedback(seed: int = 0, maxfev: int | None = None, log=None,
     :func:`tune_pass_speed` (``kwargs``: its own), run batched by
     :class:`FeedbackPassRollout` (``rollout``)."""
     bounds = [FEEDBACK_BOUNDS[p] for p in FEEDBACK_PARAMS]
-    r = tune_pass_speed(rollout or FeedbackPassRollout(), bounds, seed, maxfev, log=log,
-                        **kwargs)  # fmt: skip
+    runner = rollout or FeedbackPassRollout()
+    try:
+        r = tune_pass_speed(runner, bounds, seed, maxfev, log=log, **kwargs)
+    finally:
+        if rollout is None:
+            runner.close()
     r["gains"] = dict(zip(FEEDBACK_PARAMS, r["x"], strict=True))
     return r
 

@@ -74,6 +74,9 @@ def test_batched_runs_agree_with_single_car_runs(feedback):
         assert math.isfinite(r["J"]) and r["J"] > 0.0
     assert got[0]["body_room"] > 0.0 and got[1]["body_room"] == math.inf  # (not completed)
     assert feedback.run(x, []) == []
+    with pytest.raises(ValueError, match=r"x must hold the 5 gains k1_0, k1_u, k2, K_beta, "
+                       r"K_r, got shape \(4,\)"):  # fmt: skip
+        feedback.run(x[:4], cars)
 
 
 def test_2ws_passes_at_the_same_speeds_by_either_runner(feedback):
