@@ -56,6 +56,12 @@ _NAME = re.compile(rf"^({_GROUP})(?:[:_]|_seed)?(\d+)?$")
 _STEM = re.compile(rf"({_GROUP})_seed(\d+)")
 
 
+def is_group(name: str) -> bool:
+    """Whether ``name`` is the name of a group of RL agents (``ppo``, ``sac``,
+    ``ppo-<family>``, ``sac-<family>``), as the study's rows name them."""
+    return re.fullmatch(_GROUP, str(name)) is not None
+
+
 def family_tag(group: str) -> str:
     """The family tag of an agent group (``ppo-lanechange`` -> ``lanechange``; ``ppo`` and
     ``sac`` are the curve's)."""

@@ -208,7 +208,7 @@ def test_compare_one_family_writes_one_document_without_tables_of_dashes(tmp_pat
         "### The ISO 3888-1 lane change, μ told\n")  # fmt: skip
     # mu-told agents are evaluated with mu told only, and the hidden tables name them
     assert "| ppo |" in told and "| ppo |" not in hidden
-    note = "μ told agents, evaluated in the μ told tables only: ppo (3 seeds), sac (3 seeds)."
+    note = "μ told agents, evaluated in the μ told tables only: ppo (3 seeds)."
     assert note in hidden
     # the classical laws run in both (box-scheduled on U alone where mu is hidden)
     for c in ("box", "box-scheduled", "box-lane", "box-oracle", "2ws", "zero-sideslip"):
@@ -447,3 +447,29 @@ def test_the_answer_per_family_is_one_paragraph_per_setting_and_stratum():
     assert text.count("(oracle failures)") == 2 and text.index(" μ told: ") > 0
     doc, _, _ = document(eps)
     assert doc.startswith(text + "\n")  # the answer opens the document
+
+
+def test_every_rl_group_counts_as_a_learned_agent_in_the_criteria():
+    from agents.rl import is_group
+    from experiments.study.report import target_report
+
+    assert all(is_group(n) for n in ("ppo", "sac", "ppo-curve", "sac-curve", "ppo-lanechange"))
+    assert not any(is_group(n) for n in ("box-scheduled", "ppo_seed0", "ppo-road", "2ws", ""))
+
+    def row(controller, setting, d_sched, d_oracle, completed=17):
+        return {"family": "curve", "setting": setting, "controller": controller, "set": "test",
+                "completed": completed, "n_episodes": 17,
+                "dJ_vs_box-scheduled": d_sched, "dJ_vs_box-scheduled_std": 0.01,
+                "dJ_vs_box-oracle": d_oracle, "dJ_vs_box-oracle_std": 0.02}  # fmt: skip
+
+    rows = [row("box-oracle", "hidden-mu", -0.2, 0.0), row("ppo-curve", "hidden-mu", -0.15, 0.03),
+            row("sac-curve", "hidden-mu", 0.2, 0.3, completed=14)]  # fmt: skip
+    text = target_report(rows).splitlines()
+    assert text == [
+        "ppo-curve: completes 17 of 17 test scenarios (criterion: all); J -15.0 ± 1.0 % vs "
+        "box-scheduled (criterion: at least 10 % below: met); J +3.0 ± 2.0 % vs box-oracle "
+        "(criterion: within 2 %: not met)",
+        "sac-curve: completes 14 of 17 test scenarios (criterion: all); J +20.0 ± 1.0 % vs "
+        "box-scheduled (criterion: at least 10 % below: not met); J +30.0 ± 2.0 % vs "
+        "box-oracle (criterion: within 2 %: not met)",
+    ]

@@ -43,11 +43,13 @@ def setting_of(env_kwargs: dict[str, Any]) -> str:
     """The information setting that an agent recorded with env arguments ``env_kwargs`` was
     trained in: ``"hidden-mu"`` where they say ``observe_mu=False``, else ``"told-mu"``."""
     return "hidden-mu" if env_kwargs.get("observe_mu") is False else "told-mu"
-#: The curve's controllers; the other families add their own laws. ``ppo`` / ``sac``: the
-#: curve's agents trained with mu told; ``ppo-curve``: with mu hidden (on the other families:
-#: transfer).
+#: The curve's controllers; the other families add their own laws and agents. ``ppo``: the
+#: curve's PPO trained with mu told; ``ppo-curve`` / ``sac-curve``: PPO and the tuned SAC
+#: trained with mu hidden (on the other families: transfer); ``ppo-<family>``: trained on that
+#: family with mu hidden. The first SAC agents (``sac``, mu told) stay loadable but are not
+#: the study's: their rear steer chatters (docs/STUDY.md, "A fair SAC").
 CURVE_CONTROLLERS = ("box", "box-scheduled", "state-feedback", "box-oracle", "2ws",
-                     "zero-sideslip", "ppo", "sac", "ppo-curve")  # fmt: skip
+                     "zero-sideslip", "ppo", "ppo-curve", "sac-curve")  # fmt: skip
 
 
 def plant_kwargs(name: str) -> dict[str, Any]:
@@ -139,15 +141,15 @@ FAMILIES = {
         "splitmu", "The split-μ curve (μ × 0.5 from 20 m to 80 m)", "FourWS-CurveSplitMu-v0",
         "FourWS-CurveSplitMuRandom-v0", ("speed", "radius", "mu", "direction"), 30,
         ("box", "box-splitmu", "box-scheduled", "box-scheduled-splitmu", "state-feedback-splitmu",
-         "box-oracle", "2ws", "zero-sideslip", "ppo", "sac", "ppo-curve"),
+         "box-oracle", "2ws", "zero-sideslip", "ppo", "ppo-curve", "sac-curve"),
         nominal_title="Nominal split-μ curve (U 25 m/s, R 100 m, μ 1, × 0.5 on 20-80 m)",
     ),
     "lanechange": Family(
         "lanechange", "The ISO 3888-1 lane change", "FourWS-LaneChange-v0",
         "FourWS-LaneChangeRandom-v0", ("speed", "mu", "direction"), 30,
         ("2ws", "zero-sideslip", "box", "box-scheduled", "box-lane", "box-lanechange",
-         "box-scheduled-lanechange", "state-feedback-lanechange", "box-oracle", "ppo", "sac",
-         "ppo-curve"),
+         "box-scheduled-lanechange", "state-feedback-lanechange", "box-oracle", "ppo",
+         "ppo-curve", "sac-curve", "ppo-lanechange"),
         tuned=("box-lane",),
         nominal_title="Nominal ISO 3888-1 lane change (80 km/h, μ 1)",
     ),

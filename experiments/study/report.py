@@ -19,6 +19,7 @@ import platform
 from pathlib import Path
 from typing import Any
 
+from agents.rl import is_group
 from experiments import atomic
 from experiments.study.family import (
     CURVE,
@@ -165,7 +166,7 @@ def answer(rows: list[dict[str, Any]], fam: Family, setting: str = "told-mu") ->
     else:
         text += (f"Of those completing at least {bar:.3g} ({names}), {best['controller']} has "
                  f"the lowest J paired against {ref} ({_pct(best, f'dJ_vs_{ref}')})")  # fmt: skip
-    learned = [r for r in test if r["controller"] in ("ppo", "sac")
+    learned = [r for r in test if is_group(r["controller"])
                and math.isfinite(r.get(f"dJ_vs_{ref}", math.nan))]  # fmt: skip
     if best is not None:
         if learned:
@@ -204,7 +205,7 @@ def _stratum_clause(sel: list[dict[str, Any]], title: str, ref: str = "box-oracl
     else:
         text += (f"; of those completing at least {bar:.3g}, {best['controller']} has the "
                  f"lowest J against {ref} ({_pct(best, f'dJ_vs_{ref}')})")  # fmt: skip
-    learned = [r for r in sel if r["controller"] in ("ppo", "sac") and r is not best
+    learned = [r for r in sel if is_group(r["controller"]) and r is not best
                and math.isfinite(r.get(f"dJ_vs_{ref}", math.nan))]  # fmt: skip
     if learned:
         text += "; the learned agents' J against it, paired: " + ", ".join(
@@ -251,7 +252,8 @@ def target_report(rows: list[dict[str, Any]]) -> str:
           if r.get("family", "curve") == "curve"}  # fmt: skip
     out = []
     settings = list(dict.fromkeys(r.get("setting", "told-mu") for r in rows))
-    for setting, algo in ((s, a) for s in settings for a in ("ppo", "sac")):
+    groups = list(dict.fromkeys(r["controller"] for r in rows if is_group(r["controller"])))
+    for setting, algo in ((s, a) for s in settings for a in groups):
         a = by.get((setting, algo, "test"))
         if a is None:
             continue
