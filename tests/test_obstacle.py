@@ -246,18 +246,31 @@ def test_table_marks_a_pass_above_the_first_failure_and_a_missing_pass():
 
 
 def test_answer_states_the_gain_over_2ws_and_the_target():
-    rows = [{"agent": "2ws", "mu": 1.0, "pass_kmh": 50.0},
-            {"agent": "box", "mu": 1.0, "pass_kmh": 53.0},
-            {"agent": "ppo_seed0", "mu": 1.0, "pass_kmh": 51.0},
-            {"agent": "2ws", "mu": 0.5, "pass_kmh": 30.0},
-            {"agent": "box", "mu": 0.5, "pass_kmh": 31.0},
-            {"agent": "sac_seed0", "mu": 0.5, "pass_kmh": None}]
+    rows = [{"controller": "2ws", "agent": "2ws", "mu": 1.0, "pass_kmh": 50.0},
+            {"controller": "box", "agent": "box", "mu": 1.0, "pass_kmh": 53.0},
+            {"controller": "ppo", "agent": "ppo_seed0", "mu": 1.0, "pass_kmh": 51.0},
+            {"controller": "ppo", "agent": "ppo_seed1", "mu": 1.0, "pass_kmh": 52.5},
+            {"controller": "2ws", "agent": "2ws", "mu": 0.5, "pass_kmh": 30.0},
+            {"controller": "box", "agent": "box", "mu": 0.5, "pass_kmh": 31.0},
+            {"controller": "sac", "agent": "sac_seed0", "mu": 0.5, "pass_kmh": None},
+            {"controller": "sac", "agent": "sac_seed1", "mu": 0.5, "pass_kmh": 30.5}]
     text = PS.answer(rows)
     assert "At μ 1, 2ws passes up to 50.00 km/h and the best rear-steer controller, box, up " \
            "to 53.00 km/h (+6.0 %)." in text
     assert "At μ 0.5, 2ws passes up to 30.00 km/h" in text and "(+3.3 %)" in text
-    assert text.endswith("at every μ): not met.")
-    assert PS.answer([r for r in rows if r["mu"] == 1.0]).endswith("): met.")
+    assert "at every μ): not met. At μ 1 the best learned agent" in text
+    # the learned agents against the best classical law (2ws is not one), with each
+    # group's mean over seeds (a seed without a pass speed counts as 0)
+    assert ("At μ 1 the best learned agent, ppo_seed1, passes up to 52.50 km/h, -0.50 km/h "
+            "against the best classical law, box (mean over seeds: ppo 51.75).") in text
+    assert ("At μ 0.5 the best learned agent, sac_seed1, passes up to 30.50 km/h, -0.50 km/h "
+            "against the best classical law, box (mean over seeds: sac 15.25).") in text
+    assert text.endswith("Target (the best learned agent within 1 km/h of the best classical "
+                         "law, or faster, at every μ): met.")  # fmt: skip
+    one = PS.answer([r for r in rows if r["mu"] == 1.0])
+    assert "at every μ): met. At μ 1" in one
+    slow = [dict(r, pass_kmh=40.0) if r["agent"] == "ppo_seed1" else r for r in rows]
+    assert PS.answer(slow).endswith("or faster, at every μ): not met.")
 
 
 def test_body_room_counts_the_cars_yaw():

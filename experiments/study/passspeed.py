@@ -20,8 +20,11 @@ by the band alone.
 search visits no constant gains keep the band. ``box-obstacle``,
 ``box-scheduled-obstacle`` and ``state-feedback-obstacle`` are tuned for this table's pass
 speed at its two mu (:mod:`agents.limit`); ``box``, ``box-scheduled`` and
-``state-feedback`` are the curve's. The RL agents are the shipped ones, trained on the
-curve (transfer).
+``state-feedback`` are the curve's. The RL agents are the shipped ones: those of the curve
+(transfer) and ``ppo-obstacle`` / ``sac-obstacle``, trained on the randomised obstacle
+avoidance with a speed curriculum. The answer (:func:`answer`) states, per mu, the best
+rear-steer controller's gain over 2WS and the best learned agent against the best
+classical law.
 """
 
 from __future__ import annotations
@@ -33,13 +36,14 @@ import numpy as np
 
 # the search (with the tuning of agents.limit): the table's grid and tolerance, there
 from agents.limit import GRID_KMH, TOL_KMH, PassSpeed, search  # noqa: F401
+from agents.rl import is_group
 
 ENV_ID = "FourWS-ObstacleAvoidance-v0"
 MUS = (1.0, 0.5)
 TITLE = "The ISO 3888-2 obstacle avoidance: pass speed"
 CONTROLLERS = ("2ws", "zero-sideslip", "box", "box-scheduled", "state-feedback",
                "box-obstacle", "box-scheduled-obstacle", "state-feedback-obstacle", "ppo",
-               "sac", "ppo-curve")  # fmt: skip
+               "sac", "ppo-curve", "sac-curve", "ppo-obstacle", "sac-obstacle")  # fmt: skip
 
 
 def _runner(agent, mu: float, env_id: str = ENV_ID):
@@ -162,7 +166,38 @@ def answer(rows: list[dict[str, Any]], reference: str = "2ws") -> str:
     if met:
         out.append("Target (the best rear-steer controller at least 5 % faster than "
                    f"{reference} at every μ): {'met' if all(met) else 'not met'}.")  # fmt: skip
+    out += _learned_clauses(rows)
     return " ".join(out)
+
+
+def _learned_clauses(rows: list[dict[str, Any]]) -> list[str]:
+    """Per mu, the best learned agent (one seed of an RL group) against the best classical
+    law, with each group's mean pass speed over its seeds (a seed that fails the grid's first
+    speed counts as 0), against the target: within 1 km/h of the best classical law, or
+    faster."""
+    out, met = [], []
+    for mu in sorted({r["mu"] for r in rows}, reverse=True):
+        sel = [r for r in rows if r["mu"] == mu]
+        learned = [r for r in sel if is_group(r["controller"]) and r["pass_kmh"] is not None]
+        classical = [r for r in sel if not is_group(r["controller"]) and r["agent"] != "2ws"
+                     and r["pass_kmh"] is not None]  # fmt: skip
+        if not learned or not classical:
+            continue
+        best, law = (max(x, key=lambda r: r["pass_kmh"]) for x in (learned, classical))
+        gap = best["pass_kmh"] - law["pass_kmh"]
+        met.append(gap >= -1.0)
+        groups = {}
+        for r in sel:
+            if is_group(r["controller"]):
+                groups.setdefault(r["controller"], []).append(r["pass_kmh"] or 0.0)
+        means = ", ".join(f"{g} {np.mean(v):.2f}" for g, v in groups.items())
+        out.append(f"At μ {mu:g} the best learned agent, {best['agent']}, passes up to "
+                   f"{best['pass_kmh']:.2f} km/h, {gap:+.2f} km/h against the best classical "
+                   f"law, {law['agent']} (mean over seeds: {means}).")  # fmt: skip
+    if met:
+        out.append("Target (the best learned agent within 1 km/h of the best classical law, "
+                   f"or faster, at every μ): {'met' if all(met) else 'not met'}.")  # fmt: skip
+    return out
 
 
 def _num(v, fmt="{:.2f}") -> str:
