@@ -91,18 +91,28 @@ def build_path(PATH, SB, KB, ds):
     n = min(PATH.shape[1], int(math.ceil((SB[SB.shape[0] - 1] + TAIL) / ds)) + 1)
     x = 0.0
     y = 0.0
+    psi = _psi_at(0.0, SB, KB)
+    c0 = math.cos(psi)
+    s0 = math.sin(psi)
     for i in range(n):
         s = i * ds
-        psi = _psi_at(s, SB, KB)
+        if i > 0 and s != (i - 1) * ds + ds:  # (the last sample's end is not this s)
+            psi = _psi_at(s, SB, KB)
+            c0 = math.cos(psi)
+            s0 = math.sin(psi)
         PATH[PX, i] = x
         PATH[PY, i] = y
         PATH[PPSI, i] = psi
         PATH[PKAPPA, i] = kappa_at(s, SB, KB)
-        # Simpson's rule over [s, s + ds] for dx/ds = cos psi, dy/ds = sin psi
+        # Simpson's rule over [s, s + ds] for dx/ds = cos psi, dy/ds = sin psi; the end's
+        # heading is the next sample's where s + ds equals (i + 1) ds (for ds = 0.5, always)
         pm = _psi_at(s + 0.5 * ds, SB, KB)
         p1 = _psi_at(s + ds, SB, KB)
-        x += ds / 6.0 * (math.cos(psi) + 4.0 * math.cos(pm) + math.cos(p1))
-        y += ds / 6.0 * (math.sin(psi) + 4.0 * math.sin(pm) + math.sin(p1))
+        c1 = math.cos(p1)
+        s1 = math.sin(p1)
+        x += ds / 6.0 * (c0 + 4.0 * math.cos(pm) + c1)
+        y += ds / 6.0 * (s0 + 4.0 * math.sin(pm) + s1)
+        psi, c0, s0 = p1, c1, s1
     return n
 
 

@@ -114,6 +114,13 @@ class FourWSVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
 
     @property
+    def stepper(self):
+        """The :class:`~fourws_gym.compiled.stepper.Stepper` that steps the cars (its
+        :meth:`~fourws_gym.compiled.stepper.Stepper.step_cars` is the compiled part of
+        :meth:`step`; ``benchmarks/bench_env.py`` times the rest around it)."""
+        return self._stepper
+
+    @property
     def simd(self) -> bool:
         """Whether the cars run in the SIMD kernel's blocks (else one by one)."""
         return self._stepper.simd

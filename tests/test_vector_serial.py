@@ -1,0 +1,72 @@
+"""The serial part of the vector env's step: the course sampling of a reset
+(:func:`fourws_gym.envs.path.build_path`) gives the bits of the three-headings-per-sample
+Simpson rule it shortens, and the vector env's stepper is public for its timing."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from numba import njit
+
+from fourws_gym.compiled import stepper
+from fourws_gym.envs import path
+from fourws_gym.envs.course import DS, Course, arc, clothoid, curve_course, straight
+
+
+@njit
+def _reference_build_path(PATH, SB, KB, ds):
+    """Every sample's three headings evaluated anew (Simpson's rule over [s, s + ds])."""
+    n = min(PATH.shape[1], int(math.ceil((SB[SB.shape[0] - 1] + path.TAIL) / ds)) + 1)
+    x = 0.0
+    y = 0.0
+    for i in range(n):
+        s = i * ds
+        psi = path._psi_at(s, SB, KB)
+        PATH[path.PX, i] = x
+        PATH[path.PY, i] = y
+        PATH[path.PPSI, i] = psi
+        PATH[path.PKAPPA, i] = path.kappa_at(s, SB, KB)
+        pm = path._psi_at(s + 0.5 * ds, SB, KB)
+        p1 = path._psi_at(s + ds, SB, KB)
+        x += ds / 6.0 * (math.cos(psi) + 4.0 * math.cos(pm) + math.cos(p1))
+        y += ds / 6.0 * (math.sin(psi) + 4.0 * math.sin(pm) + math.sin(p1))
+    return n
+
+
+COURSES = [
+    curve_course(60.0, math.pi / 2),
+    curve_course(247.3, math.pi / 2, direction=-1, exit_transition=20.0, exit=15.0),
+    Course((straight(10.0), clothoid(7.3, 0.05), arc(0.0, -0.01), arc(33.3, -0.01))),
+]
+
+
+@pytest.mark.parametrize("ds", [DS, 0.1, 0.37, 117.3 / 4000.0])
+@pytest.mark.parametrize("course", COURSES, ids=["R60", "R247-right-exit", "steps"])
+def test_build_path_gives_the_bits_of_three_headings_per_sample(course, ds):
+    SB, KB = course.breakpoints()
+    cols = int(math.ceil((course.length + path.TAIL) / ds)) + 2
+    got, want = np.full((2, path.N_ROWS, cols), np.nan)
+    n_got = stepper.build_path(got, SB, KB, ds)
+    n_want = _reference_build_path(want, SB, KB, ds)
+    assert n_got == n_want == cols - 1
+    if ds != DS:  # the fallback is taken: some (i - 1) ds + ds differs from i ds
+        i = np.arange(1, n_got)
+        assert np.any((i - 1) * ds + ds != i * ds)
+    rows = [path.PX, path.PY, path.PPSI, path.PKAPPA]
+    assert np.array_equal(got[rows, :n_got], want[rows, :n_got])
+    assert np.all(np.isnan(got[rows, n_got:]))
+
+
+def test_the_vector_envs_stepper_is_the_one_that_steps_its_cars():
+    env = gym.make_vec("FourWS-CurveRandom-v0", num_envs=4,
+                       vectorization_mode="vector_entry_point", simd=False)  # fmt: skip
+    env.reset(seed=0)
+    calls = []
+    step_cars = env.stepper.step_cars
+    env.stepper.step_cars = lambda a: (calls.append(a.copy()), step_cars(a))
+    actions = np.linspace(-1, 1, 8).reshape(4, 2)
+    env.step(actions)
+    assert len(calls) == 1 and np.array_equal(calls[0], actions)
+    assert env.stepper.entries() == env.compiled_entries()
+    env.close()
