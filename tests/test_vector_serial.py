@@ -1,6 +1,7 @@
 """The serial part of the vector env's step: the course sampling of a reset
-(:func:`fourws_gym.envs.path.build_path`) gives the bits of the three-headings-per-sample
-Simpson rule it shortens, and the vector env's stepper is public for its timing."""
+(:func:`fourws_gym.envs.path.build_path`, which walks the segments and takes each sample's
+heading from the last sample's end) gives the bits of Simpson's rule with every heading
+evaluated anew by ``_psi_at``, and the vector env's stepper is public for its timing."""
 
 import math
 
@@ -38,11 +39,12 @@ COURSES = [
     curve_course(60.0, math.pi / 2),
     curve_course(247.3, math.pi / 2, direction=-1, exit_transition=20.0, exit=15.0),
     Course((straight(10.0), clothoid(7.3, 0.05), arc(0.0, -0.01), arc(33.3, -0.01))),
+    Course((arc(0.0, 0.02), arc(20.0, 0.02), clothoid(10.0, 0.0), straight(0.0))),
 ]
 
 
 @pytest.mark.parametrize("ds", [DS, 0.1, 0.37, 117.3 / 4000.0])
-@pytest.mark.parametrize("course", COURSES, ids=["R60", "R247-right-exit", "steps"])
+@pytest.mark.parametrize("course", COURSES, ids=["R60", "R247-exit", "steps", "step-at-start"])
 def test_build_path_gives_the_bits_of_three_headings_per_sample(course, ds):
     SB, KB = course.breakpoints()
     cols = int(math.ceil((course.length + path.TAIL) / ds)) + 2

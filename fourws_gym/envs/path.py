@@ -86,17 +86,44 @@ def _psi_at(s, SB, KB):
 
 
 @njit()
+def _psi_walk(s, SB, KB, k, pre, g):
+    """:func:`_psi_at` for a stream of non-decreasing ``s``, the same bits without its
+    division per segment: ``k`` the segment of the last ``s`` (the first non-empty one
+    that reaches it; ``n - 1`` past the end), ``pre`` the heading at its start (the full
+    segments' terms summed in order, as :func:`_psi_at` sums them), ``g`` its
+    0.5 (kappa_k+1 - kappa_k) / L_k. Returns (psi, k, pre, g)."""
+    n = SB.shape[0]
+    while k < n - 1:
+        L = SB[k + 1] - SB[k]
+        if L > 0.0 and s <= SB[k + 1]:
+            break
+        if L > 0.0:
+            pre += KB[k] * L + g * L * L  # the segment in full (u = L)
+        k += 1
+        if k < n - 1 and SB[k + 1] - SB[k] > 0.0:
+            g = 0.5 * (KB[k + 1] - KB[k]) / (SB[k + 1] - SB[k])
+    if k == n - 1:
+        return pre + KB[n - 1] * (s - SB[n - 1]), k, pre, g
+    u = min(max(s - SB[k], 0.0), SB[k + 1] - SB[k])
+    return pre + (KB[k] * u + g * u * u), k, pre, g
+
+
+@njit()
 def build_path(PATH, SB, KB, ds):
     """Sample the path into ``PATH`` (N_ROWS, capacity); returns the number of samples."""
     n = min(PATH.shape[1], int(math.ceil((SB[SB.shape[0] - 1] + TAIL) / ds)) + 1)
     x = 0.0
     y = 0.0
-    psi = _psi_at(0.0, SB, KB)
+    # the headings at s + ds / 2 and s + ds (:func:`_psi_at`): two non-decreasing streams
+    g0 = 0.5 * (KB[1] - KB[0]) / (SB[1] - SB[0]) if SB[1] > SB[0] else 0.0
+    km, prem, gm = 0, 0.0, g0
+    k1, pre1, g1 = 0, 0.0, g0
+    psi, k1, pre1, g1 = _psi_walk(0.0, SB, KB, k1, pre1, g1)
     c0 = math.cos(psi)
     s0 = math.sin(psi)
     for i in range(n):
         s = i * ds
-        if i > 0 and s != (i - 1) * ds + ds:  # (the last sample's end is not this s)
+        if i > 0 and s != (i - 1) * ds + ds:  # (else the last sample's end is this s)
             psi = _psi_at(s, SB, KB)
             c0 = math.cos(psi)
             s0 = math.sin(psi)
@@ -104,10 +131,9 @@ def build_path(PATH, SB, KB, ds):
         PATH[PY, i] = y
         PATH[PPSI, i] = psi
         PATH[PKAPPA, i] = kappa_at(s, SB, KB)
-        # Simpson's rule over [s, s + ds] for dx/ds = cos psi, dy/ds = sin psi; the end's
-        # heading is the next sample's where s + ds equals (i + 1) ds (for ds = 0.5, always)
-        pm = _psi_at(s + 0.5 * ds, SB, KB)
-        p1 = _psi_at(s + ds, SB, KB)
+        # Simpson's rule over [s, s + ds] for dx/ds = cos psi, dy/ds = sin psi
+        pm, km, prem, gm = _psi_walk(s + 0.5 * ds, SB, KB, km, prem, gm)
+        p1, k1, pre1, g1 = _psi_walk(s + ds, SB, KB, k1, pre1, g1)
         c1 = math.cos(p1)
         s1 = math.sin(p1)
         x += ds / 6.0 * (c0 + 4.0 * math.cos(pm) + c1)
