@@ -72,3 +72,30 @@ def test_the_vector_envs_stepper_is_the_one_that_steps_its_cars():
     assert len(calls) == 1 and np.array_equal(calls[0], actions)
     assert env.stepper.entries() == env.compiled_entries()
     env.close()
+
+
+@pytest.mark.parametrize("simd", [False, True])
+def test_an_autoreset_steps_info_is_the_reset_cars_row(simd):
+    """NEXT_STEP: the step that restarts a car reports its reset row (s = 0, time 0, the new
+    scenario's friction), reward 0 and no flags; the other steps their own step's."""
+    n, limit = 3, 3
+    vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n, simd=simd, max_episode_steps=limit,
+                       vectorization_mode="vector_entry_point")  # fmt: skip
+    vec.reset(seed=1)
+    mu_first = vec.scenarios["mu"]
+    for k in range(1, limit + 2):
+        _, r, te, tr, info = vec.step(np.full((n, 2), 0.3, np.float32))
+        if k <= limit:
+            np.testing.assert_allclose(info["episode_time"], 0.05 * k, rtol=1e-12)
+            assert np.all(info["s"] > 0.0)
+            np.testing.assert_array_equal(info["mu"], mu_first)
+            np.testing.assert_array_equal(tr, k == limit)
+    mu = vec.scenarios["mu"]
+    assert not np.any(mu == mu_first)  # new scenarios drawn
+    np.testing.assert_array_equal(info["mu"], mu)
+    np.testing.assert_array_equal(info["s"], 0.0)
+    np.testing.assert_array_equal(info["episode_time"], 0.0)
+    np.testing.assert_array_equal(info["termination"], 0)
+    np.testing.assert_array_equal(r, 0.0)
+    assert not np.any(te | tr)
+    vec.close()

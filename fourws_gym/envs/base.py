@@ -26,7 +26,9 @@ from .path import N_ROWS
 from .scenario import Scenario
 
 # --- the info of a step, one definition for the single env, the vector env and SB3 ----------
-_V = {name: i for i, name in enumerate(task.INFO_FIELDS)}
+#: index of each field in the row's info block (``task.INFO_FIELDS``)
+INFO_AT = {name: i for i, name in enumerate(task.INFO_FIELDS)}
+_V = INFO_AT
 #: info key of each field of the row's info block up to the reward terms (the rest is the
 #: reward, its terms and the flags); the physics first, so that one zip builds them
 _RENAME = {"e_y": "lateral_error", "band": "band_half_width", "mu_road": "mu"}
@@ -58,14 +60,20 @@ def step_info(values) -> dict:
     shape (N, len(INFO_FIELDS))). ``termination`` is the reason's name for one car, its
     code (an index into ``task.REASONS``) for a batch."""
     if isinstance(values, np.ndarray):
-        cols = values.T.copy()
-        info = dict(zip(_PHYS_NAMES, cols[:_N_PHYS], strict=True))
-        info["rewards"] = dict(zip(_REWARD_NAMES, cols[_RW0:_RW1], strict=True))
-        info.update({k: cols[_V[f]] for k, f in EPISODE_FIELDS.items()})
-        info["lift_off"] = cols[_LIFT_AT] > 0.5
-        info["termination"] = cols[_REASON_AT].astype(np.int64)
-        return info
+        return batch_info(values.T.copy())
     return _single_info(values)
+
+
+def batch_info(cols: np.ndarray) -> dict:
+    """:func:`step_info` of a batch from its columns: ``cols`` (len(INFO_FIELDS), N), an array
+    of its own (its rows become the info's arrays, the vector env's step takes the reward
+    and the flags from the rows ``INFO_AT["reward"]``, ...)."""
+    info = dict(zip(_PHYS_NAMES, cols[:_N_PHYS], strict=True))
+    info["rewards"] = dict(zip(_REWARD_NAMES, cols[_RW0:_RW1], strict=True))
+    info.update({k: cols[_V[f]] for k, f in EPISODE_FIELDS.items()})
+    info["lift_off"] = cols[_LIFT_AT] > 0.5
+    info["termination"] = cols[_REASON_AT].astype(np.int64)
+    return info
 
 
 def _make_single_info():

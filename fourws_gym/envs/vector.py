@@ -17,12 +17,16 @@ from gymnasium.vector.utils import batch_space
 from ..checks import boolean, integer
 from . import task
 from .base import (
+    INFO_AT,
     CarBuffers,
     FourWSEnv,
+    batch_info,
     make_config,
     observation_space,
-    step_info,
 )
+
+#: the reward's and the flags' rows of the info block's columns (:func:`base.batch_info`)
+_REWARD, _TERM, _TRUNC = INFO_AT["reward"], INFO_AT["terminated"], INFO_AT["truncated"]
 
 
 class FourWSVectorEnv(VectorEnv):
@@ -222,21 +226,24 @@ class FourWSVectorEnv(VectorEnv):
         resetting = self._needs_reset.copy()
         self._stepper.step_cars(a)
         self._steps += 1
-        rewards = BB[:, task.B_REWARD].copy()
-        terminated = BB[:, task.B_TERM] > 0.5
-        truncated = BB[:, task.B_TRUNC] > 0.5
+        # the info block's columns, one copy: the info's arrays, the rewards and the flags
+        cols = BB[:, task.B_INFO : task.B_INFO_END].T.copy()
+        rewards = cols[_REWARD]
+        terminated = cols[_TERM] > 0.5
+        truncated = cols[_TRUNC] > 0.5
         if self.max_episode_steps is not None:
             truncated |= self._steps >= self.max_episode_steps  # as gymnasium's TimeLimit
         if not same_step and np.any(resetting):
             # NEXT_STEP: cars whose episode ended last step restart now, their action ignored.
             for i in np.flatnonzero(resetting):
                 self._reset_car(i)
+            cols[:, resetting] = BB[resetting, task.B_INFO : task.B_INFO_END].T  # their info
             rewards[resetting] = 0.0
             terminated[resetting] = False
             truncated[resetting] = False
         done = terminated | truncated
-        info = step_info(BB[:, task.B_INFO : task.B_INFO_END])
-        info["termination"] = info["termination"] * done
+        info = batch_info(cols)
+        info["termination"] *= done
         obs = self._OBS.copy()
         if same_step:
             if np.any(done):
