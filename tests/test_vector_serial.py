@@ -12,7 +12,7 @@ from numba import njit
 
 from fourws_gym.compiled import stepper
 from fourws_gym.envs import path
-from fourws_gym.envs.course import DS, Course, arc, clothoid, curve_course, straight
+from fourws_gym.envs.course import DS, Course, Segment, arc, clothoid, curve_course, straight
 
 
 @njit
@@ -58,6 +58,23 @@ def test_build_path_gives_the_bits_of_three_headings_per_sample(course, ds):
     rows = [path.PX, path.PY, path.PPSI, path.PKAPPA]
     assert np.array_equal(got[rows, :n_got], want[rows, :n_got])
     assert np.all(np.isnan(got[rows, n_got:]))
+
+
+def test_fill_writes_the_breakpoints_and_segment_values():
+    odd = Course((Segment(np.float32(10.1), np.float32(0.01)), Segment(7, 0.01, band=2),
+                  Segment(np.float64(20.3), 0.0, mu=np.float32(0.7))), band=1.2)  # fmt: skip
+    for course in [*COURSES, odd]:
+        PATH = np.full((path.N_ROWS, course.capacity()), np.nan)
+        n = course.fill(PATH)
+        SB, KB = course.breakpoints()
+        band, mu = course.segment_values()
+        nb = course.n_break
+        assert path.PSB + 1 == path.PKB and path.PKB + 1 == path.PBAND == path.PMU - 1
+        for row, want in ((path.PSB, SB), (path.PKB, KB), (path.PBAND, [*band, band[-1]]),
+                          (path.PMU, [*mu, mu[-1]])):  # fmt: skip
+            np.testing.assert_array_equal(PATH[row, :nb], want)
+            assert np.all(np.isnan(PATH[row, max(nb, n) :]))
+        np.testing.assert_array_equal(PATH[path.PX, :n], course.sample()[path.PX, :n])
 
 
 def test_the_vector_envs_stepper_is_the_one_that_steps_its_cars():

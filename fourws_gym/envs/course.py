@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import accumulate
 
 import numpy as np
 
 from ..checks import num
 from ..compiled import stepper
-from .path import N_ROWS, PBAND, PKB, PMU, PSB, PY, TAIL, kappa_at, segment_at
+from .path import N_ROWS, PMU, PSB, PY, TAIL, kappa_at, segment_at
 
 DS = 0.5  # m: the sampling step of every course
 
@@ -141,13 +142,17 @@ class Course:
                        + ", ".join(f"{k}={PATH.flags[k]}" for k in ("C", "A", "W")))  # fmt: skip
             raise ValueError(f"PATH must be a writable, aligned, C-ordered float64 array of "
                              f"shape ({N_ROWS}, >= {self.capacity()}), got {got}")  # fmt: skip
-        SB, KB = self.breakpoints()
-        band, mu = self.segment_values()
-        nb = len(SB)
-        PATH[PSB, :nb], PATH[PKB, :nb] = SB, KB
-        PATH[PBAND, : nb - 1], PATH[PMU, : nb - 1] = band, mu
-        PATH[PBAND, nb - 1], PATH[PMU, nb - 1] = band[-1], mu[-1]
-        return stepper.build_path(PATH, SB, KB, DS)
+        # the rows PSB, PKB, PBAND, PMU (consecutive) in one array: (SB, KB) as
+        # :meth:`breakpoints` (the arc lengths as floats summed in order, as numpy's cumsum
+        # sums them), (band, mu) as :meth:`segment_values`, continued at the last breakpoint
+        segs = self.segments
+        band, mu = self.band, [float(g.mu) for g in segs]
+        band = [band if g.band is None else g.band for g in segs]
+        rows = np.array([(0.0, *accumulate(float(g.length) for g in segs)),
+                         (self.kappa0, *(g.kappa_end for g in segs)),
+                         (*band, band[-1]), (*mu, mu[-1])], dtype=np.float64)  # fmt: skip
+        PATH[PSB : PMU + 1, : rows.shape[1]] = rows
+        return stepper.build_path(PATH, rows[0], rows[1], DS)
 
     def sample(self) -> np.ndarray:
         """The course array, shape (N_ROWS, capacity); samples in the first columns."""
