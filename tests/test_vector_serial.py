@@ -116,3 +116,36 @@ def test_an_autoreset_steps_info_is_the_reset_cars_row(simd):
     np.testing.assert_array_equal(r, 0.0)
     assert not np.any(te | tr)
     vec.close()
+
+
+def _lane_buffers(n):
+    from fourws_gym.envs.base import CarBuffers, make_config
+    from fourws_gym.envs.lane_change import LaneChangeScenario
+
+    cfg = make_config(LaneChangeScenario, None, {"randomize": True})
+    return CarBuffers(LaneChangeScenario(cfg, cfg.vehicle.build()), n)
+
+
+def test_a_course_another_car_holds_is_copied_with_the_bits_of_its_fill(monkeypatch):
+    fills = []
+    fill = Course.fill
+    monkeypatch.setattr(Course, "fill", lambda self, P: fills.append(self) or fill(self, P))
+    shared, alone = _lane_buffers(2), _lane_buffers(1)
+    fills.clear()
+    left, right = (dict(shared.scenario.nominal, direction=d) for d in (1, -1))
+    shared.reset_car(0, left)
+    shared.reset_car(1, right)
+    shared.reset_car(1, left)  # car 0 holds it: copied, not sampled
+    assert len(fills) == 2
+    alone.reset_car(0, right)
+    alone.reset_car(0, left)  # sampled over the right course, as car 1's array was
+    assert len(fills) == 4
+    np.testing.assert_array_equal(shared.PATHS[1], alone.PATHS[0])
+    np.testing.assert_array_equal(shared.BB[1], alone.BB[0])
+    np.testing.assert_array_equal(shared.OBS[1], alone.OBS[0])
+    assert shared.courses[1] is shared.courses[0]
+    shared.reset_car(0, right)  # no car holds it: sampled; car 1 still holds the left one
+    assert len(fills) == 5
+    shared.reset_car(0, left)  # copied from car 1
+    assert len(fills) == 5
+    np.testing.assert_array_equal(shared.PATHS[0], alone.PATHS[0])

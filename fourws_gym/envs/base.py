@@ -22,7 +22,7 @@ from . import task
 from .config import EnvConfig
 from .course import Course
 from .layout import REWARD_NAMES, reward_doc
-from .path import N_ROWS
+from .path import N_ROWS, PSB
 from .scenario import Scenario
 
 # --- the info of a step, one definition for the single env, the vector env and SB3 ----------
@@ -278,22 +278,41 @@ class CarBuffers:
         self.OBS = np.zeros((n, task.N_OBS), dtype=np.float32)
         self.built: list[tuple | None] = [None] * n  # course key each car's array holds
         self.courses: list[Course | None] = [None] * n
+        self.holders: dict[tuple, set[int]] = {}  # course key -> the cars whose array holds it
         self.stepper = Stepper(self.C, self.P, self.BB, self.PATHS, self.W, self.out,
                                self.OBS, **stepper)  # fmt: skip
 
     def reset_car(self, i: int, scenario: dict) -> None:
-        """Put car ``i`` at the start of ``scenario``, observe, run the driver."""
+        """Put car ``i`` at the start of ``scenario``, observe, run the driver. The course
+        array is sampled only for a course key (``Scenario.course_key``) that it does not
+        hold; where another car's array holds that key, it is copied from there."""
         B, PATH = self.BB[i], self.PATHS[i]
         key = self.scenario.course_key(scenario)
         n_path, n_break, s_end = B[task.B_NPATH], B[task.B_NBRK], B[task.B_SEND]
         if self.built[i] != key:
-            course = self.scenario.course(scenario)
-            if course.capacity() > self.capacity:
-                raise ValueError(
-                    f"this scenario's course ({course.length:.0f} m) exceeds this env's path "
-                    "buffer; make the env with the largest course (or range) you will reset to"
-                )
-            n_path, n_break, s_end = course.fill(PATH), course.n_break, course.length
+            held = self.holders.get(key)
+            if held:  # the same course (a course is a function of its key): what its fill
+                j = next(iter(held))  # wrote, the samples and the breakpoints' rows
+                A, FROM = self.BB[j], self.PATHS[j]
+                n_path, n_break, s_end = A[task.B_NPATH], A[task.B_NBRK], A[task.B_SEND]
+                n, nb = int(n_path), int(n_break)
+                PATH[:PSB, :n], PATH[PSB:, :nb] = FROM[:PSB, :n], FROM[PSB:, :nb]
+                course = self.courses[j]
+            else:
+                course = self.scenario.course(scenario)
+                if course.capacity() > self.capacity:
+                    raise ValueError(
+                        f"this scenario's course ({course.length:.0f} m) exceeds this env's "
+                        "path buffer; make the env with the largest course (or range) you will "
+                        "reset to"
+                    )
+                n_path, n_break, s_end = course.fill(PATH), course.n_break, course.length
+            old = self.holders.get(self.built[i])
+            if old is not None:  # (this car's array holds the old course no more)
+                old.discard(i)
+                if not old:
+                    del self.holders[self.built[i]]
+            self.holders.setdefault(key, set()).add(i)
             self.built[i], self.courses[i] = key, course
         B[:] = 0.0
         B[task.B_U], B[task.B_MU] = scenario["speed"], scenario["mu"]
