@@ -8,7 +8,9 @@ in alternating rounds, with pre-generated actions (``Box.sample`` alone costs ~1
 The vector env (``FourWS-CurveRandom-v0``, resets included) is timed per car-step at each
 N in four forms, in alternating rounds of the same process: the SIMD blocks on one thread
 and on two, the car-by-car step (``simd=False``) and ``CartPoleVectorEnv`` at the same N;
-each form's best round, and the ratios of the bests.
+each form's best round, and the ratios of the bests. Then the serial part of the SIMD
+form's step at each N (:func:`serial_part`): the CPU time of the calling thread outside
+the compiled step, per step, on one thread and on two.
 
 The run starts with the CPU's model name (``lscpu``) and which compiled entries are in use
 (:func:`fourws_gym.compiled.aot.status`), and ends with the figures against their targets:
@@ -109,6 +111,40 @@ def time_vec(n, rounds):
     return best
 
 
+def serial_part(n, steps=200, **kw):
+    """The serial part of the vector env's step at ``n`` cars (``FourWS-CurveRandom-v0``,
+    the SIMD form, ``kw`` to ``make_vec``), by this thread's CPU clock: µs per step outside
+    the compiled step (:meth:`~fourws_gym.compiled.stepper.Stepper.step_cars`, timed by
+    wrapping it), µs per step inside it (on two threads: this thread's share), and the
+    cars restarted per step (each one a scenario draw, a course and its path built, the
+    compiled reset). CPU time, so that a loaded machine's waits do not count."""
+    clock = time.thread_time
+    env = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n, vectorization_mode="vector_entry_point",
+                       simd=True, **kw)  # fmt: skip
+    stepper = env.stepper
+    inner = stepper.step_cars
+    spent = [0.0]
+
+    def timed(a):
+        t0 = clock()
+        inner(a)
+        spent[0] += clock() - t0
+
+    stepper.step_cars = timed
+    acts = np.random.default_rng(0).uniform(-1, 1, (steps + 20, n, 2)).astype(np.float32)
+    env.reset(seed=0)
+    for a in acts[:20]:  # compile / load the cache, and let episodes start ending
+        env.step(a)
+    spent[0], ends = 0.0, 0
+    t0 = clock()
+    for a in acts[20:]:
+        _, _, te, tr, _ = env.step(a)
+        ends += int(np.count_nonzero(te | tr))
+    total = clock() - t0
+    env.close()
+    return (total - spent[0]) / steps * 1e6, spent[0] / steps * 1e6, ends / steps
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000, help="steps per round and env")
@@ -182,6 +218,18 @@ def vector(args):
                  f"{simd / cart:.1f}x", f"{cars / simd:.2f}x", f"{simd / two:.2f}x"]  # fmt: skip
         print("| " + " | ".join(cells) + " |", flush=True)
         ratios[n] = (cars / simd, simd / two)
+    print()
+    print("the serial part of the SIMD form's step (this thread's CPU time outside the compiled "
+          "step; on two threads the compiled step is this thread's share)")  # fmt: skip
+    head = ["N", "threads", "serial us/step", "compiled us/step", "serial share",
+            "cars restarted/step"]  # fmt: skip
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---:|" * len(head))
+    for n in args.sizes:
+        for threads in (1, 2):
+            serial, inner, ends = serial_part(n, max(20, 200000 // n), num_threads=threads)
+            print(f"| {n} | {threads} | {serial:.0f} | {inner:.0f} | "
+                  f"{serial / (serial + inner):.0%} | {ends:.2f} |", flush=True)
     return ratios
 
 
