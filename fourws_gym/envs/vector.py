@@ -235,12 +235,13 @@ class FourWSVectorEnv(VectorEnv):
             truncated |= self._steps >= self.max_episode_steps  # as gymnasium's TimeLimit
         if not same_step and np.any(resetting):
             # NEXT_STEP: cars whose episode ended last step restart now, their action ignored.
-            for i in np.flatnonzero(resetting):
+            idx = np.flatnonzero(resetting)
+            for i in idx.tolist():
                 self._reset_car(i)
-            cols[:, resetting] = BB[resetting, task.B_INFO : task.B_INFO_END].T  # their info
-            rewards[resetting] = 0.0
-            terminated[resetting] = False
-            truncated[resetting] = False
+            cols[:, idx] = BB[idx, task.B_INFO : task.B_INFO_END].T  # their reset rows' info
+            rewards[idx] = 0.0
+            terminated[idx] = False
+            truncated[idx] = False
         done = terminated | truncated
         info = batch_info(cols)
         info["termination"] *= done
