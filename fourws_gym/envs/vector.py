@@ -17,12 +17,16 @@ from gymnasium.vector.utils import batch_space
 from ..checks import boolean, integer
 from . import task
 from .base import (
+    INFO_AT,
     CarBuffers,
     FourWSEnv,
+    batch_info,
     make_config,
     observation_space,
-    step_info,
 )
+
+#: the reward's and the flags' rows of the info block's columns (:func:`base.batch_info`)
+_REWARD, _TERM, _TRUNC = INFO_AT["reward"], INFO_AT["terminated"], INFO_AT["truncated"]
 
 
 class FourWSVectorEnv(VectorEnv):
@@ -112,6 +116,13 @@ class FourWSVectorEnv(VectorEnv):
         self.single_observation_space = observation_space()
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
+
+    @property
+    def stepper(self):
+        """The :class:`~fourws_gym.compiled.stepper.Stepper` that steps the cars (its
+        :meth:`~fourws_gym.compiled.stepper.Stepper.step_cars` is the compiled part of
+        :meth:`step`; ``benchmarks/bench_env.py`` times the rest around it)."""
+        return self._stepper
 
     @property
     def simd(self) -> bool:
@@ -215,21 +226,25 @@ class FourWSVectorEnv(VectorEnv):
         resetting = self._needs_reset.copy()
         self._stepper.step_cars(a)
         self._steps += 1
-        rewards = BB[:, task.B_REWARD].copy()
-        terminated = BB[:, task.B_TERM] > 0.5
-        truncated = BB[:, task.B_TRUNC] > 0.5
+        # the info block's columns, one copy: the info's arrays, the rewards and the flags
+        cols = BB[:, task.B_INFO : task.B_INFO_END].T.copy()
+        rewards = cols[_REWARD]
+        terminated = cols[_TERM] > 0.5
+        truncated = cols[_TRUNC] > 0.5
         if self.max_episode_steps is not None:
             truncated |= self._steps >= self.max_episode_steps  # as gymnasium's TimeLimit
         if not same_step and np.any(resetting):
             # NEXT_STEP: cars whose episode ended last step restart now, their action ignored.
-            for i in np.flatnonzero(resetting):
+            idx = np.flatnonzero(resetting)
+            for i in idx.tolist():
                 self._reset_car(i)
-            rewards[resetting] = 0.0
-            terminated[resetting] = False
-            truncated[resetting] = False
+            cols[:, idx] = BB[idx, task.B_INFO : task.B_INFO_END].T  # their reset rows' info
+            rewards[idx] = 0.0
+            terminated[idx] = False
+            truncated[idx] = False
         done = terminated | truncated
-        info = step_info(BB[:, task.B_INFO : task.B_INFO_END])
-        info["termination"] = info["termination"] * done
+        info = batch_info(cols)
+        info["termination"] *= done
         obs = self._OBS.copy()
         if same_step:
             if np.any(done):
