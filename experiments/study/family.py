@@ -141,7 +141,7 @@ FAMILIES = {
         "splitmu", "The split-μ curve (μ × 0.5 from 20 m to 80 m)", "FourWS-CurveSplitMu-v0",
         "FourWS-CurveSplitMuRandom-v0", ("speed", "radius", "mu", "direction"), 30,
         ("box", "box-splitmu", "box-scheduled", "box-scheduled-splitmu", "state-feedback-splitmu",
-         "box-oracle", "2ws", "zero-sideslip", "ppo", "ppo-curve", "sac-curve"),
+         "box-oracle", "2ws", "zero-sideslip", "ppo", "ppo-curve", "sac-curve", "ppo-splitmu"),
         nominal_title="Nominal split-μ curve (U 25 m/s, R 100 m, μ 1, × 0.5 on 20-80 m)",
     ),
     "lanechange": Family(
