@@ -141,7 +141,8 @@ FAMILIES = {
         "splitmu", "The split-μ curve (μ × 0.5 from 20 m to 80 m)", "FourWS-CurveSplitMu-v0",
         "FourWS-CurveSplitMuRandom-v0", ("speed", "radius", "mu", "direction"), 30,
         ("box", "box-splitmu", "box-scheduled", "box-scheduled-splitmu", "state-feedback-splitmu",
-         "box-oracle", "2ws", "zero-sideslip", "ppo", "ppo-curve", "sac-curve", "ppo-splitmu"),
+         "box-oracle", "2ws", "zero-sideslip", "ppo", "ppo-curve", "sac-curve", "ppo-splitmu",
+         "sac-splitmu"),
         nominal_title="Nominal split-μ curve (U 25 m/s, R 100 m, μ 1, × 0.5 on 20-80 m)",
     ),
     "lanechange": Family(
@@ -149,7 +150,7 @@ FAMILIES = {
         "FourWS-LaneChangeRandom-v0", ("speed", "mu", "direction"), 30,
         ("2ws", "zero-sideslip", "box", "box-scheduled", "box-lane", "box-lanechange",
          "box-scheduled-lanechange", "state-feedback-lanechange", "box-oracle", "ppo",
-         "ppo-curve", "sac-curve", "ppo-lanechange"),
+         "ppo-curve", "sac-curve", "ppo-lanechange", "sac-lanechange"),
         tuned=("box-lane",),
         nominal_title="Nominal ISO 3888-1 lane change (80 km/h, μ 1)",
     ),

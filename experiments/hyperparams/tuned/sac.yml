@@ -4,7 +4,7 @@
 # (searched: gamma, learning_rate, tau; the knobs that set the cost of an update fixed at the
 # shipped file's, so that 20 trials fit the 2-core machine). The shipped sac-curve agents train
 # it with `--hyperparams target_entropy=-6 --env-kwargs observe_mu=false w_rate=0.5` (see
-# docs/STUDY.md, "A fair SAC"); the obstacle avoidance's entry is the same.
+# docs/STUDY.md, "A fair SAC"); the other families' entries are the same.
 FourWS-CurveRandom-v0: &sac_tuned
   n_envs: 8
   n_timesteps: 200000.0
@@ -26,8 +26,18 @@ FourWS-CurveRandom-v0: &sac_tuned
 FourWS-ObstacleAvoidanceRandom-v0:
   <<: *sac_tuned
 
+FourWS-LaneChangeRandom-v0:
+  <<: *sac_tuned
+
+FourWS-CurveSplitMuRandom-v0:
+  <<: *sac_tuned
+
 fourws:
   FourWS-CurveRandom-v0:
     vec_env: native
   FourWS-ObstacleAvoidanceRandom-v0:
+    vec_env: native
+  FourWS-LaneChangeRandom-v0:
+    vec_env: native
+  FourWS-CurveSplitMuRandom-v0:
     vec_env: native
