@@ -208,7 +208,10 @@ def _kill_self(i):
 def test_a_worker_that_dies_is_one_clear_error(capsys):
     from experiments.checks import CommandFailed, guarded
 
-    with pytest.raises(CommandFailed, match=r"a worker process died \(pid \d+: killed by SIGKILL"):
+    # the worker that killed itself, or (when the pool's other worker is the one it saw die
+    # first, the killed one not yet started when the pool noted its workers) that one's status
+    died = r"a worker process died \(pid \d+: (killed by SIGKILL|exit status \d+)"
+    with pytest.raises(CommandFailed, match=died):
         parallel.ordered_map(_kill_self, range(4), workers=2, backend="process")
 
     def run(_):
