@@ -46,7 +46,7 @@ def setting_of(env_kwargs: dict[str, Any]) -> str:
 #: The curve's controllers; the other families add their own laws and agents. ``ppo``: the
 #: curve's PPO trained with mu told; ``ppo-curve`` / ``sac-curve``: PPO and the tuned SAC
 #: trained with mu hidden (on the other families: transfer); ``ppo-<family>``: trained on that
-#: family with mu hidden. The first SAC agents (``sac``, mu told) stay loadable but are not
+#: family with mu hidden. The ``sac`` agents (mu told) are loadable but not
 #: the study's: their rear steer chatters (docs/STUDY.md, "A fair SAC").
 CURVE_CONTROLLERS = ("box", "box-scheduled", "state-feedback", "box-oracle", "2ws",
                      "zero-sideslip", "ppo", "ppo-curve", "sac-curve")  # fmt: skip
