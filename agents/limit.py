@@ -62,8 +62,8 @@ from agents.box import minimize
 from agents.registry import BASELINES, pretrained_file
 from agents.state_feedback import BOUNDS as FEEDBACK_BOUNDS
 from agents.state_feedback import PARAMS as FEEDBACK_PARAMS
-from agents.state_feedback import UNCLIPPED, StateFeedbackPolicy
-from agents.tuning import GAIN_BOUNDS, MAXFEV_PER_PARAM
+from agents.state_feedback import StateFeedbackPolicy
+from agents.tuning import GAIN_BOUNDS, MAXFEV_PER_PARAM, UNCLIPPED
 from fourws_gym.envs import layout
 
 ENV_ID = "FourWS-ObstacleAvoidance-v0"
@@ -275,7 +275,7 @@ class FeedbackPassRollout:
     its gains :data:`agents.state_feedback.PARAMS` in that order) on the obstacle
     avoidance, a batch at once: one car per (speed, mu) in one episode of the native vector
     env of ``env_id`` (``action_mode="delta_r"``, the reward clip at
-    :data:`agents.state_feedback.UNCLIPPED`, ``env_kwargs`` for the rest; a vector env per
+    :data:`agents.tuning.UNCLIPPED`, ``env_kwargs`` for the rest; a vector env per
     batch size, made on first use), the actions from the law's
     :meth:`~agents.state_feedback.StateFeedbackPolicy.predict` on all the cars'
     observations, one call of the batched step per control step: a runner of

@@ -12,6 +12,8 @@ its recorded deterministic evaluation on the nominal scenario). Names::
     "box-obstacle", ...                    pass-speed laws of agents.limit)
     "ppo", "sac"                           the shipped agent of seed 0
     "ppo:1", "sac_seed2", ...              another shipped seed
+    "ppo-residual-curve", ...              a learned correction of a classical law
+                                           (agents.residual)
     "path/to/model.zip"                    any saved SB3 PPO / SAC model
     "path/to/rllib_run", ".../final_policy.pt2"   an RLlib run (``fourws train --backend rllib``)
 
@@ -35,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from . import residual
 from .registry import BASELINES, load_baseline
 
 #: The classical controllers' names (:data:`agents.registry.BASELINES`).
@@ -51,7 +54,8 @@ AGENT_FAMILIES = {
     "lanechange": ("FourWS-LaneChange-v0", "FourWS-LaneChangeRandom-v0"),
     "obstacle": ("FourWS-ObstacleAvoidance-v0", "FourWS-ObstacleAvoidanceRandom-v0"),
 }
-_GROUP = rf"(?:ppo|sac)(?:-(?:{'|'.join(AGENT_FAMILIES)}))?"
+#: ``-residual``: an agent that corrects a classical law (:mod:`agents.residual`).
+_GROUP = rf"(?:ppo|sac)(?:-residual)?(?:-(?:{'|'.join(AGENT_FAMILIES)}))?"
 _NAME = re.compile(rf"^({_GROUP})(?:[:_]|_seed)?(\d+)?$")
 _STEM = re.compile(rf"({_GROUP})_seed(\d+)")
 
@@ -63,9 +67,10 @@ def is_group(name: str) -> bool:
 
 
 def family_tag(group: str) -> str:
-    """The family tag of an agent group (``ppo-lanechange`` -> ``lanechange``; ``ppo`` and
-    ``sac`` are the curve's)."""
-    return group.split("-", 1)[1] if "-" in group else "curve"
+    """The family tag of an agent group (``ppo-lanechange`` and ``ppo-residual-lanechange``
+    -> ``lanechange``; ``ppo`` and ``sac`` are the curve's)."""
+    tag = group.rsplit("-", 1)[-1]
+    return tag if tag in AGENT_FAMILIES else "curve"
 
 
 def nominal_env_of(name: str | Path) -> str:
@@ -304,7 +309,25 @@ def load_sb3_policy(path: str | Path, env=None, name: str | None = None) -> SB3P
         ) from None
     if env is not None:
         _check_env(model, env, meta, path)
-    return SB3Policy(model, _obs_rms_from(path, meta), name or path.stem, meta)
+    policy = SB3Policy(model, _obs_rms_from(path, meta), name or path.stem, meta)
+    if meta.get(residual.RECORD_KEY) is None:
+        return policy
+    return residual_policy(policy, meta, env, path)
+
+
+def residual_policy(learned: SB3Policy, meta: dict, env, path: Path):
+    """The :class:`agents.residual.ResidualPolicy` of a residual agent's record ``meta``:
+    its base law for ``env`` (or, without one, for its record's env)."""
+    try:
+        settings = residual.check_settings(meta[residual.RECORD_KEY])
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from None
+    if env is not None:
+        base = load_baseline(settings["base"], env)
+    else:
+        ekw = meta.get("eval_env_kwargs") or {}
+        base = residual.make_base(settings["base"], meta.get("env_id", "FourWS-Curve-v0"), ekw)
+    return residual.ResidualPolicy(base, learned, settings["scale"], learned.name, meta)
 
 
 def _check_action_mode(path, env, meta: dict) -> None:

@@ -39,14 +39,19 @@ import math
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from fourws_gym.envs import layout
 
 from .baselines import RearSteerPolicy
 from .registry import pretrained_file
-from .tuning import GAIN_BOUNDS, MAXFEV_PER_PARAM, RunMetrics, band_margin, tune_runs
+from .tuning import (
+    GAIN_BOUNDS,
+    MAXFEV_PER_PARAM,
+    BatchRollout,
+    RunMetrics,
+    tune_runs,
+)
 
 #: The law's gains, in this order.
 PARAMS = ("k1_0", "k1_u", "k2", "K_beta", "K_r")
@@ -60,9 +65,6 @@ BOUNDS = {
     "K_beta": (-5.0, 5.0),
     "K_r": (-1.0, 1.0),
 }
-#: The reward clip of the tuning env: large, so that its reward terms are the unclipped
-#: terms of the task's cost J.
-UNCLIPPED = 1e12
 #: The observation entries the law reads, and their scales.
 _LAW = np.array([layout.OBS_INDEX[k] for k in ("theta_s", "dtheta_s", "beta", "r", "U", "kappa")])
 _LAW_SCALES = layout.OBS_SCALES[_LAW]
@@ -135,98 +137,20 @@ class StateFeedbackPolicy(RearSteerPolicy):
         return np.clip(act, -1.0, 1.0).astype(np.float32), state
 
 
-class FeedbackRollout:
-    """The state-feedback law on ``scenarios``, all at once: one car per scenario in the
-    native vector env of ``env_id`` (``action_mode="delta_r"``, the randomised ranges' path
-    buffer, ``env_kwargs`` for the rest), one call of the batched step per control step,
-    the actions from :meth:`StateFeedbackPolicy.predict` on the cars' observations.
-
-    :meth:`run` gives one :class:`agents.tuning.RunMetrics` per scenario: J as the mean over
-    the episode's steps of the cost terms of the reward (``layout.REWARD_TERMS`` with
-    ``cost``; the env's reward clip set to :data:`UNCLIPPED`), and as its step nearest the
-    band's edge the step of least (band - :func:`agents.tuning.band_margin`) - |e_y| over
-    the whole path. A run ends where the env ends it (band exit, spin-out, ... or the end
-    of the path).
-    """
+class FeedbackRollout(BatchRollout):
+    """The state-feedback law on ``scenarios``, all at once (:class:`agents.tuning.BatchRollout`
+    of ``env_id`` in ``action_mode="delta_r"``, ``env_kwargs`` for the rest), the actions
+    from :meth:`StateFeedbackPolicy.predict` on the cars' observations; :meth:`run` gives
+    one :class:`agents.tuning.RunMetrics` per scenario."""
 
     def __init__(self, scenarios: list[dict], env_id: str = "FourWS-Curve-v0", **env_kwargs):
-        if not scenarios:
-            raise ValueError("FeedbackRollout needs at least one scenario")
-        self.scenarios = [dict(sc) for sc in scenarios]
-        kw = dict(env_kwargs, randomize=True, action_mode="delta_r", term_clip=UNCLIPPED)
-        self.env = gym.make_vec(env_id, num_envs=len(self.scenarios),
-                                vectorization_mode="vector_entry_point", **kw)  # fmt: skip
+        super().__init__(scenarios, env_id, **dict(env_kwargs, action_mode="delta_r"))
         self.policy = StateFeedbackPolicy(self.env, gains=dict.fromkeys(PARAMS, 0.0))
-        self.cost_terms = tuple(t.name for t in layout.REWARD_TERMS if t.cost)
-        self.n_evals = 0
 
     def run(self, gains: dict) -> list[RunMetrics]:
         """One episode of every scenario under the law of ``gains``."""
         self.policy.set_gains(gains)
-        env, n = self.env, len(self.scenarios)
-        obs, _ = env.reset(seed=0, options={"scenarios": self.scenarios})
-        length = np.array([c.length for c in env.unwrapped.courses])
-        active = np.ones(n, dtype=bool)
-        steps = np.zeros(n)
-        cost, sum_fyx = np.zeros(n), np.zeros(n)
-        min_fyx, max_beta = np.full(n, np.inf), np.zeros(n)
-        slack = np.full(n, np.inf)
-        w_band, w_ey = np.full(n, np.inf), np.zeros(n)
-        margins = _Margins()
-        #: the info entries read where each run ends
-        keys = {"s": "s", "reason": "termination", "rms": "episode_rms_beta",
-                "drag": "episode_drag_work", "ey": "episode_max_abs_e_y"}  # fmt: skip
-        end = {k: np.zeros(n) for k in (*keys, "term", "trunc")}
-        while active.any():
-            act, _ = self.policy.predict(obs)
-            obs, _, term, trunc, info = env.step(act)
-            a = active
-            steps += a
-            cost += np.where(a, -sum(info["rewards"][t] for t in self.cost_terms), 0.0)
-            fyx = info["F_yx"]
-            sum_fyx += np.where(a, fyx, 0.0)
-            min_fyx = np.where(a, np.minimum(min_fyx, fyx), min_fyx)
-            max_beta = np.where(a, np.maximum(max_beta, np.abs(info["beta"])), max_beta)
-            band, ey = info["band_half_width"], np.abs(info["lateral_error"])
-            sl = band - margins(band) - ey
-            worse = a & (sl < slack)
-            slack = np.where(worse, sl, slack)
-            w_band, w_ey = np.where(worse, band, w_band), np.where(worse, ey, w_ey)
-            done = a & (term | trunc)
-            if done.any():
-                last = {k: info[v] for k, v in keys.items()} | {"term": term, "trunc": trunc}
-                for k, v in last.items():
-                    end[k] = np.where(done, v, end[k])
-            active = a & ~done
-        self.n_evals += 1
-        progress = np.minimum(1.0, end["s"] / length)
-        out = []
-        for i in range(n):
-            completed = bool(end["trunc"][i]) and not end["term"][i] and progress[i] >= 1.0
-            out.append(RunMetrics(
-                cost=float(cost[i] / steps[i]), rms_beta=float(end["rms"][i]),
-                max_abs_beta=float(max_beta[i]), min_F_yx=float(min_fyx[i]),
-                mean_F_yx=float(sum_fyx[i] / steps[i]), drag_work=float(end["drag"][i]),
-                max_abs_e_y=float(end["ey"][i]), worst_band=float(w_band[i]),
-                worst_e_y=float(w_ey[i]), room=float(slack[i]), completed=completed,
-                progress=float(progress[i]),
-                termination=layout.REASONS[int(end["reason"][i])],
-            ))  # fmt: skip
-        return out
-
-
-class _Margins:
-    """:func:`agents.tuning.band_margin` of each car's band, computed again only when a band
-    changes (a course has few distinct bands)."""
-
-    def __init__(self):
-        self.band = self.margin = None
-
-    def __call__(self, band: np.ndarray) -> np.ndarray:
-        if self.band is None or not np.array_equal(band, self.band):
-            self.band = band.copy()
-            self.margin = np.array([band_margin(float(b)) for b in band])
-        return self.margin
+        return self.drive(lambda obs, s: self.policy.predict(obs)[0])
 
 
 def tune_state_feedback(scenarios: list[dict], seed: int = 0, maxfev: int | None = None,

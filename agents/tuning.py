@@ -204,6 +204,114 @@ class TuningRollout:
         return (m, run.series) if record else m
 
 
+#: The reward clip of a tuning env: large, so that its reward terms are the unclipped
+#: terms of the task's cost J.
+UNCLIPPED = 1e12
+
+
+class BatchRollout:
+    """Every scenario of ``scenarios`` at once: one car per scenario in the native vector env
+    of ``env_id`` (the randomised ranges' path buffer, the reward clip :data:`UNCLIPPED`,
+    ``env_kwargs`` for the rest, e.g. the action mode), one call of the batched step per
+    control step.
+
+    :meth:`drive` gives one :class:`RunMetrics` per scenario: J as the mean over the
+    episode's steps of the cost terms of the reward (``layout.REWARD_TERMS`` with
+    ``cost``), and as its step nearest the band's edge the step of least (band -
+    :func:`band_margin`) - |e_y| over the whole path. A run ends where the env ends it
+    (band exit, spin-out, ... or the end of the path).
+    """
+
+    def __init__(self, scenarios: list[dict], env_id: str = "FourWS-Curve-v0", **env_kwargs):
+        from fourws_gym.envs import layout
+
+        if not scenarios:
+            raise ValueError(f"{type(self).__name__} needs at least one scenario")
+        self.scenarios = [dict(sc) for sc in scenarios]
+        kw = dict(env_kwargs, randomize=True, term_clip=UNCLIPPED)
+        self.env = gym.make_vec(env_id, num_envs=len(self.scenarios),
+                                vectorization_mode="vector_entry_point", **kw)  # fmt: skip
+        self.cost_terms = tuple(t.name for t in layout.REWARD_TERMS if t.cost)
+        self.n_evals = 0
+
+    def lengths(self) -> np.ndarray:
+        """The path length (m) of each scenario's course."""
+        self.env.reset(seed=0, options={"scenarios": self.scenarios})
+        return np.array([c.length for c in self.env.unwrapped.courses])
+
+    def drive(self, act_of) -> list[RunMetrics]:
+        """One episode of every scenario, the actions ``act_of(obs, s)`` of the cars'
+        observations (n, N_OBS) and arc lengths s (n,; m, 0 at the start), shape (n, 2)."""
+        from fourws_gym.envs import layout
+
+        env, n = self.env, len(self.scenarios)
+        obs, _ = env.reset(seed=0, options={"scenarios": self.scenarios})
+        length = np.array([c.length for c in env.unwrapped.courses])
+        active = np.ones(n, dtype=bool)
+        steps = np.zeros(n)
+        s_now = np.zeros(n)
+        cost, sum_fyx = np.zeros(n), np.zeros(n)
+        min_fyx, max_beta = np.full(n, np.inf), np.zeros(n)
+        slack = np.full(n, np.inf)
+        w_band, w_ey = np.full(n, np.inf), np.zeros(n)
+        margins = _Margins()
+        #: the info entries read where each run ends
+        keys = {"s": "s", "reason": "termination", "rms": "episode_rms_beta",
+                "drag": "episode_drag_work", "ey": "episode_max_abs_e_y"}  # fmt: skip
+        end = {k: np.zeros(n) for k in (*keys, "term", "trunc")}
+        while active.any():
+            act = act_of(obs, s_now)
+            obs, _, term, trunc, info = env.step(act)
+            a = active
+            steps += a
+            s_now = info["s"]
+            cost += np.where(a, -sum(info["rewards"][t] for t in self.cost_terms), 0.0)
+            fyx = info["F_yx"]
+            sum_fyx += np.where(a, fyx, 0.0)
+            min_fyx = np.where(a, np.minimum(min_fyx, fyx), min_fyx)
+            max_beta = np.where(a, np.maximum(max_beta, np.abs(info["beta"])), max_beta)
+            band, ey = info["band_half_width"], np.abs(info["lateral_error"])
+            sl = band - margins(band) - ey
+            worse = a & (sl < slack)
+            slack = np.where(worse, sl, slack)
+            w_band, w_ey = np.where(worse, band, w_band), np.where(worse, ey, w_ey)
+            done = a & (term | trunc)
+            if done.any():
+                last = {k: info[v] for k, v in keys.items()} | {"term": term, "trunc": trunc}
+                for k, v in last.items():
+                    end[k] = np.where(done, v, end[k])
+            active = a & ~done
+        self.n_evals += 1
+        progress = np.minimum(1.0, end["s"] / length)
+        out = []
+        for i in range(n):
+            completed = bool(end["trunc"][i]) and not end["term"][i] and progress[i] >= 1.0
+            out.append(RunMetrics(
+                cost=float(cost[i] / steps[i]), rms_beta=float(end["rms"][i]),
+                max_abs_beta=float(max_beta[i]), min_F_yx=float(min_fyx[i]),
+                mean_F_yx=float(sum_fyx[i] / steps[i]), drag_work=float(end["drag"][i]),
+                max_abs_e_y=float(end["ey"][i]), worst_band=float(w_band[i]),
+                worst_e_y=float(w_ey[i]), room=float(slack[i]), completed=completed,
+                progress=float(progress[i]),
+                termination=layout.REASONS[int(end["reason"][i])],
+            ))  # fmt: skip
+        return out
+
+
+class _Margins:
+    """:func:`band_margin` of each car's band, computed again only when a band changes (a
+    course has few distinct bands)."""
+
+    def __init__(self):
+        self.band = self.margin = None
+
+    def __call__(self, band: np.ndarray) -> np.ndarray:
+        if self.band is None or not np.array_equal(band, self.band):
+            self.band = band.copy()
+            self.margin = np.array([band_margin(float(b)) for b in band])
+        return self.margin
+
+
 def band_constraints(runs: list[RunMetrics]) -> np.ndarray:
     """g >= 0 means feasible: [the least over the runs and over every step of their paths of
     band(s) - margin(band(s)) - |e_y(s)| (band: where the car is; margin: :func:`band_margin`
@@ -215,7 +323,7 @@ def band_constraints(runs: list[RunMetrics]) -> np.ndarray:
     ])  # fmt: skip
 
 
-def _violation(g) -> float:
+def violation(g) -> float:
     """Scalar violation of :func:`band_constraints` (0 = feasible): the share of the path not
     driven dominates, then metres beyond the band."""
     return 10.0 * max(0.0, -g[1]) + max(0.0, -g[0])
@@ -276,13 +384,13 @@ def tune_runs(runs_at, bounds: list[tuple[float, float]], seed: int = 0, maxfev:
 
     def phase1(x):
         runs = counted(x)
-        v = _violation(band_constraints(runs))
+        v = violation(band_constraints(runs))
         if v <= 0.0:
             raise _Feasible(np.array(x, dtype=float))
         return v
 
     start = None
-    if x0 is not None and _violation(band_constraints(counted(x0))) <= 0.0:
+    if x0 is not None and violation(band_constraints(counted(x0))) <= 0.0:
         start = np.asarray(x0, dtype=float)
     attempt = 0
     while start is None and attempt < 4:
@@ -337,7 +445,7 @@ def tune_constant(scenario: dict[str, Any] | None = None, seed: int = 0, maxfev:
     for k1r, k2r in candidates:
         x = [float(np.clip(k1r, *bounds[0])), float(np.clip(k2r, *bounds[1]))]
         m = roll.run(k1r=x[0], k2r=x[1], scenario=scenario)
-        if _violation(band_constraints([m])) <= 0.0 and (best is None or m.cost < best[0]):
+        if violation(band_constraints([m])) <= 0.0 and (best is None or m.cost < best[0]):
             best = (m.cost, x, m)
     r["nfev"] += len(candidates)
     if best is not None and (not r["success"] or best[0] < r["cost"]):

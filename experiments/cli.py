@@ -9,6 +9,7 @@ Sub-commands (each lives in its own module with ``add_arguments(parser)`` and ``
 - ``fourws evaluate``  every controller on the nominal and held-out scenarios (experiments.evaluate)
 - ``fourws lanechange`` the classical controllers on the ISO 3888-1 lane change
 - ``fourws compare``   the README's main job: evaluate the shipped agents, print the table
+- ``fourws headroom``  how far below box-oracle's J full knowledge gets (experiments.headroom)
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ COMMANDS = {
     "tune": ("experiments.tune", "Sweep PPO / SAC hyperparameters with Optuna"),
     "evaluate": ("experiments.evaluate", "Evaluate controllers (full options)"),
     "compare": ("experiments.evaluate", "Main job: compare the shipped controllers"),
+    "headroom": ("experiments.headroom", "Search how far below box-oracle's J rear steering gets"),
     "lanechange": (
         "experiments.lane_change",
         "Classical controllers on the ISO 3888-1 lane change",

@@ -50,6 +50,13 @@ with ``NAME.json`` (its provenance and its recorded evaluation on the nominal sc
 NAME is ``<algo>_seed<seed>`` of the run (checked before anything runs or is written), and
 an agent already shipped under it is replaced only with ``--overwrite``.
 
+``--residual BASE`` trains a residual agent (:mod:`agents.residual`): the policy's action
+corrects the classical law BASE's (``state-feedback``, ``box-scheduled``, ...; never
+``box-oracle``) by at most ``--residual-scale`` (default 0.25) of the action range, the
+env in BASE's action mode; the record keeps ``residual: {base, scale}``, a shipped one is
+named ``<algo>-residual-<family>_seed<k>``, and ``agents.load_policy`` drives it as BASE
+plus the correction. Not with ``--backend rllib``.
+
 ``--backend rllib`` trains with Ray RLlib instead (:mod:`experiments.train_rllib`; the
 optional extra ``pip install -e ".[rllib]"``): the same YAML, seeds, validation scenarios and
 ``run.json`` fields, ``--num-env-runners``, ``--num-envs-per-env-runner`` and ``--address``.
@@ -69,6 +76,7 @@ from typing import Any
 
 import numpy as np
 
+from agents import residual
 from agents.rl import AGENT_FAMILIES
 from experiments import atomic
 from experiments.checks import (
@@ -119,10 +127,12 @@ from experiments.runs import (  # noqa: F401  (re-exported: train's own API)
     zoo_file_text,
 )
 
+#: The default of ``--residual-scale``.
+DEFAULT_RESIDUAL_SCALE = 0.25
 #: The name of a shipped agent: ``<algo>[-<family>]_seed<seed>`` of the run it comes from
 #: (``agents.rl.AGENT_FAMILIES``; no family: the curve's first agents), the form that
 #: ``agents.load_policy`` and ``fourws evaluate --controllers`` resolve.
-_SHIP_NAME = re.compile(rf"(ppo|sac)(?:-({'|'.join(AGENT_FAMILIES)}))?_seed(\d+)")
+_SHIP_NAME = re.compile(rf"(ppo|sac)(-residual)?(?:-({'|'.join(AGENT_FAMILIES)}))?_seed(\d+)")
 
 
 def obs_statistics(venv) -> dict[str, Any] | None:
@@ -252,7 +262,30 @@ def prepare(args: argparse.Namespace, raw: dict[str, Any]) -> tuple[dict[str, An
     check_env_kwargs(args.env, run["env_kwargs"], "env_kwargs of the hyperparameters")
     run["env_kwargs"].update(parse_pairs(args.env_kwargs, "--env-kwargs"))
     check_env_kwargs(args.env, run["env_kwargs"], "--env-kwargs")
+    run["residual"] = residual_settings(args, run["env_kwargs"])
     return algo_kwargs, run
+
+
+def residual_settings(args: argparse.Namespace, env_kwargs: dict[str, Any]) -> dict | None:
+    """``{"base", "scale"}`` of ``--residual`` / ``--residual-scale`` (None without
+    ``--residual``), with ``env_kwargs``' action mode set to the base law's; usage error for
+    a base, a scale or an action mode that does not fit (:mod:`agents.residual`)."""
+    base = getattr(args, "residual", None)
+    if base is None:
+        if getattr(args, "residual_scale", None) is not None:
+            usage_error("--residual-scale needs --residual BASE")
+        return None
+    scale = args.residual_scale if args.residual_scale is not None else DEFAULT_RESIDUAL_SCALE
+    try:
+        settings = residual.check_settings({"base": base, "scale": scale})
+    except ValueError as e:
+        usage_error(f"--residual: {e}")
+    mode = residual.base_action_mode(settings["base"])
+    if env_kwargs.get("action_mode", mode) != mode:
+        usage_error(f"--residual {base}: the base law acts with action_mode={mode!r}, the "
+                    f"env_kwargs set action_mode={env_kwargs['action_mode']!r}")  # fmt: skip
+    env_kwargs["action_mode"] = mode
+    return settings
 
 
 def build(algo: str, env_id: str, seed: int, algo_kwargs: dict[str, Any], run: dict[str, Any],
@@ -270,6 +303,10 @@ def build(algo: str, env_id: str, seed: int, algo_kwargs: dict[str, Any], run: d
                        run["env_kwargs"])  # fmt: skip
     ekw = eval_env_kwargs(run["env_kwargs"])
     eval_env = make_vec_env(env_id, n_eval_envs, VALIDATION_SEED, "native", ekw)
+    if run.get("residual"):  # raw observations for the base law: inside VecNormalize
+        base = residual.make_base(run["residual"]["base"], env_id, ekw)
+        env = residual.residual_vec_env(env, base, run["residual"]["scale"])
+        eval_env = residual.residual_vec_env(eval_env, base, run["residual"]["scale"])
     if run["normalize_kwargs"]:
         env = VecNormalize(env, gamma=algo_kwargs.get("gamma", 0.99), **run["normalize_kwargs"])
         eval_env = VecNormalize(
@@ -314,6 +351,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "rllib: Ray RLlib (experiments/train_rllib.py, needs "
                    f"{train_rllib.RLLIB_INSTALL})")  # fmt: skip
     p.add_argument("--out", default=None, help="run folder (default runs/<algo>_s<seed>)")
+    p.add_argument("--residual", default=None, metavar="BASE",
+                   help="train a residual agent: the policy's action corrects the classical "
+                   "law BASE (e.g. state-feedback, box-scheduled; not box-oracle), the env "
+                   "in BASE's action mode (agents.residual)")  # fmt: skip
+    p.add_argument("--residual-scale", type=float, default=None, metavar="S",
+                   help="with --residual: the share of the action range, in (0, 1], that the "
+                   f"policy may move BASE's action by (default {DEFAULT_RESIDUAL_SCALE})",
+                   )  # fmt: skip
     p.add_argument("--hyperparams-file", default=None, help="default hyperparams/<algo>.yml")
     p.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE",
                    help="override hyperparams: the algorithm's constructor arguments and "
@@ -369,7 +414,8 @@ def _run_meta(args: argparse.Namespace, run: dict[str, Any], out: Path) -> dict[
     return {"algo": args.algo, "backend": getattr(args, "backend", "sb3"),
             "env_id": base_env_id(args.env), "seed": args.seed, "run": str(out),
             "normalize": run["normalize_kwargs"], "eval_env_kwargs": ekw,
-            "action_mode": ekw.get("action_mode", "gains")}  # fmt: skip
+            "action_mode": ekw.get("action_mode", "gains"),
+            residual.RECORD_KEY: run.get("residual")}  # fmt: skip
 
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
@@ -475,6 +521,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             float(evals["results"].mean(axis=1).max()) if evals is not None else None
         ),
         "obs_normalization": obs_rms,
+        residual.RECORD_KEY: run.get("residual"),
     }
     atomic.write_json(out / "run.json", record)
     if args.ship:
@@ -595,24 +642,33 @@ SHIP_KEYS = ("command", "algo", "env_id", "seed", "train_env_seed", "n_timesteps
 
 
 def check_ship_name(name: str, algo: str | None = None, seed: int | None = None,
-                    overwrite: bool = False, env_id: str | None = None) -> None:  # fmt: skip
-    """Usage error unless ``name`` is ``<algo>[-<family>]_seed<seed>`` (of the run shipped,
-    when ``algo`` and ``seed`` are given; the family that of ``env_id``, when given) and,
-    without ``overwrite``, names no shipped agent."""
+                    overwrite: bool = False, env_id: str | None = None,
+                    is_residual: bool | None = None) -> None:  # fmt: skip
+    """Usage error unless ``name`` is ``<algo>[-residual][-<family>]_seed<seed>`` (of the
+    run shipped, when ``algo`` and ``seed`` are given; the family that of ``env_id``, when
+    given; ``-residual`` exactly when ``is_residual``, a residual agent's run) and, without
+    ``overwrite``, names no shipped agent."""
     m = _SHIP_NAME.fullmatch(name)
     want = f"{algo or '<algo>'}[-<family>]_seed{'<seed>' if seed is None else seed}"
-    if m is None or (algo is not None and (m.group(1), int(m.group(3))) != (algo, seed)):
+    if m is None or (algo is not None and (m.group(1), int(m.group(4))) != (algo, seed)):
         here = f" (here {want})" if algo is not None else ""
-        usage_error(f"--ship {name!r}: a shipped agent is named <algo>[-<family>]_seed<seed> "
-                    f"after the run it comes from{here}, the name agents.load_policy and fourws "
-                    f"evaluate --controllers resolve (<family>: {', '.join(AGENT_FAMILIES)})")
+        usage_error(f"--ship {name!r}: a shipped agent is named <algo>[-residual][-<family>]"
+                    f"_seed<seed> after the run it comes from{here}, the name "
+                    "agents.load_policy and fourws evaluate --controllers resolve (<family>: "
+                    f"{', '.join(AGENT_FAMILIES)})")  # fmt: skip
+    if is_residual is not None and bool(m.group(2)) != is_residual:
+        usage_error(f"--ship {name!r}: the run " + (
+            "trains a residual agent (--residual): name it "
+            f"{m.group(1)}-residual-{m.group(3) or 'curve'}_seed{m.group(4)}" if is_residual
+            else "is not a residual agent's (no --residual): drop '-residual'"))  # fmt: skip
     if env_id is not None:
-        tag = m.group(2) or "curve"
+        tag = m.group(3) or "curve"
         if env_id not in AGENT_FAMILIES[tag]:
             fams = [t for t, ids in AGENT_FAMILIES.items() if env_id in ids]
             usage_error(f"--ship {name!r}: the run trained on {env_id}, not on the {tag} "
                         f"family ({' or '.join(AGENT_FAMILIES[tag])}); name it "
-                        f"{algo}-{fams[0] if fams else '<family>'}_seed{seed}")  # fmt: skip
+                        f"{algo}{m.group(2) or ''}-{fams[0] if fams else '<family>'}"
+                        f"_seed{seed}")  # fmt: skip
     if not overwrite and (PRETRAINED_DIR / f"{name}.zip").exists():
         usage_error(f"--ship {name}: {PRETRAINED_DIR / name}.zip is a shipped agent already; "
                     "pass --overwrite to replace it")  # fmt: skip
@@ -628,7 +684,8 @@ def ship(run_dir: Path, name: str, record: dict[str, Any], overwrite: bool = Fal
 
     from experiments.evaluate import nominal_record
 
-    check_ship_name(name, record["algo"], record["seed"], overwrite, record["env_id"])
+    check_ship_name(name, record["algo"], record["seed"], overwrite, record["env_id"],
+                    bool(record.get(residual.RECORD_KEY)))  # fmt: skip
     PRETRAINED_DIR.mkdir(parents=True, exist_ok=True)
     dst = PRETRAINED_DIR / f"{name}.zip"
     meta = {k: record[k] for k in SHIP_KEYS}
@@ -636,6 +693,8 @@ def ship(run_dir: Path, name: str, record: dict[str, Any], overwrite: bool = Fal
     meta["shipped_with"] = command_line()
     meta["obs_normalization"] = record.get("obs_normalization")
     meta["action_mode"] = record["eval_env_kwargs"].get("action_mode", "gains")
+    if record.get(residual.RECORD_KEY):
+        meta[residual.RECORD_KEY] = record[residual.RECORD_KEY]
     with tempfile.TemporaryDirectory(prefix=".ship-", dir=PRETRAINED_DIR) as tmp:
         staged = Path(tmp) / f"{name}.zip"
         inference_copy(run_dir / "final_model.zip", staged, record["algo"])
@@ -684,6 +743,8 @@ def run(args: argparse.Namespace) -> int:
     from experiments import train_rllib
 
     train_rllib.check_backend_args(args)
+    if args.backend == "rllib" and getattr(args, "residual", None) is not None:
+        usage_error("--residual trains with SB3 or SBX (--backend sb3 or sbx), not rllib")
     if args.backend == "rllib":
         return train_rllib.run(args)
     if args.ship is not None:  # the form now; the run's algo and seed once they are known
@@ -714,7 +775,8 @@ def run(args: argparse.Namespace) -> int:
             usage_error("--from-run needs --ship NAME")
         run_dir = Path(args.from_run)
         rec = _run_record(run_dir)
-        check_ship_name(args.ship, rec["algo"], rec["seed"], args.overwrite, rec["env_id"])
+        check_ship_name(args.ship, rec["algo"], rec["seed"], args.overwrite, rec["env_id"],
+                        bool(rec.get(residual.RECORD_KEY)))  # fmt: skip
         if not (run_dir / "final_model.zip").is_file() and args.checkpoint is None:
             usage_error(f"--from-run {run_dir}: the run has no final_model.zip")
         if args.checkpoint is not None:
@@ -731,7 +793,7 @@ def run(args: argparse.Namespace) -> int:
         usage_error("--algo is required (ppo or sac)")
     if args.ship is not None:
         check_ship_name(args.ship, args.algo, args.seed, args.overwrite,
-                        args.env.split(":", 1)[-1])  # fmt: skip
+                        args.env.split(":", 1)[-1], args.residual is not None)  # fmt: skip
     rec = train(args)
     fe = rec["final_eval"]
     rounded = rec["n_timesteps"] != rec["n_timesteps_requested"]

@@ -186,10 +186,9 @@ def test_in_band_scenarios_drop_only_those_no_constant_gains_drive_in_the_band()
 # --- the registry -------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def drives():
-    """Per family, the scenarios a law must complete: its nominal one, where some constant
-    gains drive it in the band; the split-mu curve's nominal (25 m/s on R 100 m over a mu
-    0.5 patch) is beyond every law (each ends it at the band), so there its first training
-    draw that some constant gains drive."""
+    """Per family, the scenarios a law must complete: its nominal one where some constant
+    gains drive it in the band (else its first training draw that some constant gains
+    drive, and the nominal one is beyond every law: each ends it at the band)."""
     out = {}
     for fam in FAMILIES:
         f = STUDY_FAMILIES[fam]

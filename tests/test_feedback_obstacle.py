@@ -17,8 +17,8 @@ from agents import limit as L
 from agents import load_policy
 from agents.registry import baseline
 from agents.rl import valid_names
-from agents.state_feedback import BOUNDS, PARAMS, UNCLIPPED, StateFeedbackPolicy
-from agents.tuning import MAXFEV_PER_PARAM
+from agents.state_feedback import BOUNDS, PARAMS, StateFeedbackPolicy
+from agents.tuning import MAXFEV_PER_PARAM, UNCLIPPED
 from experiments.study import passspeed as PS
 from fourws_gym.envs.layout import OBS_INDEX, OBS_SCALES
 

@@ -176,8 +176,8 @@ def test_lane_change_reset_options_are_checked():
 
 # --- split-mu ---------------------------------------------------------------------------------
 def test_split_mu_curve_lowers_the_friction_on_its_patch_only():
-    wet = drive(gym.make("FourWS-CurveSplitMu-v0"))
-    dry = drive(gym.make("FourWS-Curve-v0"))
+    wet = drive(gym.make("FourWS-CurveSplitMu-v0"))  # (20 m/s: 0.82 of the patch's adhesion)
+    dry = drive(gym.make("FourWS-Curve-v0", speed=20.0))
     arc0 = 60.0
     on = [i for i in wet if arc0 + 20.0 + 1.0 < i["s"] < arc0 + 80.0 - 1.0]
     assert on and all(i["mu"] == 0.5 for i in on)
@@ -187,6 +187,21 @@ def test_split_mu_curve_lowers_the_friction_on_its_patch_only():
     assert [i["beta"] for i in wet[:n0]] == [i["beta"] for i in dry[:n0]]
     later = slice(n0 + 5, n0 + 40)
     assert max(abs(i["beta"]) for i in wet[later]) > 1.2 * max(abs(i["beta"]) for i in dry[later])
+
+
+def test_the_split_mu_draws_are_bounded_by_the_patch_s_adhesion():
+    """max_lateral_acc bounds the demand on the slipperiest patch: U^2/R <= 0.9 (0.5 mu) g on
+    the split-mu curve, U^2/R <= 0.9 mu g on the plain one."""
+    from fourws_gym.envs.config import G
+
+    for env_id, floor in (("FourWS-CurveSplitMuRandom-v0", 0.5), ("FourWS-CurveRandom-v0", 1.0)):
+        env = gym.make(env_id).unwrapped
+        scn = env.scenario_class(env.config, env.params)
+        assert scn.friction_floor() == floor
+        draws = [env.scenario_of(k) for k in range(400)]
+        d = np.array([sc["speed"] ** 2 / sc["radius"] / (sc["mu"] * floor * G) for sc in draws])
+        assert d.max() <= 0.9 and d.max() > 0.85  # up to the limit, never beyond it
+        np.testing.assert_allclose([scn.demand(sc) for sc in draws], d, rtol=1e-15)
 
 
 def test_mu_patches_are_validated():

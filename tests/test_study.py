@@ -277,8 +277,9 @@ def test_oracle_cache_api_and_a_scenario_without_in_band_gains(monkeypatch):
     monkeypatch.setattr(baselines, "_ORACLE_CACHE", {})
     env = gym.make("FourWS-CurveSplitMuRandom-v0")
     oracle = baselines.BoxOraclePolicy(env)
-    # U^2/R on the mu x 0.5 patch: 31.66^2 / 204.6 / (0.5 * 0.786 g) = 1.27 mu g
-    bad = env.unwrapped.scenario_of(2_000_001)
+    # U^2/R on the mu x 0.5 patch: 25^2 / 100 / (0.5 g) = 1.27 of its adhesion (a scenario
+    # set explicitly: the randomised draws stop at 0.9)
+    bad = {"speed": 25.0, "radius": 100.0, "mu": 1.0, "direction": 1}
     key = oracle.cache_key(bad)
     assert key == (oracle.config_key, baselines.scenario_key(bad), 0)
     assert baselines.oracle_cache_get(key) is None
@@ -390,19 +391,18 @@ def test_the_oracle_bounds_every_constant_gain_law_that_keeps_the_rule():
 
 
 def test_a_scenario_without_in_band_gains_is_an_oracle_failure(tmp_path):
-    """The split-mu scenario of seed 2,000,001 (1.27 mu g on the patch) has no constant gains
-    that keep the band: box-oracle's episode there is an oracle failure (not driven, not
-    completed, no metrics), not box's gains in disguise."""
+    """A split-mu scenario at 1.27 of the patch's adhesion (25 m/s on R 100 m, set
+    explicitly: the randomised draws stop at 0.9) has no constant gains that keep the band:
+    box-oracle's episode there is an oracle failure (not driven, not completed, no metrics),
+    not box's gains in disguise."""
     import csv
-
-    import gymnasium as gym
 
     from experiments import evaluate as E
     from experiments.study.family import FAMILIES
     from experiments.study.protocol import ORACLE_FAILURE
 
     fam = FAMILIES["splitmu"]
-    bad = gym.make(fam.random_env).unwrapped.scenario_of(2_000_001)
+    bad = {"speed": 25.0, "radius": 100.0, "mu": 1.0, "direction": 1}
     ok = {"speed": 20.0, "radius": 120.0, "mu": 0.9, "direction": 1}
     logs = []
     st = E.Study(fam, E.expand_controllers(["box-oracle", "box"], fam=fam), scenarios=[ok, bad])

@@ -267,7 +267,7 @@ BAD = [
     ("make", {"control_period": 1.0}, ValueError, r"driver_lag must be >= 1.0"),
     ("make", {"randomize": True, "speed_range": (30.0, 35.0), "radius_range": (60.0, 61.0),
               "mu_range": (0.5, 0.5), "max_lateral_acc": 0.01}, ValueError,
-     r"randomisation ranges admit no scenario whose steady lateral acceleration is <="),
+     r"randomisation ranges admit no scenario whose peak steady demand \(lateral acceleration / \(mu g\), on the course.s slipperiest patch\) is <= max_lateral_acc: "),
     ("make", {"max_episode_steps": 0}, ValueError, r"max_episode_steps.* positive"),
     # reset(options=...) and reset(seed=...)
     ("reset", "fast", TypeError, r"options must be a dict"),
@@ -489,11 +489,11 @@ CLI_BAD = [
     ("train --from-run '{tmp}'", '--from-run needs --ship NAME'),
     ("train --from-run '{tmp}/none' --ship ppo_seed7", '--from-run .*none/run.json: no such file'),
     ("train --from-run '{tmp}/run_badjson' --ship ppo_seed7", '--from-run .*run.json: not a valid run record'),
-    ("train --from-run '{tmp}/run_nozip' --ship ../x", "--ship '../x': a shipped agent is named <algo>\\[-<family>\\]_seed<seed> after the run it comes from, the name agents.load_policy and fourws evaluate --controllers resolve \\(<family>: curve, splitmu, lanechange, obstacle\\)$"),
+    ("train --from-run '{tmp}/run_nozip' --ship ../x", "--ship '../x': a shipped agent is named <algo>\\[-residual\\]\\[-<family>\\]_seed<seed> after the run it comes from, the name agents.load_policy and fourws evaluate --controllers resolve \\(<family>: curve, splitmu, lanechange, obstacle\\)$"),
     ("train --from-run '{tmp}/run_nozip' --ship ppo_seed7", "--from-run .*run_nozip/run.json: not a valid run record \\(no command, algo, env_id, seed, "),
     ("train --from-run '{tmp}/run_list' --ship ppo_seed7", "--from-run .*run_list/run.json: not a valid run record \\(no command, algo"),
-    ("train --from-run '{tmp}/run_ok' --ship mytest", "--ship 'mytest': a shipped agent is named <algo>\\[-<family>\\]_seed<seed> after the run it comes from, the name"),
-    ("train --from-run '{tmp}/run_ok' --ship ppo_seed0", "--ship 'ppo_seed0': a shipped agent is named <algo>\\[-<family>\\]_seed<seed> after the run it comes from \\(here ppo\\[-<family>\\]_seed7\\)"),
+    ("train --from-run '{tmp}/run_ok' --ship mytest", "--ship 'mytest': a shipped agent is named <algo>\\[-residual\\]\\[-<family>\\]_seed<seed> after the run it comes from, the name"),
+    ("train --from-run '{tmp}/run_ok' --ship ppo_seed0", "--ship 'ppo_seed0': a shipped agent is named <algo>\\[-residual\\]\\[-<family>\\]_seed<seed> after the run it comes from \\(here ppo\\[-<family>\\]_seed7\\)"),
     ("train --from-run '{tmp}/run_ok' --ship sac_seed7", "\\(here ppo\\[-<family>\\]_seed7\\)"),
     ("train --from-run '{tmp}/run_ok' --ship ppo_seed7", "--from-run .*run_ok: the run has no final_model.zip"),
     ("train --from-run '{tmp}/run_ok' --ship ppo-lanechange_seed7", "--ship 'ppo-lanechange_seed7': the run trained on FourWS-CurveRandom-v0, not on the lanechange family \\(FourWS-LaneChange-v0 or FourWS-LaneChangeRandom-v0\\); name it ppo-curve_seed7$"),
@@ -504,9 +504,18 @@ CLI_BAD = [
     ("train --from-run '{tmp}/run_norm' --ship ppo_seed7 --checkpoint 5", "--checkpoint 5: the run normalises its observations but its checkpoint has no statistics of its own \\(ppo_5_steps.json or ppo_vecnormalize_5_steps.pkl\\)"),
     ("train --algo ppo --out '{tmp}/done'", "--out .*done: holds a finished run: final_model.zip, run.json; pass --overwrite to replace it, or choose another --out$"),
     ("train --algo ppo --out '{tmp}/partial'", "--out .*partial: holds a partial run \\(no run.json: it was killed or failed\\): best_model.zip, checkpoints; pass --overwrite"),
-    ("train --algo ppo --ship mytest", "--ship 'mytest': a shipped agent is named <algo>\\[-<family>\\]_seed<seed>"),
+    ("train --algo ppo --ship mytest", "--ship 'mytest': a shipped agent is named <algo>\\[-residual\\]\\[-<family>\\]_seed<seed>"),
     ("train --algo ppo --seed 7 --ship ppo_seed0", "--ship 'ppo_seed0': .*\\(here ppo\\[-<family>\\]_seed7\\)"),
     ("train --algo sac --ship sac_seed0", "--ship sac_seed0: .*agents/pretrained/sac_seed0.zip is a shipped agent already; pass --overwrite to replace it"),
+    ("train --algo ppo --residual box-oracle", "--residual: residual base 'box-oracle': the oracle reads the scenario, which no agent may; choose a law of the observation$"),
+    ("train --algo ppo --residual nope", "--residual: residual base 'nope' is not a classical controller; valid: box, box-scheduled, state-feedback, "),
+    ("train --algo ppo --residual state-feedback --residual-scale 0", "--residual: residual scale must be in \\(0, 1\\], got 0.0$"),
+    ("train --algo ppo --residual state-feedback --residual-scale nan", "--residual: residual scale must be in \\(0, 1\\], got nan$"),
+    ("train --algo ppo --residual-scale 0.5", "--residual-scale needs --residual BASE$"),
+    ("train --algo ppo --residual state-feedback --env-kwargs action_mode=gains", "--residual state-feedback: the base law acts with action_mode='delta_r', the env_kwargs set action_mode='gains'$"),
+    ("train --algo ppo --seed 7 --residual state-feedback --ship ppo_seed7", "--ship 'ppo_seed7': the run trains a residual agent \\(--residual\\): name it ppo-residual-curve_seed7$"),
+    ("train --algo ppo --seed 7 --ship ppo-residual-curve_seed7", "--ship 'ppo-residual-curve_seed7': the run is not a residual agent's \\(no --residual\\): drop '-residual'$"),
+    ("train --algo ppo --backend rllib --residual state-feedback", "--residual trains with SB3 or SBX \\(--backend sb3 or sbx\\), not rllib$"),
     ('train --record-nominal ppo_seed9', "--record-nominal ppo_seed9: no shipped agent 'ppo_seed9' \\(have \\[.*'ppo_seed0'"),
     ('tune --algo dqn --trials 2', "argument --algo: invalid choice: 'dqn'"),
     ('tune --trials 2', 'the following arguments are required: --algo'),
@@ -518,6 +527,11 @@ CLI_BAD = [
     ("tune --algo ppo --trials 1 --out '{tmp}/o' --env-kwargs spede=3", "--env-kwargs: unknown env argument\\(s\\): spede"),
     ("tune --algo ppo --trials 1 --out '{tmp}/a_file'", '--out .*a_file: is a file, not a folder'),
     ('optimize --problem all4', 'argument --problem: invalid choice'),
+    ('headroom --scenario moon', "argument --scenario: invalid choice: 'moon'"),
+    ("headroom --knots 1 --out '{tmp}/h'", '--knots must be >= 2, got 1$'),
+    ('headroom --generations 0', 'argument --generations: must be an integer > 0'),
+    ('headroom --mode angles', "argument --mode: invalid choice: 'angles'"),
+    ("headroom --out '{tmp}/a_file'", '--out .*a_file: is a file, not a folder'),
     ("optimize --out '{tmp}/a_file'", '--out .*a_file: is a file, not a'),
     ("reproduce --out '{tmp}/a_file/sub'", '--out .*: cannot create this'),
     ("evaluate --out '{tmp}/ev' --seeds 7", '--seeds 7: no shipped ppo agent of that seed \\(have 0, 1, 2\\)'),
@@ -642,7 +656,7 @@ def test_every_entry_point_and_sub_command_is_swept():
 
 # --- the command line's help and names --------------------------------------------------------
 @pytest.mark.parametrize("command", ["", "optimize", "reproduce", "train", "tune", "evaluate",
-                                     "compare", "lanechange"])  # fmt: skip
+                                     "compare", "headroom", "lanechange"])  # fmt: skip
 def test_every_sub_command_help_exits_0(command, capsys):
     from experiments.cli import COMMANDS, main
 

@@ -18,7 +18,6 @@ from typing import Any
 import gymnasium as gym
 
 import fourws_gym  # noqa: F401  (registers the envs)
-from fourws_gym.envs.config import G
 
 TEST_SEED = 2_000_000
 #: A scenario's stratum: its peak steady lateral demand U^2 kappa_max / (mu g) below or above.
@@ -46,10 +45,12 @@ def setting_of(env_kwargs: dict[str, Any]) -> str:
 #: The curve's controllers; the other families add their own laws and agents. ``ppo``: the
 #: curve's PPO trained with mu told; ``ppo-curve`` / ``sac-curve``: PPO and the tuned SAC
 #: trained with mu hidden (on the other families: transfer); ``ppo-<family>``: trained on that
-#: family with mu hidden. The ``sac`` agents (mu told) are loadable but not
+#: family with mu hidden; ``ppo-residual-curve``: PPO's correction of ``state-feedback``
+#: (:mod:`agents.residual`), mu hidden. The ``sac`` agents (mu told) are loadable but not
 #: the study's: their rear steer chatters (docs/STUDY.md, "A fair SAC").
 CURVE_CONTROLLERS = ("box", "box-scheduled", "state-feedback", "box-oracle", "2ws",
-                     "zero-sideslip", "ppo", "ppo-curve", "sac-curve")  # fmt: skip
+                     "zero-sideslip", "ppo", "ppo-curve", "sac-curve",
+                     "ppo-residual-curve")  # fmt: skip
 
 
 def plant_kwargs(name: str) -> dict[str, Any]:
@@ -143,7 +144,7 @@ FAMILIES = {
         ("box", "box-splitmu", "box-scheduled", "box-scheduled-splitmu", "state-feedback-splitmu",
          "box-oracle", "2ws", "zero-sideslip", "ppo", "ppo-curve", "sac-curve", "ppo-splitmu",
          "sac-splitmu"),
-        nominal_title="Nominal split-μ curve (U 25 m/s, R 100 m, μ 1, × 0.5 on 20-80 m)",
+        nominal_title="Nominal split-μ curve (U 20 m/s, R 100 m, μ 1, × 0.5 on 20-80 m)",
     ),
     "lanechange": Family(
         "lanechange", "The ISO 3888-1 lane change", "FourWS-LaneChange-v0",
@@ -171,14 +172,15 @@ _SCENARIOS: dict[tuple, Any] = {}  # (env id, env arguments) -> the env's Scenar
 
 
 def demand(env_id: str, scenario: dict[str, Any], env_kwargs: dict | None = None) -> float:
-    """The scenario's peak steady-state lateral demand U^2 kappa_max / (mu g) on the course
-    of ``env_id`` (the sharpest part of its path; mu the scenario's, as the randomised
+    """The scenario's peak steady-state lateral demand U^2 kappa_max / (mu f g) on the course
+    of ``env_id`` (the sharpest part of its path; mu the scenario's, f the least factor of
+    the course's friction patches, 1 without any; ``Scenario.demand``, as the randomised
     distributions bound it by ``max_lateral_acc``)."""
     key = (env_id, repr(sorted((env_kwargs or {}).items())))
     if key not in _SCENARIOS:
         env = gym.make(env_id, **(env_kwargs or {})).unwrapped
         _SCENARIOS[key] = env.scenario_class(env.config, env.params)
-    return float(_SCENARIOS[key].lateral_acc(scenario) / (scenario["mu"] * G))
+    return float(_SCENARIOS[key].demand(scenario))
 
 
 def stratum(env_id: str, scenario: dict[str, Any]) -> str:
@@ -214,7 +216,7 @@ def stratified_scenarios(
         if all(len(got[k]) == want[k] for k in STRATA):
             break
         sc = env.scenario_of(seed + j)
-        k = "above" if scn.lateral_acc(sc) / (sc["mu"] * G) > STRATUM_LIMIT else "below"
+        k = "above" if scn.demand(sc) > STRATUM_LIMIT else "below"
         if len(got[k]) < want[k]:
             got[k].append((seed + j, sc))
     for k in STRATA:

@@ -25,7 +25,7 @@ SCENARIO_MODULES = {
 ENVS = {
     "FourWS-Curve-v0": ("curve", {}),
     "FourWS-CurveRandom-v0": ("curve", {"randomize": True}),
-    "FourWS-CurveSplitMu-v0": ("curve", {"mu_patches": ((20.0, 80.0, 0.5),)}),
+    "FourWS-CurveSplitMu-v0": ("curve", {"mu_patches": ((20.0, 80.0, 0.5),), "speed": 20.0}),
     "FourWS-CurveSplitMuRandom-v0": (
         "curve",
         {"mu_patches": ((20.0, 80.0, 0.5),), "randomize": True},

@@ -258,8 +258,9 @@ class LaneCourseConfig(CourseConfig):
 class RandomConfig(_Section):
     """Fields every scenario's randomisation section has: ``randomize`` draws each episode's
     speed and mu uniformly over the ranges (rejecting draws whose steady lateral acceleration
-    exceeds ``max_lateral_acc`` mu g: by default 0.9 mu g, up to the adhesion limit), and its
-    side with ``randomize_direction``. A scenario may override the rule (the obstacle
+    exceeds ``max_lateral_acc`` mu g, mu on the course's slipperiest friction patch: by
+    default 0.9 mu g, up to the adhesion limit; ``Scenario.demand``), and its side with
+    ``randomize_direction``. A scenario may override the rule (the obstacle
     avoidance draws without rejection)."""
 
     randomize: bool = False

@@ -77,6 +77,11 @@ class CurveScenario(Scenario):
     def lateral_acc(self, scenario):
         return scenario["speed"] ** 2 / scenario["radius"]
 
+    def friction_floor(self):
+        # the patches are measured from the arc's start: each lies on the arc (the sharpest
+        # part) or after it, so its factor bounds the demand from above
+        return min((f for _, _, f in self.config.course.mu_patches), default=1.0)
+
     def course(self, scenario) -> Course:
         c = self.config.course
         return curve_course(
@@ -109,17 +114,20 @@ class FourWSCurveEnv(FourWSEnv):
     steady curve (MODEL.md §8): the reward weighs the two.
 
     ``FourWS-CurveSplitMu-v0`` is the same curve with the road's friction halved from 20 m
-    to 80 m into the arc (``mu_patches=((20, 80, 0.5),)``): the car meets the wet patch in
-    the steady part of the curve and leaves it there. The friction under the car is the
+    to 80 m into the arc (``mu_patches=((20, 80, 0.5),)``), at 20 m/s (0.82 of the patch's
+    adhesion): the car meets the wet patch in the steady part of the curve and leaves it
+    there. The friction under the car is the
     one at its centre of gravity's position along the path (all four wheels).
 """,
         starting_state="""
     On the path's start, aligned with it, V = p = r = phi = 0, delta_r = 0. With
     ``randomize=True`` each reset draws U, R, mu (and the curve's direction) from
     ``self.np_random``: uniform over ``speed_range`` (15-35 m/s), ``radius_range``
-    (60-250 m), ``mu_range`` (0.5-1.0), rejecting U^2/R > ``max_lateral_acc`` mu g
-    (0.9 mu g: up to the adhesion limit). ``reset(options={"speed": .., "radius": ..,
-    "mu": .., "direction": ..})`` sets a scenario explicitly (U^2/R <= 1.2 mu g).
+    (60-250 m), ``mu_range`` (0.5-1.0), rejecting U^2/R > ``max_lateral_acc`` mu f g
+    (0.9: up to the adhesion limit; f the least factor of ``mu_patches``, 1 without any, so
+    that on the split-mu curve the patch's mu bounds the demand).
+    ``reset(options={"speed": .., "radius": .., "mu": .., "direction": ..})`` sets a scenario
+    explicitly (U^2/R <= 1.2 mu g).
 """,
         episode_end="""
     The band is +/-``band`` (1.5 m) along the whole path.""",

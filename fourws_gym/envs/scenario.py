@@ -65,6 +65,11 @@ class Scenario:
         """The steady lateral acceleration the course asks at its sharpest (m/s^2)."""
         raise NotImplementedError
 
+    def friction_floor(self) -> float:
+        """The least factor on the scenario's mu along the course (its friction patches'; 1
+        without any): where the course asks its :meth:`lateral_acc` of the road, at most."""
+        return 1.0
+
     def check_keys(self, scenario: dict[str, Any], where: str) -> dict[str, Any]:
         """Validate the scenario's own keys (all present)."""
         return scenario
@@ -99,10 +104,15 @@ class Scenario:
             raise ValueError(f"{what}{U:g} m/s needs dt <= {h:.3g} s for a stable RK4 step "
                              f"(the car's fastest mode), got dt = {dt:g} s")  # fmt: skip
 
+    def demand(self, scenario: dict[str, Any]) -> float:
+        """The scenario's peak steady demand on the road's adhesion: :meth:`lateral_acc` /
+        (mu :meth:`friction_floor` g), the sharpest part counted on the slipperiest road."""
+        return self.lateral_acc(scenario) / (scenario["mu"] * self.friction_floor() * G)
+
     def draw(self, rng: np.random.Generator | None) -> dict[str, Any]:
         """The scenario of one episode: nominal, or drawn from ``rng``: uniform over the
-        ranges, rejected until the course's sharpest steady lateral acceleration is at most
-        ``max_lateral_acc * mu * g``."""
+        ranges, rejected until its :meth:`demand` is at most ``max_lateral_acc`` (on a course
+        with a friction patch, the patch's mu bounds it)."""
         rc = self.config.randomization
         if not rc.randomize:
             return dict(self.nominal)
@@ -111,14 +121,15 @@ class Scenario:
             sc.update(self.draw_keys(rng))
             sc["mu"] = rng.uniform(*rc.mu_range)
             d = self.nominal["direction"]
-            if self.lateral_acc(sc) <= rc.max_lateral_acc * sc["mu"] * G:
+            if self.lateral_acc(sc) <= rc.max_lateral_acc * sc["mu"] * self.friction_floor() * G:
                 if rc.randomize_direction:
                     d = 1 if rng.random() < 0.5 else -1
                 sc["direction"] = d
                 return {k: sc[k] for k in ("speed", *self.keys, "mu", "direction")}
         raise ValueError(
-            "randomisation ranges admit no scenario whose steady lateral acceleration is <= "
-            f"max_lateral_acc mu g: {rc}"
+            "randomisation ranges admit no scenario whose peak steady demand (lateral "
+            f"acceleration / (mu g), on the course's slipperiest patch) is <= max_lateral_acc: "
+            f"{rc}"
         )
 
     def from_options(self, scenario: dict[str, Any], options: dict) -> dict[str, Any]:
