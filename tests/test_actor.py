@@ -51,14 +51,15 @@ def _small_model(algo, **policy_kwargs):
 def test_shipped_actor_equals_torch_in_float64_and_sb3_in_float32(name):
     if name == "none":
         pytest.skip("no shipped RL agents")
-    pol = load_sb3_policy(pretrained_dir() / f"{name}.zip")
+    whole = load_sb3_policy(pretrained_dir() / f"{name}.zip")
+    pol = getattr(whole, "learned", whole)  # a residual agent's own model (agents.residual)
     assert pol.actor is not None
     obs = _obs(200)
     ours = pol.actor(obs)
     np.testing.assert_allclose(ours, _torch64(pol.model, obs), rtol=0, atol=1e-12)
     sb3, _ = pol.model.predict(obs, deterministic=True)
     np.testing.assert_allclose(ours, sb3, rtol=0, atol=2e-5)
-    act, state = pol.predict(obs[0])
+    act, state = whole.predict(obs[0])
     assert act.shape == (2,) and act.dtype == np.float32 and state is None
 
 
