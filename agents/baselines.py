@@ -64,16 +64,20 @@ class RearSteerPolicy:
     def actions(self, obs, k1r, k2r) -> np.ndarray:
         """The actions of the rear gains (k1r, k2r) (each one per observation of ``obs``, or
         one for all), clipped to the action space: :meth:`predict` after :meth:`gains`."""
+        return np.clip(self.raw_actions(obs, k1r, k2r), -1.0, 1.0).astype(np.float32)
+
+    def raw_actions(self, obs, k1r, k2r) -> np.ndarray:
+        """:meth:`actions` before the clip, in float64: in ``action_mode="gains"`` the gains
+        action of (k1r, k2r), in ``"delta_r"`` the rear angle of eq 44, k1r theta_s + k2r
+        dtheta_s, over delta_r_max."""
         k1r = np.broadcast_to(np.asarray(k1r, dtype=np.float64), obs.shape[:-1])
         k2r = np.broadcast_to(np.asarray(k2r, dtype=np.float64), obs.shape[:-1])
         if self._act.action_mode == "gains":
-            act = self._to_gain_action(k1r, k2r)
-        else:
-            theta = self._obs(obs, "theta_s")
-            dtheta = self._obs(obs, "dtheta_s")
-            dr = k1r * theta + k2r * dtheta
-            act = np.stack([dr / self._dr_max, np.zeros_like(dr)], axis=-1)
-        return np.clip(act, -1.0, 1.0).astype(np.float32)
+            return self._to_gain_action(k1r, k2r)
+        theta = self._obs(obs, "theta_s")
+        dtheta = self._obs(obs, "dtheta_s")
+        dr = k1r * theta + k2r * dtheta
+        return np.stack([dr / self._dr_max, np.zeros_like(dr)], axis=-1)
 
 
 class TwoWSPolicy(RearSteerPolicy):

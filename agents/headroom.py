@@ -38,8 +38,6 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from fourws_gym.envs import layout
-
 from .tuning import BatchRollout, band_constraints, violation
 
 #: Knots per gain along the path.
@@ -125,8 +123,7 @@ def profile(d: np.ndarray, frac: np.ndarray) -> np.ndarray:
 def search(scenarios: list[dict], env_id: str, seed: int = 0, knots: int = KNOTS,
            population: int = POPULATION, elites: int | None = None,
            generations: int = GENERATIONS,
-           gains: np.ndarray | None = None, mode: str = "gains",
-           progress=None) -> list[Headroom]:  # fmt: skip
+           gains: np.ndarray | None = None, mode: str = "gains") -> list[Headroom]:  # fmt: skip
     """The search of the module doc on ``scenarios`` of ``env_id`` (a nominal env's id; the
     randomised ranges' path buffer is used); randomness from ``seed`` alone."""
     elites = max(1, population // 4) if elites is None else elites
@@ -140,37 +137,29 @@ def search(scenarios: list[dict], env_id: str, seed: int = 0, knots: int = KNOTS
     k = oracle_gains(scenarios, env_id) if gains is None else np.asarray(gains, dtype=float)
     found = np.isfinite(k).all(axis=1)
     k = np.where(found[:, None], k, 0.0)  # an oracle failure: the search starts from 2WS
+    from .baselines import RearSteerPolicy
+
     cars = [sc for sc in scenarios for _ in range(p)]
     roll = BatchRollout(cars, env_id, action_mode=mode)
-    actuator = roll.env.unwrapped.config.actuator
-    a0 = np.array([actuator.gains_to_action(*g) for g in k])
+    a0 = np.array([roll.env.unwrapped.config.actuator.gains_to_action(*g) for g in k])
     j_oracle, oracle_ok = oracle_runs(scenarios, env_id, a0)
     j_oracle, oracle_ok = np.where(found, j_oracle, np.nan), oracle_ok & found
     length = roll.lengths()
-    a_car, k_car = np.repeat(a0, p, axis=0), np.repeat(k, p, axis=0)
-    i_theta, i_dtheta = layout.OBS_INDEX["theta_s"], layout.OBS_INDEX["dtheta_s"]
-    dr_max = np.radians(actuator.delta_r_max_deg)
-
-    def base(obs):  # gains: the oracle's action; delta_r: k1r theta_s + k2r dtheta_s (eq 44)
-        if mode == "gains":
-            return a_car
-        theta = obs[:, i_theta] * layout.OBS_SCALES[i_theta]
-        dtheta = obs[:, i_dtheta] * layout.OBS_SCALES[i_dtheta]
-        dr = k_car[:, 0] * theta + k_car[:, 1] * dtheta
-        return np.stack([dr / dr_max, np.zeros_like(dr)], axis=-1)
+    law = RearSteerPolicy(roll.env)  # the oracle's gains in the env's action mode (eq 44)
+    k1r, k2r = np.repeat(k, p, axis=0).T
     rng = np.random.default_rng(seed)
     mean = np.zeros((n, 2, knots))
     sigma = np.full((n, 2, knots), SIGMA0)
     best_d = np.zeros((n, 2, knots))
     best_key = np.full(n, np.inf)
     best_j = np.full(n, np.nan)
-    for g in range(generations):
+    for _ in range(generations):
         d = mean[:, None] + sigma[:, None] * rng.standard_normal((n, p, 2, knots))
         d[:, 0] = best_d  # (D = 0, the oracle, in the first generation)
         flat = d.reshape(n * p, 2, knots)
 
         def act_of(obs, s, flat=flat):
-            return np.clip(base(obs) + profile(flat, s / length), -1.0, 1.0)
+            return np.clip(law.raw_actions(obs, k1r, k2r) + profile(flat, s / length), -1, 1)
 
         runs = roll.drive(act_of)
         j = np.array([m.cost for m in runs]).reshape(n, p)
@@ -185,8 +174,6 @@ def search(scenarios: list[dict], env_id: str, seed: int = 0, knots: int = KNOTS
         e = d[np.arange(n)[:, None], top]  # (n, elites, 2, knots)
         mean = e.mean(axis=1)
         sigma = np.maximum(e.std(axis=1), SIGMA_MIN)
-        if progress is not None:
-            progress(g + 1, generations)
     roll.env.close()
     ok = best_key < _INFEASIBLE
     # the oracle's own run is a candidate too (in mode "delta_r", D = 0 is its law through

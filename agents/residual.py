@@ -41,8 +41,8 @@ def check_base(name: Any) -> str:
     """The name of a valid base law (lower case); ValueError naming the rule."""
     key = str(name).lower()
     if key not in BASELINES:
-        raise ValueError(f"residual base {name!r} is not a classical controller; valid: "
-                         f"{', '.join(n for n in BASELINES if n != 'box-oracle')}")  # fmt: skip
+        valid = ", ".join(n for n, b in BASELINES.items() if b.kind != "oracle")
+        raise ValueError(f"residual base {name!r} is not a classical controller; valid: {valid}")
     if BASELINES[key].kind == "oracle":
         raise ValueError(f"residual base {name!r}: the oracle reads the scenario, which no "
                          "agent may; choose a law of the observation")  # fmt: skip

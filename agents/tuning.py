@@ -41,6 +41,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.box import minimize
+from fourws_gym.envs import layout
 from fourws_gym.envs.config import ActuatorConfig
 
 #: Margin (m) kept inside the band by tuned gains, so that a run reproduced by the env
@@ -223,8 +224,6 @@ class BatchRollout:
     """
 
     def __init__(self, scenarios: list[dict], env_id: str = "FourWS-Curve-v0", **env_kwargs):
-        from fourws_gym.envs import layout
-
         if not scenarios:
             raise ValueError(f"{type(self).__name__} needs at least one scenario")
         self.scenarios = [dict(sc) for sc in scenarios]
@@ -242,8 +241,6 @@ class BatchRollout:
     def drive(self, act_of) -> list[RunMetrics]:
         """One episode of every scenario, the actions ``act_of(obs, s)`` of the cars'
         observations (n, N_OBS) and arc lengths s (n,; m, 0 at the start), shape (n, 2)."""
-        from fourws_gym.envs import layout
-
         env, n = self.env, len(self.scenarios)
         obs, _ = env.reset(seed=0, options={"scenarios": self.scenarios})
         length = np.array([c.length for c in env.unwrapped.courses])

@@ -121,6 +121,8 @@ class Scenario:
             sc.update(self.draw_keys(rng))
             sc["mu"] = rng.uniform(*rc.mu_range)
             d = self.nominal["direction"]
+            # demand(sc) <= max_lateral_acc as a product: on a course without friction
+            # patches, the plain rule U^2 kappa <= max_lateral_acc mu g bit for bit
             if self.lateral_acc(sc) <= rc.max_lateral_acc * sc["mu"] * self.friction_floor() * G:
                 if rc.randomize_direction:
                     d = 1 if rng.random() < 0.5 else -1
