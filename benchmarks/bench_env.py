@@ -10,7 +10,8 @@ N in four forms, in alternating rounds of the same process: the SIMD blocks on o
 and on two, the car-by-car step (``simd=False``) and ``CartPoleVectorEnv`` at the same N;
 each form's best round, and the ratios of the bests. Then the serial part of the SIMD
 form's step at each N (:func:`serial_part`): the CPU time of the calling thread outside
-the compiled step, per step, on one thread and on two.
+the compiled step, and in the restarts of the cars whose episode ended (on two threads they
+run beside the other thread's share of the step), per step, on one thread and on two.
 
 The run starts with the CPU's model name (``lscpu``) and which compiled entries are in use
 (:func:`fourws_gym.compiled.aot.status`), and ends with the figures against their targets:
@@ -113,36 +114,45 @@ def time_vec(n, rounds):
 
 def serial_part(n, steps=200, **kw):
     """The serial part of the vector env's step at ``n`` cars (``FourWS-CurveRandom-v0``,
-    the SIMD form, ``kw`` to ``make_vec``), by this thread's CPU clock: µs per step outside
-    the compiled step (:meth:`~fourws_gym.compiled.stepper.Stepper.step_cars`, timed by
-    wrapping it), µs per step inside it (on two threads: this thread's share), and the
-    cars restarted per step (each one a scenario draw, a course and its path built, the
-    compiled reset). CPU time, so that a loaded machine's waits do not count."""
+    the SIMD form, ``kw`` to ``make_vec``), by this thread's CPU clock, in µs per step: the
+    part outside the compiled step (:meth:`~fourws_gym.compiled.stepper.Stepper.step_cars`,
+    timed by wrapping it), the restarts of the cars whose episode ended (each one a scenario
+    draw, a course and its path built, the compiled reset: the step's ``meanwhile``, which
+    on two threads runs beside the other thread's blocks), this thread's compiled step; and
+    the cars restarted per step. CPU time, so that a loaded machine's waits do not count."""
     clock = time.thread_time
     env = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n, vectorization_mode="vector_entry_point",
                        simd=True, **kw)  # fmt: skip
     stepper = env.stepper
     inner = stepper.step_cars
-    spent = [0.0]
+    spent = {"step": 0.0, "restarts": 0.0}
 
-    def timed(a):
+    def timed(a, hold, meanwhile=None):
+        def restarts():
+            t0 = clock()
+            meanwhile()
+            spent["restarts"] += clock() - t0
+
         t0 = clock()
-        inner(a)
-        spent[0] += clock() - t0
+        inner(a, hold, None if meanwhile is None else restarts)
+        spent["step"] += clock() - t0
 
     stepper.step_cars = timed
     acts = np.random.default_rng(0).uniform(-1, 1, (steps + 20, n, 2)).astype(np.float32)
     env.reset(seed=0)
     for a in acts[:20]:  # compile / load the cache, and let episodes start ending
         env.step(a)
-    spent[0], ends = 0.0, 0
+    spent.update(step=0.0, restarts=0.0)
+    ends = 0
     t0 = clock()
     for a in acts[20:]:
         _, _, te, tr, _ = env.step(a)
         ends += int(np.count_nonzero(te | tr))
     total = clock() - t0
     env.close()
-    return (total - spent[0]) / steps * 1e6, spent[0] / steps * 1e6, ends / steps
+    us = 1e6 / steps
+    return ((total - spent["step"]) * us, spent["restarts"] * us,
+            (spent["step"] - spent["restarts"]) * us, ends / steps)  # fmt: skip
 
 
 def main():
@@ -219,17 +229,20 @@ def vector(args):
         print("| " + " | ".join(cells) + " |", flush=True)
         ratios[n] = (cars / simd, simd / two)
     print()
-    print("the serial part of the SIMD form's step (this thread's CPU time outside the compiled "
-          "step; on two threads the compiled step is this thread's share)")  # fmt: skip
-    head = ["N", "threads", "serial us/step", "compiled us/step", "serial share",
-            "cars restarted/step"]  # fmt: skip
+    print("the serial part of the SIMD form's step (this thread's CPU time, us per step: "
+          "outside the compiled step; the restarts of the cars that ended, which on two "
+          "threads run beside the other thread's blocks; this thread's compiled step)")  # fmt: skip
+    head = ["N", "threads", "serial us/step", "restarts us/step", "compiled us/step",
+            "serial share", "cars restarted/step"]  # fmt: skip
     print("| " + " | ".join(head) + " |")
     print("|" + "---:|" * len(head))
     for n in args.sizes:
         for threads in (1, 2):
-            serial, inner, ends = serial_part(n, max(20, 200000 // n), num_threads=threads)
-            print(f"| {n} | {threads} | {serial:.0f} | {inner:.0f} | "
-                  f"{serial / (serial + inner):.0%} | {ends:.2f} |", flush=True)
+            serial, restarts, inner, ends = serial_part(n, max(20, 200000 // n),
+                                                        num_threads=threads)  # fmt: skip
+            share = serial / (serial + restarts + inner)
+            print(f"| {n} | {threads} | {serial:.0f} | {restarts:.0f} | {inner:.0f} | "
+                  f"{share:.0%} | {ends:.2f} |", flush=True)
     return ratios
 
 

@@ -21,8 +21,8 @@ In this order, on one thread unless stated (numba, torch and XLA):
    blocks on one thread and on two, car by car) beside Gymnasium's ``CartPoleVectorEnv`` at
    the same N, alternating rounds (:func:`bench_env.time_vec`). Ratios: SIMD / CartPole,
    car by car / SIMD, one thread / two. Then the serial part of the step at N = 1024 (CPU
-   time outside the compiled step, :func:`bench_env.serial_part`) and the two-thread
-   speed-up it bounds.
+   time outside the compiled step, and in the restarts of the cars that ended,
+   :func:`bench_env.serial_part`) and the two-thread speed-up it bounds.
 5. **The kernel alone** at N = 1024 (``kernel.step_block`` and ``kernel.step_batch``, no env
    code). Ratio: car by car / SIMD.
 6. **Training**: PPO (``ppo.yml``'s settings: 16 envs, n_steps 256, batch 256, 10 epochs)
@@ -144,12 +144,14 @@ def vector_env(rows: list, quick: bool) -> None:
              f"2 threads {simd / two:.2f}x faster")  # fmt: skip
     n = 1024
     steps = 60 if quick else 300
-    s1, k1, ends = bench_env.serial_part(n, steps)
-    s2, _, _ = bench_env.serial_part(n, steps, num_threads=2)
+    s1, r1, k1, ends = bench_env.serial_part(n, steps)
+    s2, r2, _, _ = bench_env.serial_part(n, steps, num_threads=2)
     _row(rows, f"vector env, N = {n}: the step's serial part (CPU time outside the compiled "
-         "step), µs per step: 1 thread; 2 threads", f"{s1:.0f}; {s2:.0f} ({ends:.2f} cars "
-         "restarted per step)", f"{s1 / (s1 + k1):.0%} of the 1-thread step; 2 threads at "
-         f"most {(s1 + k1) / (s1 + k1 / 2):.2f}x (Amdahl)")  # fmt: skip
+         "step; the restarts of the cars that ended, beside the other thread's blocks on 2 "
+         "threads), µs per step: 1 thread; 2 threads", f"{s1:.0f} + {r1:.0f}; {s2:.0f} + "
+         f"{r2:.0f} ({ends:.2f} cars restarted per step)", f"{s1 / (s1 + r1 + k1):.0%} of the "
+         f"1-thread step; 2 threads at most {(s1 + r1 + k1) / (s1 + (r1 + k1) / 2):.2f}x "
+         "(Amdahl)")  # fmt: skip
 
 
 def kernel(rows: list, quick: bool) -> None:

@@ -568,6 +568,9 @@ ZDF, ZDR, _ZCDF, _ZSDF = (BLOCK_ROW[k] for k in ("delta_f", "delta_r", "cos_delt
                                                    "sin_delta_f"))  # fmt: skip
 _ZCDR, _ZSDR, ZU, ZMU = (BLOCK_ROW[k] for k in ("cos_delta_r", "sin_delta_r", "U", "mu"))
 ZOUT = BLOCK_ROW[OUTPUT_FIELDS[0]]
+#: A lane without a car (a block's unused lanes, a held car's): the state at rest, no
+#: steer, this speed (m/s) and road friction; finite, so that it costs what a car costs.
+IDLE_U, IDLE_MU = 20.0, 1.0
 _BS = BLOCK  # (the block size: lanes per SIMD block)
 
 

@@ -358,3 +358,36 @@ def test_threads_on_the_ahead_of_time_step_give_one_threads_bits(monkeypatch, bu
             with pytest.raises(RuntimeError, match="shutdown"):
                 vec.step(np.zeros((100, 2)))
     np.testing.assert_array_equal(runs[1], runs[3])
+
+
+def test_the_blocks_split_follows_the_restarts_and_changes_no_bit(monkeypatch, built):
+    """Two threads on the ahead-of-time SIMD step: the calling thread restarts the cars that
+    ended while the pool steps its blocks, and takes fewer blocks the more cars it restarts;
+    whatever the split (forced here from none of the blocks to all), the bits of one
+    thread."""
+    _use(monkeypatch, built)
+    n, steps = 160, 120  # 5 blocks
+    runs = {}
+    for label, threads, force in (("one", 1, None), ("auto", 2, None), ("none", 2, 0),
+                                  ("two", 2, 2), ("all", 2, 5)):  # fmt: skip
+        vec = gym.make_vec("FourWS-CurveRandom-v0", num_envs=n, num_threads=threads,
+                           vectorization_mode="vector_entry_point").unwrapped  # fmt: skip
+        st = vec.stepper
+        if threads > 1:
+            assert st._first(0) == 3 and st._first(1) == 2 and st._first(40) == 0
+            if force is not None:
+                monkeypatch.setattr(st, "_first", lambda held, f=force: f)
+        rng = np.random.default_rng(3)
+        obs, _ = vec.reset(seed=3)
+        hist, ends = [obs], 0
+        for _ in range(steps):
+            obs, r, term, trunc, _ = vec.step(rng.uniform(-1, 1, (n, 2)))
+            hist.append(np.column_stack([obs, r, term, trunc]))
+            ends += int(np.count_nonzero(term | trunc))
+        assert ends > 10  # (cars restarted while the pool stepped)
+        if threads > 1 and force is None:
+            assert set(st._splits) - {3}  # (a split other than the even one was taken)
+        runs[label] = np.concatenate(hist[1:])
+        vec.close()
+    for label in ("auto", "none", "two", "all"):
+        np.testing.assert_array_equal(runs[label], runs["one"])

@@ -83,10 +83,12 @@ def test_the_vector_envs_stepper_is_the_one_that_steps_its_cars():
     env.reset(seed=0)
     calls = []
     step_cars = env.stepper.step_cars
-    env.stepper.step_cars = lambda a: (calls.append(a.copy()), step_cars(a))
+    env.stepper.step_cars = lambda a, h, m=None: (calls.append((a.copy(), h.copy(), m)),
+                                                  step_cars(a, h, m))  # fmt: skip
     actions = np.linspace(-1, 1, 8).reshape(4, 2)
     env.step(actions)
-    assert len(calls) == 1 and np.array_equal(calls[0], actions)
+    assert len(calls) == 1 and np.array_equal(calls[0][0], actions)
+    assert not calls[0][1].any() and calls[0][2] is None  # (no car to restart)
     assert env.stepper.entries() == env.compiled_entries()
     env.close()
 
@@ -149,3 +151,58 @@ def test_a_course_another_car_holds_is_copied_with_the_bits_of_its_fill(monkeypa
     shared.reset_car(0, left)  # copied from car 1
     assert len(fills) == 5
     np.testing.assert_array_equal(shared.PATHS[0], alone.PATHS[0])
+
+
+@pytest.mark.parametrize("simd", [False, True])
+def test_the_step_neither_reads_nor_writes_a_held_car(simd):
+    """``Stepper.step_cars`` with ``HOLD``: a held car's row, course array and observation
+    (NaN here) are left as they are, and every other car gets the bits of a step with no
+    car held (a held car's SIMD lane runs an idle car)."""
+    n, held = 40, [3, 33]  # (two blocks of 32: one held car in each)
+    kw = {"num_envs": n, "simd": simd, "vectorization_mode": "vector_entry_point"}
+    envs = [gym.make_vec("FourWS-CurveRandom-v0", **kw).unwrapped for _ in range(2)]
+    rng = np.random.default_rng(4)
+    for env in envs:
+        env.reset(seed=4)
+    for _ in range(5):
+        a = rng.uniform(-0.3, 0.3, (n, 2))
+        for env in envs:
+            env.step(a)
+    hold, free = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    hold[held] = True
+    ours, theirs = (env.stepper for env in envs)
+    for arr in (ours.BB, ours.PATHS, ours.OBS):
+        arr[held] = np.nan
+    a = rng.uniform(-0.3, 0.3, (n, 2))
+    ours.step_cars(a, hold)
+    theirs.step_cars(a, free)
+    for arr in (ours.BB, ours.PATHS, ours.OBS):
+        assert np.all(np.isnan(arr[held]))
+    others = ~hold
+    for mine, want in ((ours.BB, theirs.BB), (ours.OBS, theirs.OBS)):
+        assert np.array_equal(mine[others], want[others])
+    for env in envs:
+        env.close()
+
+
+def test_the_restarts_run_before_a_one_thread_step_and_an_error_in_them_stops_it():
+    """NEXT_STEP: the cars that ended are held and restarted in the step's ``meanwhile``
+    (on one thread before the compiled step); an error raised there propagates, the step
+    not taken."""
+    env = gym.make_vec("FourWS-CurveRandom-v0", num_envs=4, simd=False,
+                       vectorization_mode="vector_entry_point").unwrapped  # fmt: skip
+    env.reset(seed=0)
+    stepper = env.stepper
+    order = []
+    batch = stepper.step_cars
+
+    def boom():
+        order.append("meanwhile")
+        raise RuntimeError("boom")
+
+    hold = np.array([True, False, False, False])
+    before = stepper.BB.copy()
+    with pytest.raises(RuntimeError, match="boom"):
+        batch(np.zeros((4, 2)), hold, boom)
+    assert order == ["meanwhile"] and np.array_equal(stepper.BB, before)
+    env.close()

@@ -88,7 +88,7 @@ def _signatures() -> dict:
 
     from ..envs.layout import INFO_FIELDS
 
-    f8, f4, i8 = t.float64, t.float32, t.int64
+    f8, f4, i8, b1 = t.float64, t.float32, t.int64, t.boolean
 
     def arr(dtype, ndim):
         return t.Array(dtype, ndim, "C")
@@ -99,8 +99,9 @@ def _signatures() -> dict:
     run = t.Tuple((i8, f8, f8, f8))  # steps, min F_yx, sum F_yx, max |beta|
     return {
         "step_info": t.UniTuple(f8, len(INFO_FIELDS))(*car, f8, f8, t.boolean),
-        "batch": t.none(*cars, arr(f8, 2), arr(f8, 1), arr(f4, 2), arr(f8, 2)),  # W out OBS ACT
-        "blocks": t.none(*cars, arr(f8, 2), arr(f8, 2), arr(f4, 2), arr(f8, 2)),  # ZZ OUTS ..
+        # W, out, OBS, ACT, HOLD; ZZ, OUTS, OBS, ACT, HOLD
+        "batch": t.none(*cars, arr(f8, 2), arr(f8, 1), arr(f4, 2), arr(f8, 2), arr(b1, 1)),
+        "blocks": t.none(*cars, arr(f8, 2), arr(f8, 2), arr(f4, 2), arr(f8, 2), arr(b1, 1)),
         "run": run(*car, f8, f8, i8),  # ... act0, act1, max_steps
         "path": i8(arr(f8, 2), arr(f8, 1), arr(f8, 1), f8),  # PATH, SB, KB, ds -> samples
         # model, x0, df0, dr0, DF, DR, U, mu, P, h, XS, OUTS (simulate())

@@ -21,6 +21,8 @@ builder's and :func:`fourws_gym.simulate`'s entries.
 
 from __future__ import annotations
 
+import math
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -117,7 +119,7 @@ class Stepper:
         if simd:
             n_blocks = -(-self.BB.shape[0] // K.BLOCK)
             self.ZZ = np.zeros((n_blocks, K.BLOCK_LEN))
-            for name, value in (("U", 20.0), ("mu", 1.0)):  # the unused columns: a benign car
+            for name, value in (("U", K.IDLE_U), ("mu", K.IDLE_MU)):  # the unused lanes
                 self.ZZ[:, K.BLOCK_ROW[name] : K.BLOCK_ROW[name] + K.BLOCK] = value
             self.OUTS = np.zeros((n_blocks, K.N_OUT))
         return bool(simd)
@@ -132,6 +134,7 @@ class Stepper:
         self.car = self._form("reset")
         self.rollout = self._form("rollout")
         self._batch = self._pool = self._parts = None
+        self._splits: dict[int, list] = {}
         self._threads = False
         if not self.cars:
             return
@@ -144,16 +147,40 @@ class Stepper:
         if self._batch is task.env_step_blocks:  # (no ahead-of-time build: numba's threads)
             self._batch, self._threads = task.env_step_blocks_threads, True
             return
-        n_blocks = self.ZZ.shape[0]
-        n = self.BB.shape[0]
-        self._parts = []
-        for run in np.array_split(np.arange(n_blocks), min(self.num_threads, n_blocks)):
-            b0, b1 = int(run[0]), int(run[-1]) + 1
-            lo, hi = b0 * K.BLOCK, min(b1 * K.BLOCK, n)
-            self._parts.append(((self.BB[lo:hi], self.C, self.PATHS[lo:hi], self.P,
-                                 self.ZZ[b0:b1], self.OUTS[b0:b1], self.OBS[lo:hi]),
-                                lo, hi))  # fmt: skip
-        self._pool = ThreadPoolExecutor(len(self._parts) - 1) if len(self._parts) > 1 else None
+        n_threads = min(self.num_threads, self.ZZ.shape[0])
+        if n_threads == 1:
+            return
+        self._even = -(-self.ZZ.shape[0] // n_threads)  # (this thread's blocks, no held car)
+        self._parts = self._runs(self._even, n_threads)
+        self._pool = ThreadPoolExecutor(n_threads - 1)
+        self._cost = {"block": None, "held": None}  # s per block of the step, per held car
+
+    def _runs(self, first: int, n_threads: int) -> list:
+        """Each thread's run of blocks, ``(arguments, lo, hi)`` with its cars lo .. hi - 1:
+        this thread's the first ``first`` blocks, the others' the rest, shared out evenly
+        (built once per ``first``)."""
+        runs = self._splits.get(first)
+        if runs is None:
+            n_blocks, n = self.ZZ.shape[0], self.BB.shape[0]
+            rest = np.array_split(np.arange(first, n_blocks), n_threads - 1)
+            runs = []
+            for b0, b1 in [(0, first), *((int(r[0]), int(r[-1]) + 1) for r in rest if len(r))]:
+                lo, hi = b0 * K.BLOCK, min(b1 * K.BLOCK, n)
+                args = (self.BB[lo:hi], self.C, self.PATHS[lo:hi], self.P, self.ZZ[b0:b1],
+                        self.OUTS[b0:b1], self.OBS[lo:hi])  # fmt: skip
+                runs.append((args, lo, hi))
+            self._splits[first] = runs
+        return runs
+
+    def _first(self, held: int) -> int:
+        """This thread's share of the blocks when it also has ``held`` cars' work to do
+        meanwhile: all threads then end together, by the running costs of a block and of a
+        held car's work (each taken as one block's until measured)."""
+        n_blocks, n_threads = self.ZZ.shape[0], len(self._parts)
+        block, car = self._cost["block"], self._cost["held"]
+        work = held * (car / block if block and car else 1.0)  # (in blocks)
+        return min(max(math.ceil((n_blocks - (n_threads - 1) * work) / n_threads), 0),
+                   n_blocks)  # fmt: skip
 
     def direct_car(self, B, PATH, obs):
         """The single car's step (:attr:`car`) as a plain callable for the row ``B``, course
@@ -169,27 +196,54 @@ class Stepper:
         compiled = entry.overloads.get(tuple(numba.typeof(a) for a in args))
         return entry if compiled is None else compiled.entry_point
 
-    def step_cars(self, ACT) -> None:
+    def step_cars(self, ACT, HOLD, meanwhile=None) -> None:
         """One control period of every car under the actions ``ACT`` (N, 2), a C-ordered
-        float64 array (the ahead-of-time form reads it as that, unchecked)."""
-        if not self.simd:
-            self._batch(self.BB, self.C, self.PATHS, self.P, self.W, self.out, self.OBS, ACT)
-        elif self.num_threads == 1:
-            self._batch(self.BB, self.C, self.PATHS, self.P, self.ZZ, self.OUTS, self.OBS, ACT)
-        elif self._parts is not None:  # each thread its blocks (the entry releases the GIL)
-            (first, lo, hi), *rest = self._parts
-            runs = [self._pool.submit(self._batch, *r, ACT[r_lo:r_hi]) for r, r_lo, r_hi in rest]
-            self._batch(*first, ACT[lo:hi])
+        float64 array (the ahead-of-time form reads it as that, unchecked), but the held
+        cars (``HOLD`` (N,), bool): their rows, course arrays and observations are neither
+        read nor written. ``meanwhile()``, if given, may write those of the held cars (the
+        vector env restarts them in it): it runs on this thread while the other threads step
+        their blocks, this thread taking fewer blocks to make up for it (the blocks' split
+        does not change a bit: a car's arithmetic is that of its lane), or with one thread
+        before the step."""
+        if self._parts is None:
+            if meanwhile is not None:
+                meanwhile()
+            if not self.simd:
+                self._batch(self.BB, self.C, self.PATHS, self.P, self.W, self.out, self.OBS,
+                            ACT, HOLD)  # fmt: skip
+            elif not self._threads:
+                self._batch(self.BB, self.C, self.PATHS, self.P, self.ZZ, self.OUTS, self.OBS,
+                            ACT, HOLD)  # fmt: skip
+            else:  # (numba's thread count is per calling thread: set for this call)
+                before = numba.get_num_threads()
+                numba.set_num_threads(min(self.num_threads, numba.config.NUMBA_NUM_THREADS))
+                try:
+                    self._batch(self.BB, self.C, self.PATHS, self.P, self.ZZ, self.OUTS,
+                                self.OBS, ACT, HOLD, self.num_threads)  # fmt: skip
+                finally:
+                    numba.set_num_threads(before)
+            return
+        # each thread its blocks (the ahead-of-time entry releases the GIL)
+        held = int(np.count_nonzero(HOLD)) if meanwhile is not None else 0
+        first = self._first(held) if held else self._even
+        (own, lo, hi), *rest = self._runs(first, len(self._parts))
+        runs = [self._pool.submit(self._batch, *r, ACT[a:b], HOLD[a:b]) for r, a, b in rest]
+        try:
+            t0 = time.perf_counter()
+            if meanwhile is not None:
+                meanwhile()
+            t1 = time.perf_counter()
+            if hi > lo:
+                self._batch(*own, ACT[lo:hi], HOLD[lo:hi])
+            t2 = time.perf_counter()
+        finally:
             for run in runs:
                 run.result()
-        else:  # (numba's thread count is per calling thread: set for this call)
-            before = numba.get_num_threads()
-            numba.set_num_threads(min(self.num_threads, numba.config.NUMBA_NUM_THREADS))
-            try:
-                self._batch(self.BB, self.C, self.PATHS, self.P, self.ZZ, self.OUTS, self.OBS,
-                            ACT, self.num_threads)  # fmt: skip
-            finally:
-                numba.set_num_threads(before)
+        cost = self._cost
+        for key, spent, count in (("held", t1 - t0, held), ("block", t2 - t1, first)):
+            if count:
+                c = spent / count
+                cost[key] = c if cost[key] is None else 0.8 * cost[key] + 0.2 * c
 
     def entries(self, rollout: bool = False) -> dict:
         """The compiled entries this stepper runs, by part: ``"reset"`` (a car's reset and
@@ -223,12 +277,13 @@ class Stepper:
                 _compile(self.rollout, *car, 1)
             else:
                 a = np.zeros((self.BB.shape[0], 2))
+                h = np.zeros(self.BB.shape[0], dtype=bool)
                 args = (self.BB, self.C, self.PATHS, self.P)
                 if not self.simd:
-                    _compile(self._batch, *args, self.W, self.out, self.OBS, a)
+                    _compile(self._batch, *args, self.W, self.out, self.OBS, a, h)
                 else:
                     extra = (self.num_threads,) if self._threads else ()
-                    _compile(self._batch, *args, self.ZZ, self.OUTS, self.OBS, a, *extra)
+                    _compile(self._batch, *args, self.ZZ, self.OUTS, self.OBS, a, h, *extra)
 
     def close(self) -> None:
         """Shut the thread pool down (where there is one)."""
@@ -237,7 +292,7 @@ class Stepper:
 
     def __getstate__(self):
         state = self.__dict__.copy()
-        for name in ("car", "rollout", "_batch", "_pool", "_parts"):
+        for name in ("car", "rollout", "_batch", "_pool", "_parts", "_splits"):
             del state[name]
         return state
 

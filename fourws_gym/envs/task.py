@@ -414,16 +414,18 @@ env_step_info, env_step_info_mf = _entry_pair(
 
 
 @njit(inline="always", error_model="numpy", **NO_NRT)
-def _env_batch(model, BB, C, PATHS, P, W, out, OBS, ACT):
+def _env_batch(model, BB, C, PATHS, P, W, out, OBS, ACT, HOLD):
     for i in range(BB.shape[0]):
-        env_step(model, BB[i], C, PATHS[i], P, W, out, OBS[i], ACT[i, 0], ACT[i, 1])
+        if not HOLD[i]:
+            env_step(model, BB[i], C, PATHS[i], P, W, out, OBS[i], ACT[i, 0], ACT[i, 1])
 
 
 #: :func:`env_step` for every row of ``BB`` (N, N_B), paths (N, rows, capacity), actions
-#: ``ACT`` (N, 2), car by car.
+#: ``ACT`` (N, 2), car by car, but the held cars (``HOLD`` (N,) True): their row, course
+#: array and observation are neither read nor written.
 env_step_batch, env_step_batch_mf = _entry_pair(
-    "env_step_batch", "BB, C, PATHS, P, W, out, OBS, ACT", "_env_batch",
-    "env_step for every row of BB, car by car.",
+    "env_step_batch", "BB, C, PATHS, P, W, out, OBS, ACT, HOLD", "_env_batch",
+    "env_step for every row of BB that HOLD does not hold, car by car.",
 )  # fmt: skip
 
 
@@ -432,13 +434,20 @@ _BS = K.BLOCK
 
 
 @njit(error_model="numpy", **NO_NRT)
-def _env_block(BB, C, PATHS, P, Z, out, OBS, ACT, lo):
+def _env_block(BB, C, PATHS, P, Z, out, OBS, ACT, HOLD, lo):
     """:func:`env_step` for cars ``lo`` .. ``lo + BLOCK - 1`` (those that exist) through one
     block of the SIMD kernel (:func:`fourws_gym.kernel.step_block`): the same functions
-    before and after the vehicle, and the kernel's same bits."""
+    before and after the vehicle, and the kernel's same bits. A held car's lane runs an
+    idle car (``kernel.IDLE_U``, ``IDLE_MU``); its row, course array and observation are
+    neither read nor written (the lanes are independent: the others' bits are the same)."""
     n = min(_BS, BB.shape[0] - lo)
     for k in range(n):
         i = lo + k
+        if HOLD[i]:
+            for s in range(K.N_STATE):
+                Z[K.ZX + s * _BS + k] = 0.0
+            Z[K.ZDF + k], Z[K.ZDR + k], Z[K.ZU + k], Z[K.ZMU + k] = 0.0, 0.0, K.IDLE_U, K.IDLE_MU
+            continue
         B = BB[i]
         dr = _rear_steer(B, C, ACT[i, 0], ACT[i, 1])
         for s in range(K.N_STATE):
@@ -447,6 +456,8 @@ def _env_block(BB, C, PATHS, P, Z, out, OBS, ACT, lo):
     K.step_block(Z, P, C[C_DT], int(C[C_NSUB]))
     for k in range(n):
         i = lo + k
+        if HOLD[i]:
+            continue
         B = BB[i]
         for s in range(K.N_STATE):
             B[B_STATE + s] = Z[K.ZX + s * _BS + k]
@@ -456,23 +467,23 @@ def _env_block(BB, C, PATHS, P, Z, out, OBS, ACT, lo):
 
 
 @njit(**NO_NRT)
-def env_step_blocks(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT):
+def env_step_blocks(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT, HOLD):
     """:func:`env_step_batch` through the SIMD kernel, block by block, on one thread: ``ZZ``
     (n_blocks, kernel.BLOCK_LEN) the blocks' work arrays, ``OUTS`` (n_blocks, N_OUT) their
     outputs' scratch. For the configurations of :func:`fourws_gym.kernel.batch_supported`."""
     for b in range(ZZ.shape[0]):
-        _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, b * _BS)
+        _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, HOLD, b * _BS)
 
 
 @njit(parallel=True, **NO_NRT)
-def env_step_blocks_threads(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT, n_threads):
+def env_step_blocks_threads(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT, HOLD, n_threads):
     """:func:`env_step_blocks` with the blocks shared out over ``n_threads`` threads (block
     b on thread b mod n_threads). Each car's arithmetic is that of one thread: the same
     bits."""
     nb_ = ZZ.shape[0]
     for t in nb.prange(n_threads):
         for b in range(t, nb_, n_threads):
-            _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, b * _BS)
+            _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, HOLD, b * _BS)
 
 
 @njit(inline="always", error_model="numpy", **NO_NRT)

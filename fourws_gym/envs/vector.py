@@ -109,7 +109,7 @@ class FourWSVectorEnv(VectorEnv):
         self.num_threads = num_threads
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._act = np.zeros((num_envs, 2))  # (the actions, as the compiled step reads them)
-        self._needs_reset = np.zeros(num_envs, dtype=bool)
+        self._needs_reset = np.zeros(num_envs, dtype=bool)  # (the cars the next step holds)
         self._was_reset = False
         self._rngs = [seeding.np_random(None)[0] for _ in range(num_envs)]
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
@@ -135,6 +135,10 @@ class FourWSVectorEnv(VectorEnv):
     def _reset_car(self, i, scenario=None):
         self._buf.reset_car(i, self._scn.draw(self._rngs[i]) if scenario is None else scenario)
         self._steps[i] = 0
+
+    def _reset_cars(self, idx: list) -> None:
+        for i in idx:
+            self._reset_car(i)
 
     def _scenario_options(self, options) -> list:
         """Each car's reset options from ``options={"scenarios": [...]}`` (None: none)."""
@@ -223,25 +227,24 @@ class FourWSVectorEnv(VectorEnv):
             raise ValueError("actions must be finite (got NaN or inf)")
         BB = self._BB
         same_step = self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
-        resetting = self._needs_reset.copy()
-        self._stepper.step_cars(a)
+        # NEXT_STEP: the cars whose episode ended last step are held (not stepped, their
+        # action ignored) and restart now, on this thread while the others step the rest
+        held = self._needs_reset
+        idx = np.flatnonzero(held).tolist() if not same_step else []
+        self._stepper.step_cars(a, held, (lambda: self._reset_cars(idx)) if idx else None)
         self._steps += 1
+        self._steps[idx] = 0
         # the info block's columns, one copy: the info's arrays, the rewards and the flags
+        # (a restarted car's: its reset row's info, reward 0 and no flag)
         cols = BB[:, task.B_INFO : task.B_INFO_END].T.copy()
         rewards = cols[_REWARD]
         terminated = cols[_TERM] > 0.5
         truncated = cols[_TRUNC] > 0.5
         if self.max_episode_steps is not None:
             truncated |= self._steps >= self.max_episode_steps  # as gymnasium's TimeLimit
-        if not same_step and np.any(resetting):
-            # NEXT_STEP: cars whose episode ended last step restart now, their action ignored.
-            idx = np.flatnonzero(resetting)
-            for i in idx.tolist():
-                self._reset_car(i)
-            cols[:, idx] = BB[idx, task.B_INFO : task.B_INFO_END].T  # their reset rows' info
+        if idx:
             rewards[idx] = 0.0
-            terminated[idx] = False
-            truncated[idx] = False
+            terminated[idx] = truncated[idx] = False
         done = terminated | truncated
         info = batch_info(cols)
         info["termination"] *= done
