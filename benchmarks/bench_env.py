@@ -24,6 +24,7 @@ are the figures to read.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import subprocess
 import sys
@@ -127,14 +128,14 @@ def serial_part(n, steps=200, **kw):
     inner = stepper.step_cars
     spent = {"step": 0.0, "restarts": 0.0}
 
-    def timed(a, hold, meanwhile=None):
+    def timed(a, hold, info, meanwhile=None):
         def restarts():
             t0 = clock()
             meanwhile()
             spent["restarts"] += clock() - t0
 
         t0 = clock()
-        inner(a, hold, None if meanwhile is None else restarts)
+        inner(a, hold, info, None if meanwhile is None else restarts)
         spent["step"] += clock() - t0
 
     stepper.step_cars = timed
@@ -155,6 +156,24 @@ def serial_part(n, steps=200, **kw):
             (spent["step"] - spent["restarts"]) * us, ends / steps)  # fmt: skip
 
 
+def cpu_ticks() -> tuple[int, int] | None:
+    """(steal, all) CPU ticks since boot from ``/proc/stat`` (Linux; None elsewhere): the
+    time a virtual machine's CPUs were ready but the host ran something else."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (fields[7] if len(fields) > 7 else 0), sum(fields)
+
+
+def steal_share(before, after) -> str:
+    """The share of CPU time stolen by the host between two :func:`cpu_ticks`."""
+    if before is None or after is None or after[1] <= before[1]:
+        return "unknown"
+    return f"{(after[0] - before[0]) / (after[1] - before[1]):.0%}"
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000, help="steps per round and env")
@@ -170,8 +189,12 @@ def main():
     cpu = cpu_model()
     print(f"CPU: {cpu}; {aot.status()}")
     print()
+    ticks = cpu_ticks()
+    print(f"load average at the start: {os.getloadavg()[0]:.2f}")
     ratio = single(args) if not args.skip_single else None
     ratios = vector(args)
+    print(f"CPU time stolen by the host during the run: {steal_share(ticks, cpu_ticks())} "
+          "(a two-thread figure needs both cores: read it on a machine where this is ~0)")
     print()
     print("targets")
     kind = "AMD" if "AMD" in cpu else "Intel" if "Intel" in cpu else None

@@ -11,7 +11,7 @@ import pytest
 from numba import njit
 
 from fourws_gym.compiled import stepper
-from fourws_gym.envs import path
+from fourws_gym.envs import path, task
 from fourws_gym.envs.course import DS, Course, Segment, arc, clothoid, curve_course, straight
 
 
@@ -83,8 +83,8 @@ def test_the_vector_envs_stepper_is_the_one_that_steps_its_cars():
     env.reset(seed=0)
     calls = []
     step_cars = env.stepper.step_cars
-    env.stepper.step_cars = lambda a, h, m=None: (calls.append((a.copy(), h.copy(), m)),
-                                                  step_cars(a, h, m))  # fmt: skip
+    env.stepper.step_cars = lambda a, h, info, m=None: (calls.append((a.copy(), h.copy(), m)),
+                                                        step_cars(a, h, info, m))  # fmt: skip
     actions = np.linspace(-1, 1, 8).reshape(4, 2)
     env.step(actions)
     assert len(calls) == 1 and np.array_equal(calls[0][0], actions)
@@ -155,9 +155,10 @@ def test_a_course_another_car_holds_is_copied_with_the_bits_of_its_fill(monkeypa
 
 @pytest.mark.parametrize("simd", [False, True])
 def test_the_step_neither_reads_nor_writes_a_held_car(simd):
-    """``Stepper.step_cars`` with ``HOLD``: a held car's row, course array and observation
-    (NaN here) are left as they are, and every other car gets the bits of a step with no
-    car held (a held car's SIMD lane runs an idle car)."""
+    """``Stepper.step_cars`` with ``HOLD``: a held car's row, course array, observation and
+    info column (NaN here) are left as they are, and every other car gets the bits of a step
+    with no car held (a held car's SIMD lane runs an idle car), its info column its row's
+    info block."""
     n, held = 40, [3, 33]  # (two blocks of 32: one held car in each)
     kw = {"num_envs": n, "simd": simd, "vectorization_mode": "vector_entry_point"}
     envs = [gym.make_vec("FourWS-CurveRandom-v0", **kw).unwrapped for _ in range(2)]
@@ -174,13 +175,16 @@ def test_the_step_neither_reads_nor_writes_a_held_car(simd):
     for arr in (ours.BB, ours.PATHS, ours.OBS):
         arr[held] = np.nan
     a = rng.uniform(-0.3, 0.3, (n, 2))
-    ours.step_cars(a, hold)
-    theirs.step_cars(a, free)
-    for arr in (ours.BB, ours.PATHS, ours.OBS):
+    info_ours, info_theirs = np.full((2, len(task.INFO_FIELDS), n), np.nan)
+    ours.step_cars(a, hold, info_ours)
+    theirs.step_cars(a, free, info_theirs)
+    for arr in (ours.BB, ours.PATHS, ours.OBS, info_ours.T):
         assert np.all(np.isnan(arr[held]))
     others = ~hold
-    for mine, want in ((ours.BB, theirs.BB), (ours.OBS, theirs.OBS)):
+    for mine, want in ((ours.BB, theirs.BB), (ours.OBS, theirs.OBS), (info_ours.T, info_theirs.T)):
         assert np.array_equal(mine[others], want[others])
+    # each stepped car's info column is its row's info block
+    assert np.array_equal(info_theirs, theirs.BB[:, task.B_INFO : task.B_INFO_END].T)
     for env in envs:
         env.close()
 
@@ -203,6 +207,6 @@ def test_the_restarts_run_before_a_one_thread_step_and_an_error_in_them_stops_it
     hold = np.array([True, False, False, False])
     before = stepper.BB.copy()
     with pytest.raises(RuntimeError, match="boom"):
-        batch(np.zeros((4, 2)), hold, boom)
+        batch(np.zeros((4, 2)), hold, np.zeros((len(task.INFO_FIELDS), 4)), boom)
     assert order == ["meanwhile"] and np.array_equal(stepper.BB, before)
     env.close()

@@ -99,9 +99,11 @@ def _signatures() -> dict:
     run = t.Tuple((i8, f8, f8, f8))  # steps, min F_yx, sum F_yx, max |beta|
     return {
         "step_info": t.UniTuple(f8, len(INFO_FIELDS))(*car, f8, f8, t.boolean),
-        # W, out, OBS, ACT, HOLD; ZZ, OUTS, OBS, ACT, HOLD
-        "batch": t.none(*cars, arr(f8, 2), arr(f8, 1), arr(f4, 2), arr(f8, 2), arr(b1, 1)),
-        "blocks": t.none(*cars, arr(f8, 2), arr(f8, 2), arr(f4, 2), arr(f8, 2), arr(b1, 1)),
+        # W, out, OBS, ACT, HOLD, INFO, at; ZZ, OUTS, OBS, ACT, HOLD, INFO, at
+        "batch": t.none(*cars, arr(f8, 2), arr(f8, 1), arr(f4, 2), arr(f8, 2), arr(b1, 1),
+                        arr(f8, 2), i8),
+        "blocks": t.none(*cars, arr(f8, 2), arr(f8, 2), arr(f4, 2), arr(f8, 2), arr(b1, 1),
+                         arr(f8, 2), i8),
         "run": run(*car, f8, f8, i8),  # ... act0, act1, max_steps
         "path": i8(arr(f8, 2), arr(f8, 1), arr(f8, 1), f8),  # PATH, SB, KB, ds -> samples
         # model, x0, df0, dr0, DF, DR, U, mu, P, h, XS, OUTS (simulate())

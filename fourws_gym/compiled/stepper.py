@@ -196,30 +196,33 @@ class Stepper:
         compiled = entry.overloads.get(tuple(numba.typeof(a) for a in args))
         return entry if compiled is None else compiled.entry_point
 
-    def step_cars(self, ACT, HOLD, meanwhile=None) -> None:
-        """One control period of every car under the actions ``ACT`` (N, 2), a C-ordered
-        float64 array (the ahead-of-time form reads it as that, unchecked), but the held
+    def step_cars(self, ACT, HOLD, INFO, meanwhile=None) -> None:
+        """One control period of every car under the actions ``ACT`` (N, 2), but the held
         cars (``HOLD`` (N,), bool): their rows, course arrays and observations are neither
-        read nor written. ``meanwhile()``, if given, may write those of the held cars (the
-        vector env restarts them in it): it runs on this thread while the other threads step
-        their blocks, this thread taking fewer blocks to make up for it (the blocks' split
-        does not change a bit: a car's arithmetic is that of its lane), or with one thread
-        before the step."""
+        read nor written. Each stepped car's info block goes to its column of ``INFO``
+        (len(INFO_FIELDS), N) too (a held car's is left as it is). C-ordered arrays of
+        float64 (ACT, INFO) and bool (the ahead-of-time form reads them as that, unchecked).
+
+        ``meanwhile()``, if given, may write the held cars' rows, course arrays and
+        observations (the vector env restarts them in it): it runs on this thread while the
+        other threads step their blocks, this thread taking fewer blocks to make up for it
+        (the blocks' split does not change a bit: a car's arithmetic is that of its lane),
+        or with one thread before the step."""
         if self._parts is None:
             if meanwhile is not None:
                 meanwhile()
             if not self.simd:
                 self._batch(self.BB, self.C, self.PATHS, self.P, self.W, self.out, self.OBS,
-                            ACT, HOLD)  # fmt: skip
+                            ACT, HOLD, INFO, 0)  # fmt: skip
             elif not self._threads:
                 self._batch(self.BB, self.C, self.PATHS, self.P, self.ZZ, self.OUTS, self.OBS,
-                            ACT, HOLD)  # fmt: skip
+                            ACT, HOLD, INFO, 0)  # fmt: skip
             else:  # (numba's thread count is per calling thread: set for this call)
                 before = numba.get_num_threads()
                 numba.set_num_threads(min(self.num_threads, numba.config.NUMBA_NUM_THREADS))
                 try:
                     self._batch(self.BB, self.C, self.PATHS, self.P, self.ZZ, self.OUTS,
-                                self.OBS, ACT, HOLD, self.num_threads)  # fmt: skip
+                                self.OBS, ACT, HOLD, INFO, 0, self.num_threads)  # fmt: skip
                 finally:
                     numba.set_num_threads(before)
             return
@@ -227,14 +230,15 @@ class Stepper:
         held = int(np.count_nonzero(HOLD)) if meanwhile is not None else 0
         first = self._first(held) if held else self._even
         (own, lo, hi), *rest = self._runs(first, len(self._parts))
-        runs = [self._pool.submit(self._batch, *r, ACT[a:b], HOLD[a:b]) for r, a, b in rest]
+        runs = [self._pool.submit(self._batch, *r, ACT[a:b], HOLD[a:b], INFO, a)
+                for r, a, b in rest]  # fmt: skip
         try:
             t0 = time.perf_counter()
             if meanwhile is not None:
                 meanwhile()
             t1 = time.perf_counter()
             if hi > lo:
-                self._batch(*own, ACT[lo:hi], HOLD[lo:hi])
+                self._batch(*own, ACT[lo:hi], HOLD[lo:hi], INFO, lo)
             t2 = time.perf_counter()
         finally:
             for run in runs:
@@ -278,12 +282,14 @@ class Stepper:
             else:
                 a = np.zeros((self.BB.shape[0], 2))
                 h = np.zeros(self.BB.shape[0], dtype=bool)
+                info = np.zeros((task.B_INFO_END - task.B_INFO, self.BB.shape[0]))
                 args = (self.BB, self.C, self.PATHS, self.P)
                 if not self.simd:
-                    _compile(self._batch, *args, self.W, self.out, self.OBS, a, h)
+                    _compile(self._batch, *args, self.W, self.out, self.OBS, a, h, info, 0)
                 else:
                     extra = (self.num_threads,) if self._threads else ()
-                    _compile(self._batch, *args, self.ZZ, self.OUTS, self.OBS, a, h, *extra)
+                    _compile(self._batch, *args, self.ZZ, self.OUTS, self.OBS, a, h, info, 0,
+                             *extra)  # fmt: skip
 
     def close(self) -> None:
         """Shut the thread pool down (where there is one)."""

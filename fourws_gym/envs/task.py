@@ -414,17 +414,19 @@ env_step_info, env_step_info_mf = _entry_pair(
 
 
 @njit(inline="always", error_model="numpy", **NO_NRT)
-def _env_batch(model, BB, C, PATHS, P, W, out, OBS, ACT, HOLD):
+def _env_batch(model, BB, C, PATHS, P, W, out, OBS, ACT, HOLD, INFO, at):
     for i in range(BB.shape[0]):
         if not HOLD[i]:
             env_step(model, BB[i], C, PATHS[i], P, W, out, OBS[i], ACT[i, 0], ACT[i, 1])
+            _info_column(BB[i], INFO, at + i)
 
 
 #: :func:`env_step` for every row of ``BB`` (N, N_B), paths (N, rows, capacity), actions
 #: ``ACT`` (N, 2), car by car, but the held cars (``HOLD`` (N,) True): their row, course
-#: array and observation are neither read nor written.
+#: array and observation are neither read nor written. Car i's info block goes to column
+#: ``at + i`` of ``INFO`` (len(INFO_FIELDS), >= at + N) as well, while its row is at hand.
 env_step_batch, env_step_batch_mf = _entry_pair(
-    "env_step_batch", "BB, C, PATHS, P, W, out, OBS, ACT, HOLD", "_env_batch",
+    "env_step_batch", "BB, C, PATHS, P, W, out, OBS, ACT, HOLD, INFO, at", "_env_batch",
     "env_step for every row of BB that HOLD does not hold, car by car.",
 )  # fmt: skip
 
@@ -433,8 +435,15 @@ env_step_batch, env_step_batch_mf = _entry_pair(
 _BS = K.BLOCK
 
 
+@njit(inline="always", **NO_NRT)
+def _info_column(B, INFO, j):
+    """Row ``B``'s info block into column ``j`` of ``INFO`` (the vector env's info arrays)."""
+    for m in range(B_INFO_END - B_INFO):
+        INFO[m, j] = B[B_INFO + m]
+
+
 @njit(error_model="numpy", **NO_NRT)
-def _env_block(BB, C, PATHS, P, Z, out, OBS, ACT, HOLD, lo):
+def _env_block(BB, C, PATHS, P, Z, out, OBS, ACT, HOLD, INFO, at, lo):
     """:func:`env_step` for cars ``lo`` .. ``lo + BLOCK - 1`` (those that exist) through one
     block of the SIMD kernel (:func:`fourws_gym.kernel.step_block`): the same functions
     before and after the vehicle, and the kernel's same bits. A held car's lane runs an
@@ -464,26 +473,27 @@ def _env_block(BB, C, PATHS, P, Z, out, OBS, ACT, HOLD, lo):
         for m in range(K.N_OUT):
             out[m] = Z[K.ZOUT + m * _BS + k]
         _env_after(B, C, PATHS[i], out, OBS[i])
+        _info_column(B, INFO, at + i)
 
 
 @njit(**NO_NRT)
-def env_step_blocks(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT, HOLD):
+def env_step_blocks(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT, HOLD, INFO, at):
     """:func:`env_step_batch` through the SIMD kernel, block by block, on one thread: ``ZZ``
     (n_blocks, kernel.BLOCK_LEN) the blocks' work arrays, ``OUTS`` (n_blocks, N_OUT) their
     outputs' scratch. For the configurations of :func:`fourws_gym.kernel.batch_supported`."""
     for b in range(ZZ.shape[0]):
-        _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, HOLD, b * _BS)
+        _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, HOLD, INFO, at, b * _BS)
 
 
 @njit(parallel=True, **NO_NRT)
-def env_step_blocks_threads(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT, HOLD, n_threads):
+def env_step_blocks_threads(BB, C, PATHS, P, ZZ, OUTS, OBS, ACT, HOLD, INFO, at, n_threads):
     """:func:`env_step_blocks` with the blocks shared out over ``n_threads`` threads (block
     b on thread b mod n_threads). Each car's arithmetic is that of one thread: the same
     bits."""
     nb_ = ZZ.shape[0]
     for t in nb.prange(n_threads):
         for b in range(t, nb_, n_threads):
-            _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, HOLD, b * _BS)
+            _env_block(BB, C, PATHS, P, ZZ[b], OUTS[b], OBS, ACT, HOLD, INFO, at, b * _BS)
 
 
 @njit(inline="always", error_model="numpy", **NO_NRT)

@@ -231,12 +231,14 @@ class FourWSVectorEnv(VectorEnv):
         # action ignored) and restart now, on this thread while the others step the rest
         held = self._needs_reset
         idx = np.flatnonzero(held).tolist() if not same_step else []
-        self._stepper.step_cars(a, held, (lambda: self._reset_cars(idx)) if idx else None)
+        # the info block's columns, written by the compiled step: the info's arrays, the
+        # rewards and the flags (a restarted car's: its reset row's info, reward 0, no flag)
+        cols = np.empty((task.B_INFO_END - task.B_INFO, self.num_envs))
+        self._stepper.step_cars(a, held, cols, (lambda: self._reset_cars(idx)) if idx else None)
         self._steps += 1
-        self._steps[idx] = 0
-        # the info block's columns, one copy: the info's arrays, the rewards and the flags
-        # (a restarted car's: its reset row's info, reward 0 and no flag)
-        cols = BB[:, task.B_INFO : task.B_INFO_END].T.copy()
+        if idx:
+            self._steps[idx] = 0
+            cols[:, idx] = BB[idx, task.B_INFO : task.B_INFO_END].T
         rewards = cols[_REWARD]
         terminated = cols[_TERM] > 0.5
         truncated = cols[_TRUNC] > 0.5
