@@ -54,15 +54,18 @@ AGENT_FAMILIES = {
     "lanechange": ("FourWS-LaneChange-v0", "FourWS-LaneChangeRandom-v0"),
     "obstacle": ("FourWS-ObstacleAvoidance-v0", "FourWS-ObstacleAvoidanceRandom-v0"),
 }
-#: ``-residual``: an agent that corrects a classical law (:mod:`agents.residual`).
-_GROUP = rf"(?:ppo|sac)(?:-residual)?(?:-(?:{'|'.join(AGENT_FAMILIES)}))?"
+#: ``-residual``: an agent that corrects a classical law (:mod:`agents.residual`);
+#: ``-told``: a family's agent trained with mu told (``<algo>-<tag>`` alone: mu hidden; the
+#: curve's told-mu agents are ``ppo`` and ``sac``).
+_GROUP = rf"(?:ppo|sac)(?:-residual|-told)?(?:-(?:{'|'.join(AGENT_FAMILIES)}))?"
 _NAME = re.compile(rf"^({_GROUP})(?:[:_]|_seed)?(\d+)?$")
 _STEM = re.compile(rf"({_GROUP})_seed(\d+)")
 
 
 def is_group(name: str) -> bool:
     """Whether ``name`` is the name of a group of RL agents (``ppo``, ``sac``,
-    ``ppo-<family>``, ``sac-<family>``), as the study's rows name them."""
+    ``ppo-<family>``, ``ppo-told-<family>``, ``ppo-residual-<family>``, the same for
+    ``sac``), as the study's rows name them."""
     return re.fullmatch(_GROUP, str(name)) is not None
 
 

@@ -126,13 +126,16 @@ from experiments.runs import (  # noqa: F401  (re-exported: train's own API)
     versions,
     zoo_file_text,
 )
+from experiments.study.family import setting_of
 
 #: The default of ``--residual-scale``.
 DEFAULT_RESIDUAL_SCALE = 0.25
 #: The name of a shipped agent: ``<algo>[-<family>]_seed<seed>`` of the run it comes from
 #: (``agents.rl.AGENT_FAMILIES``; no family: the curve's first agents), the form that
 #: ``agents.load_policy`` and ``fourws evaluate --controllers`` resolve.
-_SHIP_NAME = re.compile(rf"(ppo|sac)(-residual)?(?:-({'|'.join(AGENT_FAMILIES)}))?_seed(\d+)")
+_SHIP_NAME = re.compile(
+    rf"(ppo|sac)(-residual|-told)?(?:-({'|'.join(AGENT_FAMILIES)}))?_seed(\d+)"
+)  # fmt: skip
 
 
 def obs_statistics(venv) -> dict[str, Any] | None:
@@ -643,32 +646,51 @@ SHIP_KEYS = ("command", "algo", "env_id", "seed", "train_env_seed", "n_timesteps
 
 def check_ship_name(name: str, algo: str | None = None, seed: int | None = None,
                     overwrite: bool = False, env_id: str | None = None,
-                    is_residual: bool | None = None) -> None:  # fmt: skip
-    """Usage error unless ``name`` is ``<algo>[-residual][-<family>]_seed<seed>`` (of the
-    run shipped, when ``algo`` and ``seed`` are given; the family that of ``env_id``, when
-    given; ``-residual`` exactly when ``is_residual``, a residual agent's run) and, without
+                    is_residual: bool | None = None,
+                    setting: str | None = None) -> None:  # fmt: skip
+    """Usage error unless ``name`` is ``<algo>[-residual|-told][-<family>]_seed<seed>`` (of
+    the run shipped, when ``algo`` and ``seed`` are given; the family that of ``env_id``,
+    when given; ``-residual`` exactly when ``is_residual``, a residual agent's run; where
+    ``setting`` (``experiments.study.family.setting_of`` of the run's env arguments) is
+    given, ``-told-<family>`` for a family's told-mu agent, ``<algo>-<family>`` for its
+    hidden-mu one, and ``<algo>`` alone for the curve's told-mu agents) and, without
     ``overwrite``, names no shipped agent."""
     m = _SHIP_NAME.fullmatch(name)
     want = f"{algo or '<algo>'}[-<family>]_seed{'<seed>' if seed is None else seed}"
     if m is None or (algo is not None and (m.group(1), int(m.group(4))) != (algo, seed)):
         here = f" (here {want})" if algo is not None else ""
-        usage_error(f"--ship {name!r}: a shipped agent is named <algo>[-residual][-<family>]"
-                    f"_seed<seed> after the run it comes from{here}, the name "
+        usage_error(f"--ship {name!r}: a shipped agent is named <algo>[-residual|-told]"
+                    f"[-<family>]_seed<seed> after the run it comes from{here}, the name "
                     "agents.load_policy and fourws evaluate --controllers resolve (<family>: "
                     f"{', '.join(AGENT_FAMILIES)})")  # fmt: skip
-    if is_residual is not None and bool(m.group(2)) != is_residual:
+    residual_name, told_name, tag = m.group(2) == "-residual", m.group(2) == "-told", m.group(3)
+    if told_name and tag in (None, "curve"):
+        usage_error(f"--ship {name!r}: the curve's told-mu agents are named "
+                    f"{m.group(1)}_seed<seed>; -told names another family's "
+                    f"({', '.join(t for t in AGENT_FAMILIES if t != 'curve')})")  # fmt: skip
+    if is_residual is not None and residual_name != is_residual:
         usage_error(f"--ship {name!r}: the run " + (
             "trains a residual agent (--residual): name it "
-            f"{m.group(1)}-residual-{m.group(3) or 'curve'}_seed{m.group(4)}" if is_residual
+            f"{m.group(1)}-residual-{tag or 'curve'}_seed{m.group(4)}" if is_residual
             else "is not a residual agent's (no --residual): drop '-residual'"))  # fmt: skip
     if env_id is not None:
-        tag = m.group(3) or "curve"
-        if env_id not in AGENT_FAMILIES[tag]:
+        fam = tag or "curve"
+        if env_id not in AGENT_FAMILIES[fam]:
             fams = [t for t, ids in AGENT_FAMILIES.items() if env_id in ids]
-            usage_error(f"--ship {name!r}: the run trained on {env_id}, not on the {tag} "
-                        f"family ({' or '.join(AGENT_FAMILIES[tag])}); name it "
+            usage_error(f"--ship {name!r}: the run trained on {env_id}, not on the {fam} "
+                        f"family ({' or '.join(AGENT_FAMILIES[fam])}); name it "
                         f"{algo}{m.group(2) or ''}-{fams[0] if fams else '<family>'}"
                         f"_seed{seed}")  # fmt: skip
+    if setting is not None and not residual_name:
+        told = setting == "told-mu"
+        if told != (told_name or tag is None):
+            fam = tag or "curve"
+            right = (f"{m.group(1)}_seed{m.group(4)}" if fam == "curve"
+                     else f"{m.group(1)}-told-{fam}_seed{m.group(4)}") if told else (
+                     f"{m.group(1)}-{fam}_seed{m.group(4)}")  # fmt: skip
+            usage_error(f"--ship {name!r}: the run was trained with mu "
+                        f"{'told' if told else 'hidden (observe_mu=false)'}: name it "
+                        f"{right}")  # fmt: skip
     if not overwrite and (PRETRAINED_DIR / f"{name}.zip").exists():
         usage_error(f"--ship {name}: {PRETRAINED_DIR / name}.zip is a shipped agent already; "
                     "pass --overwrite to replace it")  # fmt: skip
@@ -685,7 +707,8 @@ def ship(run_dir: Path, name: str, record: dict[str, Any], overwrite: bool = Fal
     from experiments.evaluate import nominal_record
 
     check_ship_name(name, record["algo"], record["seed"], overwrite, record["env_id"],
-                    bool(record.get(residual.RECORD_KEY)))  # fmt: skip
+                    bool(record.get(residual.RECORD_KEY)),
+                    setting_of(record.get("env_kwargs") or {}))  # fmt: skip
     PRETRAINED_DIR.mkdir(parents=True, exist_ok=True)
     dst = PRETRAINED_DIR / f"{name}.zip"
     meta = {k: record[k] for k in SHIP_KEYS}
@@ -776,7 +799,8 @@ def run(args: argparse.Namespace) -> int:
         run_dir = Path(args.from_run)
         rec = _run_record(run_dir)
         check_ship_name(args.ship, rec["algo"], rec["seed"], args.overwrite, rec["env_id"],
-                        bool(rec.get(residual.RECORD_KEY)))  # fmt: skip
+                        bool(rec.get(residual.RECORD_KEY)),
+                        setting_of(rec.get("env_kwargs") or {}))  # fmt: skip
         if not (run_dir / "final_model.zip").is_file() and args.checkpoint is None:
             usage_error(f"--from-run {run_dir}: the run has no final_model.zip")
         if args.checkpoint is not None:

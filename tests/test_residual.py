@@ -97,6 +97,7 @@ def test_residual_groups_are_named_after_their_family():
     assert family_tag("ppo-residual-lanechange") == "lanechange"
     assert family_tag("ppo-lanechange") == "lanechange"
     assert family_tag("ppo-residual") == "curve" and family_tag("ppo") == "curve"
+    assert family_tag("ppo-told-splitmu") == "splitmu"
 
 
 @pytest.fixture(scope="module")

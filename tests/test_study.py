@@ -453,8 +453,10 @@ def test_every_rl_group_counts_as_a_learned_agent_in_the_criteria():
     from agents.rl import is_group
     from experiments.study.report import target_report
 
-    assert all(is_group(n) for n in ("ppo", "sac", "ppo-curve", "sac-curve", "ppo-lanechange"))
-    assert not any(is_group(n) for n in ("box-scheduled", "ppo_seed0", "ppo-road", "2ws", ""))
+    assert all(is_group(n) for n in ("ppo", "sac", "ppo-curve", "sac-curve", "ppo-lanechange",
+                                     "ppo-told-lanechange", "sac-told-splitmu"))  # fmt: skip
+    assert not any(is_group(n) for n in ("box-scheduled", "ppo_seed0", "ppo-road", "2ws", "",
+                                         "ppo-told-residual-curve", "told"))  # fmt: skip
 
     def row(controller, setting, d_sched, d_oracle, completed=17):
         return {"family": "curve", "setting": setting, "controller": controller, "set": "test",
