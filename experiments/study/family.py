@@ -45,9 +45,10 @@ def setting_of(env_kwargs: dict[str, Any]) -> str:
 #: The curve's controllers; the other families add their own laws and agents. ``ppo``: the
 #: curve's PPO trained with mu told; ``ppo-curve`` / ``sac-curve``: PPO and the tuned SAC
 #: trained with mu hidden (on the other families: transfer); ``ppo-<family>``: trained on that
-#: family with mu hidden; ``ppo-residual-curve``: PPO's correction of ``state-feedback``
-#: (:mod:`agents.residual`), mu hidden. The ``sac`` agents (mu told) are loadable but not
-#: the study's: their rear steer chatters (docs/STUDY.md, "A fair SAC").
+#: family with mu hidden, ``ppo-told-<family>`` with mu told; ``ppo-residual-curve``: PPO's
+#: correction of ``state-feedback`` (:mod:`agents.residual`), mu hidden. The ``sac`` agents
+#: (mu told) are loadable but not the study's: their rear steer chatters (docs/STUDY.md,
+#: "A fair SAC").
 CURVE_CONTROLLERS = ("box", "box-scheduled", "state-feedback", "box-oracle", "2ws",
                      "zero-sideslip", "ppo", "ppo-curve", "sac-curve",
                      "ppo-residual-curve")  # fmt: skip
@@ -143,7 +144,7 @@ FAMILIES = {
         "FourWS-CurveSplitMuRandom-v0", ("speed", "radius", "mu", "direction"), 30,
         ("box", "box-splitmu", "box-scheduled", "box-scheduled-splitmu", "state-feedback-splitmu",
          "box-oracle", "2ws", "zero-sideslip", "ppo", "ppo-curve", "sac-curve", "ppo-splitmu",
-         "sac-splitmu"),
+         "sac-splitmu", "ppo-told-splitmu"),
         nominal_title="Nominal split-μ curve (U 20 m/s, R 100 m, μ 1, × 0.5 on 20-80 m)",
     ),
     "lanechange": Family(
@@ -151,7 +152,7 @@ FAMILIES = {
         "FourWS-LaneChangeRandom-v0", ("speed", "mu", "direction"), 30,
         ("2ws", "zero-sideslip", "box", "box-scheduled", "box-lane", "box-lanechange",
          "box-scheduled-lanechange", "state-feedback-lanechange", "box-oracle", "ppo",
-         "ppo-curve", "sac-curve", "ppo-lanechange", "sac-lanechange"),
+         "ppo-curve", "sac-curve", "ppo-lanechange", "sac-lanechange", "ppo-told-lanechange"),
         tuned=("box-lane",),
         nominal_title="Nominal ISO 3888-1 lane change (80 km/h, μ 1)",
     ),
