@@ -208,7 +208,9 @@ def test_compare_one_family_writes_one_document_without_tables_of_dashes(tmp_pat
         "### The ISO 3888-1 lane change, μ told\n")  # fmt: skip
     # mu-told agents are evaluated with mu told only, and the hidden tables name them
     assert "| ppo |" in told and "| ppo |" not in hidden
-    note = "μ told agents, evaluated in the μ told tables only: ppo (3 seeds)."
+    assert "| ppo-told-lanechange |" in told and "| ppo-told-lanechange |" not in hidden
+    note = ("μ told agents, evaluated in the μ told tables only: ppo (3 seeds), "
+            "ppo-told-lanechange (3 seeds).")  # fmt: skip
     assert note in hidden
     # the classical laws run in both (box-scheduled on U alone where mu is hidden)
     for c in ("box", "box-scheduled", "box-lane", "box-oracle", "2ws", "zero-sideslip"):
