@@ -13,12 +13,19 @@ XLA call. On the 64x64 nets of ``experiments/hyperparams/sac.yml`` the update ro
 ``final_model.zip`` and every shipped agent are SB3 files, which ``agents.load_policy`` and
 ``fourws compare`` read without JAX; the SBX file itself is kept as ``final_model_sbx.zip``.
 
+:func:`caps_sac` is SBX's ``SAC`` with CAPS (Mysore et al., "Regularizing action policies
+for smooth control with reinforcement learning", ICRA 2021) added to the actor's loss: the
+smoothness terms of :func:`caps_penalty` on the deterministic action ``a(s) = tanh(mean)``,
+the one ``predict(deterministic=True)`` and the shipped SB3 file act with. The networks are
+SBX's own, so :func:`to_sb3` converts the model as it does a plain one.
+
 Install: ``pip install 'fourws-gym[sbx]'`` (``sbx-rl`` and its ``jax``, CPU); it leaves
 numpy, torch, gymnasium and stable-baselines3 at their versions.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 from typing import Any
 
@@ -39,6 +46,125 @@ def sbx_sac():
             f"(the packages sbx-rl and jax) ({e})"
         ) from None
     return SAC
+
+
+def caps_penalty(act, obs, next_obs, noise, spatial: float, temporal: float):
+    """The CAPS smoothness terms of a batch: ``spatial * mean_b ||a(s_b) - a(s_b + n_b)||^2
+    + temporal * mean_b ||a(s_b) - a(s'_b)||^2`` (squared Euclidean norm over the action's
+    entries, mean over the batch's rows ``b``). ``act`` maps a batch of observations
+    ``(B, n_obs)`` to actions ``(B, n_act)``; ``noise`` is the perturbation ``n`` (``(B,
+    n_obs)``, drawn by the caller); ``next_obs`` the successors ``s'`` of the transitions. A
+    zero weight drops its term (its actions are not computed)."""
+    import jax.numpy as jnp
+
+    a = act(obs)
+    penalty = jnp.zeros((), dtype=a.dtype)
+    if spatial:
+        penalty = penalty + spatial * jnp.mean(jnp.sum((a - act(obs + noise)) ** 2, axis=-1))
+    if temporal:
+        penalty = penalty + temporal * jnp.mean(jnp.sum((a - act(next_obs)) ** 2, axis=-1))
+    return penalty
+
+
+@functools.cache
+def caps_sac(spatial: float, temporal: float, sigma: float):
+    """SBX's ``SAC`` whose actor loss adds :func:`caps_penalty` with the weights ``spatial``
+    (lambda_S) and ``temporal`` (lambda_T), the spatial perturbation ``N(0, sigma^2)`` drawn
+    per observation entry (in the units of the observation the actor sees). The settings are
+    constants of the class (``_train`` is jitted with the class static), one class per
+    setting."""
+    import flax
+    import jax
+    import jax.numpy as jnp
+    from sbx.sac.sac import SAC
+
+    if not (spatial >= 0 and temporal >= 0 and sigma > 0):
+        raise ValueError(f"CAPS needs spatial >= 0, temporal >= 0 and sigma > 0, got "
+                         f"{spatial}, {temporal}, {sigma}")  # fmt: skip
+
+    class CapsSAC(SAC):
+        caps = {"caps_spatial": spatial, "caps_temporal": temporal, "caps_sigma": sigma}
+
+        @classmethod
+        def update_actor_and_temperature(cls, actor_state, qf_state, ent_coef_state,
+                                         observations, next_observations, target_entropy,
+                                         key):  # fmt: skip
+            """SBX's actor step (the loss of ``SAC.update_actor``) plus the CAPS terms,
+            then SBX's temperature step."""
+            key, dropout_key, noise_key, caps_key = jax.random.split(key, 4)
+            noise = sigma * jax.random.normal(caps_key, observations.shape, observations.dtype)
+
+            def actor_loss(params: flax.core.FrozenDict):
+                dist = actor_state.apply_fn(params, observations)
+                actor_actions = dist.sample(seed=noise_key)
+                log_prob = dist.log_prob(actor_actions).reshape(-1, 1)
+                qf_pi = qf_state.apply_fn(qf_state.params, observations, actor_actions,
+                                          rngs={"dropout": dropout_key})  # fmt: skip
+                ent_coef_value = ent_coef_state.apply_fn({"params": ent_coef_state.params})
+                loss = (ent_coef_value * log_prob - jnp.min(qf_pi, axis=0)).mean()
+                smooth = caps_penalty(lambda o: actor_state.apply_fn(params, o).mode(),
+                                      observations, next_observations, noise, spatial,
+                                      temporal)  # fmt: skip
+                return loss + smooth, -log_prob.mean()
+
+            (loss_value, entropy), grads = jax.value_and_grad(actor_loss, has_aux=True)(
+                actor_state.params
+            )
+            actor_state = actor_state.apply_gradients(grads=grads)
+            ent_coef_state, ent_coef_loss_value = cls.update_temperature(
+                target_entropy, ent_coef_state, entropy
+            )
+            return actor_state, qf_state, ent_coef_state, loss_value, ent_coef_loss_value, key
+
+        @classmethod
+        @functools.partial(jax.jit, static_argnames=["cls", "gradient_steps", "policy_delay",
+                                                     "policy_delay_offset"])  # fmt: skip
+        def _train(cls, tau, target_entropy, gradient_steps: int, data, policy_delay: int,
+                   policy_delay_offset: int, qf_state, actor_state, ent_coef_state,
+                   key):  # fmt: skip
+            """SBX's ``SAC._train`` (its ``gradient_steps`` updates on slices of ``data``),
+            the actor step given the batch's next observations too."""
+            batch_size = data.observations.shape[0] // gradient_steps
+            zero = jnp.array(0.0)
+            carry = {"actor_state": actor_state, "qf_state": qf_state,
+                     "ent_coef_state": ent_coef_state, "key": key,
+                     "info": {"actor_loss": zero, "qf_loss": zero, "ent_coef_loss": zero,
+                              "ent_coef_value": zero}}  # fmt: skip
+
+            def one_update(i: int, carry: dict[str, Any]) -> dict[str, Any]:
+                actor_state, qf_state = carry["actor_state"], carry["qf_state"]
+                ent_coef_state, key, info = carry["ent_coef_state"], carry["key"], carry["info"]
+
+                def batch(x):
+                    return jax.lax.dynamic_slice_in_dim(x, i * batch_size, batch_size)
+
+                obs, next_obs = batch(data.observations), batch(data.next_observations)
+                qf_state, (qf_loss_value, ent_coef_value), key = cls.update_critic(
+                    actor_state, qf_state, ent_coef_state, obs, batch(data.actions), next_obs,
+                    batch(data.rewards), batch(data.dones), batch(data.discounts), key,
+                )  # fmt: skip
+                qf_state = cls.soft_update(tau, qf_state)
+                (actor_state, qf_state, ent_coef_state, actor_loss_value, ent_coef_loss_value,
+                 key) = jax.lax.cond(
+                    (policy_delay_offset + i) % policy_delay == 0,
+                    cls.update_actor_and_temperature,
+                    lambda *_: (actor_state, qf_state, ent_coef_state, info["actor_loss"],
+                                info["ent_coef_loss"], key),
+                    actor_state, qf_state, ent_coef_state, obs, next_obs, target_entropy, key,
+                )  # fmt: skip
+                info = {"actor_loss": actor_loss_value, "qf_loss": qf_loss_value,
+                        "ent_coef_loss": ent_coef_loss_value, "ent_coef_value": ent_coef_value}
+                return {"actor_state": actor_state, "qf_state": qf_state,
+                        "ent_coef_state": ent_coef_state, "key": key, "info": info}  # fmt: skip
+
+            out = jax.lax.fori_loop(0, gradient_steps, one_update, carry)
+            info = out["info"]
+            return (out["qf_state"], out["actor_state"], out["ent_coef_state"], out["key"],
+                    (info["actor_loss"], info["qf_loss"], info["ent_coef_loss"],
+                     info["ent_coef_value"]))  # fmt: skip
+
+    CapsSAC.__qualname__ = CapsSAC.__name__ = "CapsSAC"
+    return CapsSAC
 
 
 def versions() -> dict[str, str]:

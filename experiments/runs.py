@@ -59,6 +59,11 @@ NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "epsilon
 #: Constructor arguments the command line sets itself.
 CLI_SET = {"env": "--env", "seed": "--seed", "device": "cpu", "verbose": "0",
            "tensorboard_log": "--no-tensorboard / --out"}  # fmt: skip
+#: The CAPS smoothness terms of SAC's actor loss (``--backend sbx`` only:
+#: :func:`experiments.backend_sbx.caps_sac`) and their defaults: the spatial weight lambda_S,
+#: the temporal weight lambda_T and the spatial perturbation's standard deviation (in the
+#: units of the observation the actor sees). A run sets them as hyperparameters.
+CAPS_KEYS = {"caps_spatial": 0.0, "caps_temporal": 0.0, "caps_sigma": 0.05}
 #: Arguments of the training env that are not fields of the env's configuration.
 MAKE_KEYS = ("max_episode_steps",)
 
@@ -103,13 +108,18 @@ def algo_keys(algo: str, backend: str = "sb3") -> list[str]:
     the algorithm's constructor arguments, less those the command line sets."""
     sig = inspect.signature(algo_class(algo, backend).__init__)
     own = [k for k in sig.parameters if k not in ("self", "_init_setup_model", "policy", *CLI_SET)]
-    return sorted({*RUN_KEYS, *own})
+    caps = CAPS_KEYS if (algo, backend) == ("sac", "sbx") else ()
+    return sorted({*RUN_KEYS, *own, *caps})
 
 
 def check_hyperparam_keys(
     algo: str, hp: dict[str, Any], where: str, backend: str = "sb3"
 ) -> None:
     """Usage error for a key of ``hp`` that ``algo`` does not take (``where``: its source)."""
+    for key in hp:
+        if key in CAPS_KEYS and (algo, backend) != ("sac", "sbx"):
+            usage_error(f"{where}: {key} (the CAPS smoothness terms) needs --algo sac "
+                        f"--backend sbx (got --algo {algo} --backend {backend})")  # fmt: skip
     valid = algo_keys(algo, backend)
     for key in hp:
         if key in CLI_SET:
@@ -286,12 +296,34 @@ def _train_freq(v: Any):
     return _count("train_freq", v, 1)
 
 
+def caps_settings(hp: dict[str, Any]) -> dict[str, float] | None:
+    """The CAPS settings (:data:`CAPS_KEYS`, defaults filled in) that ``hp`` sets, popped
+    from it; None when it sets none or both weights are 0. ValueError naming the key for a
+    weight that is not a finite real >= 0, a ``caps_sigma`` that is not > 0, or a
+    ``caps_sigma`` without ``caps_spatial`` > 0 (it perturbs only the spatial term)."""
+    given = {k: hp.pop(k) for k in CAPS_KEYS if k in hp}
+    if not given:
+        return None
+    for key, v in given.items():
+        least = "> 0" if key == "caps_sigma" else ">= 0"
+        if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                and (v > 0 if key == "caps_sigma" else v >= 0)):  # fmt: skip
+            raise ValueError(f"hyperparameter {key}={v!r}: must be a real number {least}")
+    caps = {k: float(given.get(k, d)) for k, d in CAPS_KEYS.items()}
+    if "caps_sigma" in given and not caps["caps_spatial"]:
+        raise ValueError(f"hyperparameter caps_sigma={given['caps_sigma']!r}: the spatial "
+                         "term's noise, needs caps_spatial > 0")  # fmt: skip
+    return caps if caps["caps_spatial"] or caps["caps_temporal"] else None
+
+
 def process_hyperparams(
     hp: dict[str, Any], algo: str | None = None
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Split Zoo hyperparameters into (algorithm kwargs, run settings); ValueError naming
-    the key for a value that does not fit (``algo`` refines the check of ``ent_coef``)."""
+    the key for a value that does not fit (``algo`` refines the check of ``ent_coef``).
+    The run settings' ``caps`` are :func:`caps_settings`."""
     hp = dict(hp)
+    caps = caps_settings(hp)
     run = {
         "n_timesteps": _converted(
             "n_timesteps", lambda v: _count("n_timesteps", v, 1), hp.pop("n_timesteps", 100_000)
@@ -301,6 +333,7 @@ def process_hyperparams(
         "normalize": hp.pop("normalize", False),
         "env_kwargs": _converted("env_kwargs", lambda v: dict(v or {}), hp.pop("env_kwargs", None)),
         "vec_env": hp.pop("vec_env", "native"),
+        "caps": caps,
     }
     if run["vec_env"] not in ("native", "dummy", "subproc"):
         raise ValueError(f"hyperparameter vec_env={run['vec_env']!r}: must be native, dummy or "

@@ -90,6 +90,7 @@ from experiments.checks import (
 from experiments.runs import (  # noqa: F401  (re-exported: train's own API)
     ALGOS,
     BACKENDS,
+    CAPS_KEYS,
     CLI_SET,
     COUNTS,
     ENV_IDS,
@@ -316,6 +317,10 @@ def build(algo: str, env_id: str, seed: int, algo_kwargs: dict[str, Any], run: d
             norm_obs=run["normalize_kwargs"].get("norm_obs", True),
         )
     Algo = algo_class(algo, backend)
+    if run.get("caps"):  # SAC on SBX (check_hyperparam_keys): the CAPS terms in the actor loss
+        from experiments.backend_sbx import caps_sac
+
+        Algo = caps_sac(*(run["caps"][k] for k in CAPS_KEYS))
     try:
         model = Algo(run["policy"], env, seed=seed, device="cpu", verbose=0,
                      tensorboard_log=tensorboard_log, **algo_kwargs)  # fmt: skip
@@ -522,6 +527,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         ),
         "obs_normalization": obs_rms,
         residual.RECORD_KEY: run.get("residual"),
+        "caps": run.get("caps"),
     }
     atomic.write_json(out / "run.json", record)
     if args.ship:
