@@ -42,7 +42,10 @@ partial run is refused unless ``--overwrite``, which removes that run's outputs 
 SB3 (the optional extra ``sbx``; :mod:`experiments.backend_sbx`): ~4x the steps/s of SB3 at
 the same settings; ``final_model.zip`` is then the SB3 model of the same weights and
 ``final_model_sbx.zip`` SBX's own (``best_model.zip`` and ``checkpoints/`` are SBX files;
-``--from-run --checkpoint`` converts the checkpoint it ships). The eval env uses the env's
+``--from-run --checkpoint`` converts the checkpoint it ships). With SBX the hyperparameters
+``caps_spatial``, ``caps_temporal`` and ``caps_sigma`` (recorded as ``run.json``'s ``caps``)
+add CAPS's smoothness terms to the actor's loss (:func:`experiments.backend_sbx.caps_sac`).
+The eval env uses the env's
 default reward (only the non-reward ``env_kwargs`` such as ``action_mode`` carry over) and
 a fixed validation set of scenarios (seeds ``VALIDATION_SEED + i``), the same at every
 evaluation. ``--ship NAME`` also copies the final model to ``agents/pretrained/NAME.zip``
