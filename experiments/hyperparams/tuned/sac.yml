@@ -5,6 +5,9 @@
 # shipped file's, so that 20 trials fit the 2-core machine). The shipped sac-curve agents train
 # it with `--hyperparams target_entropy=-6 --env-kwargs observe_mu=false w_rate=0.5` (see
 # docs/STUDY.md, "A fair SAC"); the other families' entries are the same.
+# With --backend sbx the hyperparameters caps_spatial, caps_temporal and caps_sigma add CAPS's
+# smoothness terms to the actor's loss (experiments/backend_sbx.py); they are not in sac-curve's
+# settings (docs/STUDY.md, "A fair SAC", has what they give on the curve).
 FourWS-CurveRandom-v0: &sac_tuned
   n_envs: 8
   n_timesteps: 200000.0
