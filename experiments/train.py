@@ -42,7 +42,10 @@ partial run is refused unless ``--overwrite``, which removes that run's outputs 
 SB3 (the optional extra ``sbx``; :mod:`experiments.backend_sbx`): ~4x the steps/s of SB3 at
 the same settings; ``final_model.zip`` is then the SB3 model of the same weights and
 ``final_model_sbx.zip`` SBX's own (``best_model.zip`` and ``checkpoints/`` are SBX files;
-``--from-run --checkpoint`` converts the checkpoint it ships). The eval env uses the env's
+``--from-run --checkpoint`` converts the checkpoint it ships). With SBX the hyperparameters
+``caps_spatial``, ``caps_temporal`` and ``caps_sigma`` (recorded as ``run.json``'s ``caps``)
+add CAPS's smoothness terms to the actor's loss (:func:`experiments.backend_sbx.caps_sac`).
+The eval env uses the env's
 default reward (only the non-reward ``env_kwargs`` such as ``action_mode`` carry over) and
 a fixed validation set of scenarios (seeds ``VALIDATION_SEED + i``), the same at every
 evaluation. ``--ship NAME`` also copies the final model to ``agents/pretrained/NAME.zip``
@@ -90,6 +93,7 @@ from experiments.checks import (
 from experiments.runs import (  # noqa: F401  (re-exported: train's own API)
     ALGOS,
     BACKENDS,
+    CAPS_KEYS,
     CLI_SET,
     COUNTS,
     ENV_IDS,
@@ -319,6 +323,10 @@ def build(algo: str, env_id: str, seed: int, algo_kwargs: dict[str, Any], run: d
             norm_obs=run["normalize_kwargs"].get("norm_obs", True),
         )
     Algo = algo_class(algo, backend)
+    if run.get("caps"):  # SAC on SBX (check_hyperparam_keys): the CAPS terms in the actor loss
+        from experiments.backend_sbx import caps_sac
+
+        Algo = caps_sac(*(run["caps"][k] for k in CAPS_KEYS))
     try:
         model = Algo(run["policy"], env, seed=seed, device="cpu", verbose=0,
                      tensorboard_log=tensorboard_log, **algo_kwargs)  # fmt: skip
@@ -525,6 +533,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         ),
         "obs_normalization": obs_rms,
         residual.RECORD_KEY: run.get("residual"),
+        "caps": run.get("caps"),
     }
     atomic.write_json(out / "run.json", record)
     if args.ship:
