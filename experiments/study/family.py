@@ -47,8 +47,8 @@ def setting_of(env_kwargs: dict[str, Any]) -> str:
 #: trained with mu hidden (on the other families: transfer); ``ppo-<family>``: trained on that
 #: family with mu hidden, ``ppo-told-<family>`` with mu told; ``ppo-residual-curve``: PPO's
 #: correction of ``state-feedback`` (:mod:`agents.residual`), mu hidden. The ``sac`` agents
-#: (mu told) are loadable but not the study's: their rear steer chatters (docs/STUDY.md,
-#: "A fair SAC").
+#: (mu told) and ``sac-lanechange`` are loadable but not the study's: their rear steer
+#: chatters, its rate RMS above 1.5x their family's PPO's (docs/STUDY.md, "A fair SAC").
 CURVE_CONTROLLERS = ("box", "box-scheduled", "state-feedback", "box-oracle", "2ws",
                      "zero-sideslip", "ppo", "ppo-curve", "sac-curve",
                      "ppo-residual-curve")  # fmt: skip
@@ -152,7 +152,7 @@ FAMILIES = {
         "FourWS-LaneChangeRandom-v0", ("speed", "mu", "direction"), 30,
         ("2ws", "zero-sideslip", "box", "box-scheduled", "box-lane", "box-lanechange",
          "box-scheduled-lanechange", "state-feedback-lanechange", "box-oracle", "ppo",
-         "ppo-curve", "sac-curve", "ppo-lanechange", "sac-lanechange", "ppo-told-lanechange"),
+         "ppo-curve", "sac-curve", "ppo-lanechange", "ppo-told-lanechange"),
         tuned=("box-lane",),
         nominal_title="Nominal ISO 3888-1 lane change (80 km/h, μ 1)",
     ),
