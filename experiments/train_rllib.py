@@ -689,6 +689,7 @@ def run_record(args, raw, run, rs, *, out: Path, address, steps: int, iterations
         "best_eval_mean_return": float(best_return),
         "obs_normalization": None,
         "residual": None,  # (residual agents train with SB3 or SBX)
+        "caps": None,  # (the CAPS terms are SAC on SBX's)
         "action_mode": ekw.get("action_mode", "gains"),
         "rllib": {
             "address": address,
