@@ -41,6 +41,7 @@ from timing import CLOCKS, run_steps  # noqa: E402  (benchmarks/timing.py)
 
 import fourws_gym  # noqa: E402, F401
 from fourws_gym.compiled import aot  # noqa: E402
+from fourws_gym.envs.task import INFO_FIELDS  # noqa: E402
 
 #: Targets (issue 23): env.step / CartPole-v1 on AMD and on Intel CPUs, car by car / SIMD
 #: per car-step at N = 1024, one thread / two at N = 1024.
@@ -87,7 +88,8 @@ VECTOR_FORMS = (
 
 
 def time_vec(n, rounds):
-    """Best us per car-step of each form at ``n`` cars over ``rounds`` alternating rounds."""
+    """Best us per car-step of each form at ``n`` cars over ``rounds`` alternating rounds
+    (and of the two-thread ceiling's, :class:`Halves`), and each round's figures."""
     from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
     steps = max(5, 40000 // n)
@@ -103,14 +105,74 @@ def time_vec(n, rounds):
     for label, env in envs.items():
         env.reset(seed=0)
         env.step(acts[label][0])  # compile / load the cache
-    best = dict.fromkeys(envs, float("inf"))
+    halves = Halves(n, acts["SIMD, 1 thread"])
+    per_round = []
     for _ in range(rounds):
+        us = {}
         for label, env in envs.items():
             t0 = time.perf_counter()
             for a in acts[label]:
                 env.step(a)
-            best[label] = min(best[label], (time.perf_counter() - t0) / (steps * n) * 1e6)
-    return best
+            us[label] = (time.perf_counter() - t0) / (steps * n) * 1e6
+        for label, parallel in CEILING.items():
+            us[label] = halves.time(parallel) / (steps * n) * 1e6
+        per_round.append(us)
+    halves.close()
+    for env in envs.values():
+        env.close()
+    return {label: min(us[label] for us in per_round) for label in per_round[0]}, per_round
+
+
+#: The machine's ceiling for two threads (:class:`Halves`): labels, whether in parallel.
+CEILING = {"halves one after the other": False, "halves at once": True}
+
+
+class Halves:
+    """The two-thread ceiling of this machine at ``n`` cars: two vector envs of n / 2 cars
+    each (the SIMD form, one thread each), their compiled steps alone
+    (:meth:`~fourws_gym.compiled.stepper.Stepper.step_cars`, no car held, nothing restarted,
+    nothing outside the step) one after the other, or at once on this thread and a pool's.
+    What two threads gain on these is what the machine gives: the env's two-thread step
+    (with its restarts and its serial part) is read against it."""
+
+    def __init__(self, n, acts):
+        from concurrent.futures import ThreadPoolExecutor
+
+        sizes = (n // 2, n - n // 2)
+        mode = "vector_entry_point"
+        self.envs = [gym.make_vec("FourWS-CurveRandom-v0", num_envs=m, simd=True,
+                                  vectorization_mode=mode) for m in sizes]  # fmt: skip
+        bounds = (0, sizes[0], n)
+        self.acts = [np.ascontiguousarray(acts[:, a:b], dtype=np.float64)
+                     for a, b in zip(bounds, bounds[1:], strict=False)]  # fmt: skip
+        self.hold = [np.zeros(m, dtype=bool) for m in sizes]
+        self.info = [np.empty((len(INFO_FIELDS), m)) for m in sizes]
+        self.pool = ThreadPoolExecutor(1)
+        self.time(True)  # (compile / load the cache)
+
+    def _run(self, k):
+        stepper, hold, info = self.envs[k].stepper, self.hold[k], self.info[k]
+        for a in self.acts[k]:
+            stepper.step_cars(a, hold, info)
+
+    def time(self, parallel: bool) -> float:
+        """Seconds for the halves' steps, from fresh episodes (reset outside the time)."""
+        for k, env in enumerate(self.envs):
+            env.reset(seed=k)
+        t0 = time.perf_counter()
+        if parallel:
+            other = self.pool.submit(self._run, 1)
+            self._run(0)
+            other.result()
+        else:
+            self._run(0)
+            self._run(1)
+        return time.perf_counter() - t0
+
+    def close(self):
+        self.pool.shutdown()
+        for env in self.envs:
+            env.close()
 
 
 def serial_part(n, steps=200, **kw):
@@ -203,11 +265,14 @@ def main():
         print(f"  env.step / CartPole-v1: {ratio:.2f}x, target <= {limit}x on {kind}: "
               f"{_met(ratio <= limit)}")  # fmt: skip
     if TARGET_N in ratios:
-        cars, threads = ratios[TARGET_N]
+        cars, threads, ceiling = ratios[TARGET_N]
         print(f"  car by car / SIMD at N = {TARGET_N}: {cars:.2f}x, target <= {TARGET_CARS}x: "
               f"{_met(cars <= TARGET_CARS)}")  # fmt: skip
         print(f"  1 / 2 threads at N = {TARGET_N}: {threads:.2f}x, target >= {TARGET_THREADS}x "
-              f"on an idle machine: {_met(threads >= TARGET_THREADS)}")  # fmt: skip
+              f"on an idle machine: {_met(threads >= TARGET_THREADS)} (this machine's "
+              f"ceiling in the same rounds: {ceiling:.2f}x; the env reaches "
+              f"{(threads - 1) / (ceiling - 1) if ceiling > 1 else float('nan'):.0%} of its "
+              "gain)")  # fmt: skip
 
 
 def _met(ok: bool) -> str:
@@ -241,16 +306,27 @@ def vector(args):
     labels = [label for label, _ in VECTOR_FORMS] + ["CartPoleVectorEnv"]
     print(f"vector env FourWS-CurveRandom-v0, us per car-step (best of {args.vec_rounds} "
           "alternating rounds)")  # fmt: skip
-    head = ["N", *labels, "SIMD / CartPole", "car by car / SIMD", "1 / 2 threads"]
+    head = ["N", *labels, "SIMD / CartPole", "car by car / SIMD", "1 / 2 threads",
+            "ceiling 1 / 2"]  # fmt: skip
     print("| " + " | ".join(head) + " |")
     print("|" + "---:|" * len(head))
+    medians = {}
     for n in args.sizes:
-        b = time_vec(n, args.vec_rounds)
+        b, per_round = time_vec(n, args.vec_rounds)
         simd, two, cars, cart = (b[label] for label in labels)
-        cells = [f"{n}", *(f"{b[label]:.2f}" for label in labels),
-                 f"{simd / cart:.1f}x", f"{cars / simd:.2f}x", f"{simd / two:.2f}x"]  # fmt: skip
+        ceiling = b["halves one after the other"] / b["halves at once"]
+        cells = [f"{n}", *(f"{b[label]:.2f}" for label in labels), f"{simd / cart:.1f}x",
+                 f"{cars / simd:.2f}x", f"{simd / two:.2f}x", f"{ceiling:.2f}x"]  # fmt: skip
         print("| " + " | ".join(cells) + " |", flush=True)
-        ratios[n] = (cars / simd, simd / two)
+        ratios[n] = (cars / simd, simd / two, ceiling)
+        medians[n] = [float(np.median([us[a] / us[b] for us in per_round]))
+                      for a, b in (("SIMD, 1 thread", "SIMD, 2 threads"),
+                                   ("halves one after the other", "halves at once"))]  # fmt: skip
+    print("(ceiling 1 / 2: two envs of N / 2 cars, their compiled steps alone, one after the "
+          "other against both at once on two threads: what this machine's two cores give)")
+    for n, (env_m, ceiling_m) in medians.items():
+        print(f"N = {n}, medians of the per-round ratios: 1 / 2 threads {env_m:.2f}x, "
+              f"ceiling {ceiling_m:.2f}x")  # fmt: skip
     print()
     print("the serial part of the SIMD form's step (this thread's CPU time, us per step: "
           "outside the compiled step; the restarts of the cars that ended, which on two "

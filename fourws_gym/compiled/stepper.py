@@ -204,10 +204,13 @@ class Stepper:
         float64 (ACT, INFO) and bool (the ahead-of-time form reads them as that, unchecked).
 
         ``meanwhile()``, if given, may write the held cars' rows, course arrays and
-        observations (the vector env restarts them in it): it runs on this thread while the
-        other threads step their blocks, this thread taking fewer blocks to make up for it
-        (the blocks' split does not change a bit: a car's arithmetic is that of its lane),
-        or with one thread before the step."""
+        observations (the vector env restarts them in it): with several threads it runs on
+        this thread after this thread's blocks, while the other threads step theirs, this
+        thread taking fewer blocks to make up for it (the blocks' split does not change a
+        bit: a car's arithmetic is that of its lane); with one thread, before the step.
+        (After, not before, this thread's blocks: ``meanwhile`` holds the GIL, which the
+        pool's threads need to start their compiled step; this thread's compiled step
+        releases it at once.)"""
         if self._parts is None:
             if meanwhile is not None:
                 meanwhile()
@@ -234,17 +237,17 @@ class Stepper:
                 for r, a, b in rest]  # fmt: skip
         try:
             t0 = time.perf_counter()
-            if meanwhile is not None:
-                meanwhile()
-            t1 = time.perf_counter()
             if hi > lo:
                 self._batch(*own, ACT[lo:hi], HOLD[lo:hi], INFO, lo)
+            t1 = time.perf_counter()
+            if meanwhile is not None:
+                meanwhile()
             t2 = time.perf_counter()
         finally:
             for run in runs:
                 run.result()
         cost = self._cost
-        for key, spent, count in (("held", t1 - t0, held), ("block", t2 - t1, first)):
+        for key, spent, count in (("block", t1 - t0, first), ("held", t2 - t1, held)):
             if count:
                 c = spent / count
                 cost[key] = c if cost[key] is None else 0.8 * cost[key] + 0.2 * c
