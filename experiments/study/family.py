@@ -46,7 +46,8 @@ def setting_of(env_kwargs: dict[str, Any]) -> str:
 #: curve's PPO trained with mu told; ``ppo-curve`` / ``sac-curve``: PPO and the tuned SAC
 #: trained with mu hidden (on the other families: transfer); ``ppo-<family>``: trained on that
 #: family with mu hidden, ``ppo-told-<family>`` with mu told; ``ppo-residual-curve``: PPO's
-#: correction of ``state-feedback`` (:mod:`agents.residual`), mu hidden. The ``sac`` agents
+#: correction of ``state-feedback`` (:mod:`agents.residual`), mu hidden (on the lane change,
+#: ``ppo-residual-lanechange``, of ``box-scheduled-lanechange``). The ``sac`` agents
 #: (mu told) and ``sac-lanechange`` are loadable but not the study's: their rear steer
 #: chatters, its rate RMS above 1.5x their family's PPO's (docs/STUDY.md, "A fair SAC").
 CURVE_CONTROLLERS = ("box", "box-scheduled", "state-feedback", "box-oracle", "2ws",
@@ -152,7 +153,8 @@ FAMILIES = {
         "FourWS-LaneChangeRandom-v0", ("speed", "mu", "direction"), 30,
         ("2ws", "zero-sideslip", "box", "box-scheduled", "box-lane", "box-lanechange",
          "box-scheduled-lanechange", "state-feedback-lanechange", "box-oracle", "ppo",
-         "ppo-curve", "sac-curve", "ppo-lanechange", "ppo-told-lanechange"),
+         "ppo-curve", "sac-curve", "ppo-lanechange", "ppo-told-lanechange",
+         "ppo-residual-lanechange"),
         tuned=("box-lane",),
         nominal_title="Nominal ISO 3888-1 lane change (80 km/h, μ 1)",
     ),
