@@ -29,6 +29,7 @@ import platform
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import gymnasium as gym
@@ -136,15 +137,12 @@ class Halves:
     (with its restarts and its serial part) is read against it."""
 
     def __init__(self, n, acts):
-        from concurrent.futures import ThreadPoolExecutor
-
         sizes = (n // 2, n - n // 2)
         mode = "vector_entry_point"
         self.envs = [gym.make_vec("FourWS-CurveRandom-v0", num_envs=m, simd=True,
                                   vectorization_mode=mode) for m in sizes]  # fmt: skip
-        bounds = (0, sizes[0], n)
-        self.acts = [np.ascontiguousarray(acts[:, a:b], dtype=np.float64)
-                     for a, b in zip(bounds, bounds[1:], strict=False)]  # fmt: skip
+        self.acts = [np.ascontiguousarray(part, dtype=np.float64)
+                     for part in (acts[:, : sizes[0]], acts[:, sizes[0] :])]  # fmt: skip
         self.hold = [np.zeros(m, dtype=bool) for m in sizes]
         self.info = [np.empty((len(INFO_FIELDS), m)) for m in sizes]
         self.pool = ThreadPoolExecutor(1)
