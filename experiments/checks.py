@@ -15,7 +15,8 @@ import argparse
 import signal
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -53,6 +54,28 @@ def check_interrupted() -> None:
     that a signal whose first exception Python dropped still ends the command."""
     if _RECEIVED:
         raise Terminated() if _RECEIVED[-1] == signal.SIGTERM else KeyboardInterrupt()
+
+
+@contextmanager
+def signals_held() -> Iterator[None]:
+    """Hold Ctrl-C (SIGINT) and SIGTERM for the block, and raise the last one received at its
+    end, through the handler that was in place: for a step that a signal must not cut in
+    two, such as starting a worker process (cut after the fork server forked it and before
+    this process learned its pid, the worker would be nobody's to stop). In a thread other
+    than the main one (where signal handlers cannot be set) the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    old = {s: signal.signal(s, lambda signum, frame: got.append(signum)) for s in sigs}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)
+        if got:
+            signal.raise_signal(got[-1])
 
 
 def _quiet_unraisable(hook):
@@ -100,6 +123,7 @@ def guarded(fn: Callable[[Any], Any], args: Any) -> int:
         print(f"fourws: error: {e}", file=sys.stderr)
         return 1
     finally:
+        _RECEIVED.clear()  # (what the command received ends with it)
         sys.unraisablehook = old_hook
         if main:
             signal.signal(signal.SIGTERM, signal.SIG_DFL if old_term is None else old_term)

@@ -10,6 +10,7 @@ Sub-commands (each lives in its own module with ``add_arguments(parser)`` and ``
 - ``fourws lanechange`` the classical controllers on the ISO 3888-1 lane change
 - ``fourws compare``   the README's main job: evaluate the shipped agents, print the table
 - ``fourws headroom``  how far below box-oracle's J full knowledge gets (experiments.headroom)
+- ``fourws beta-gate`` what completing the curve's limit takes (experiments.beta_gate)
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ COMMANDS = {
     "evaluate": ("experiments.evaluate", "Evaluate controllers (full options)"),
     "compare": ("experiments.evaluate", "Main job: compare the shipped controllers"),
     "headroom": ("experiments.headroom", "Search how far below box-oracle's J rear steering gets"),
+    "beta-gate": ("experiments.beta_gate", "The curve's limit: state-feedback with its sideslip "
+                  "feedback gated"),
     "lanechange": (
         "experiments.lane_change",
         "Classical controllers on the ISO 3888-1 lane change",

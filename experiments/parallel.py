@@ -26,7 +26,9 @@ descriptor (``os.pidfd_open``; where there is none, it polls the pid) and ends t
 the moment this process is gone, even after a SIGKILL; on Linux the worker also asks
 for SIGKILL when its own parent, the fork server, dies (``prctl(PR_SET_PDEATHSIG)``).
 When :class:`Workers` is left by an exception (KeyboardInterrupt included), its workers
-are killed at once instead of finishing their tasks. A worker that dies (killed, out of
+are killed at once instead of finishing their tasks. Ctrl-C and SIGTERM are held while
+workers start (:func:`~experiments.checks.signals_held`), so that each worker is known,
+and stopped, whenever the signal comes. A worker that dies (killed, out of
 memory) ends the map in :class:`~experiments.checks.CommandFailed`, one line naming how.
 """
 
@@ -40,7 +42,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from experiments.checks import CommandFailed, usage_error
+from experiments.checks import CommandFailed, signals_held, usage_error
 
 BACKENDS = ("auto", "process", "ray")
 
@@ -198,20 +200,21 @@ class Workers:
             remote = ray.remote(num_cpus=1)(fn)
             refs = {i: remote.remote(tasks[i]) for i in order}
             return [ray.get(refs[i]) for i in range(len(tasks))]
-        if self._pool is None:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
+        with signals_held():  # (the workers start in the first submits)
+            if self._pool is None:
+                import multiprocessing
+                from concurrent.futures import ProcessPoolExecutor
 
-            ctx = multiprocessing.get_context("forkserver")
-            if self.preload:  # takes effect if the fork server is not running yet
-                ctx.set_forkserver_preload(self.preload)
-            self._before = set(multiprocessing.active_children())
-            _start_forkserver()
-            self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx,
-                                             initializer=_worker_init,
-                                             initargs=(os.getpid(),))  # fmt: skip
-        futures = {i: self._pool.submit(fn, tasks[i]) for i in order}
-        self._note_workers()
+                ctx = multiprocessing.get_context("forkserver")
+                if self.preload:  # takes effect if the fork server is not running yet
+                    ctx.set_forkserver_preload(self.preload)
+                self._before = set(multiprocessing.active_children())
+                _start_forkserver()
+                self._pool = ProcessPoolExecutor(self.workers, mp_context=ctx,
+                                                 initializer=_worker_init,
+                                                 initargs=(os.getpid(),))  # fmt: skip
+            futures = {i: self._pool.submit(fn, tasks[i]) for i in order}
+            self._note_workers()
         try:
             return [futures[i].result() for i in range(len(tasks))]
         except BrokenProcessPool:

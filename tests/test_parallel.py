@@ -327,6 +327,41 @@ def test_evaluate_leaves_no_process_behind_when_killed_or_interrupted(tmp_path, 
     assert not (tmp_path / "ev" / "summary.md").exists()
 
 
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_signal_while_workers_start_is_raised_after_they_have(sig):
+    """Ctrl-C or SIGTERM while a worker starts (``Workers`` holds them there): nothing is
+    raised inside the block, the signal's exception at its end, through the handler in place."""
+    import os
+    import signal
+
+    from experiments.checks import Terminated, check_interrupted, guarded, signals_held
+
+    steps = []
+
+    def command(_):
+        with signals_held():
+            os.kill(os.getpid(), getattr(signal, sig))
+            steps.append("the block ran to its end")
+        steps.append("after the block")
+
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        assert guarded(command, None) == 128 + getattr(signal, sig)
+        assert steps == ["the block ran to its end"]  # the exception came at the block's end
+        check_interrupted()  # the command's signal ended with it
+        # outside guarded: Python's own Ctrl-C handler, put back after the block
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        with pytest.raises(KeyboardInterrupt), signals_held():
+            os.kill(os.getpid(), signal.SIGINT)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(Terminated()))
+        with pytest.raises(Terminated), signals_held():
+            os.kill(os.getpid(), signal.SIGTERM)
+    finally:
+        signal.signal(signal.SIGINT, before[0])
+        signal.signal(signal.SIGTERM, before[1])
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_evaluate_whose_worker_is_killed_fails_in_one_line(tmp_path):
     import os

@@ -542,6 +542,8 @@ CLI_BAD = [
     ('headroom --generations 0', 'argument --generations: must be an integer > 0'),
     ('headroom --mode angles', "argument --mode: invalid choice: 'angles'"),
     ("headroom --out '{tmp}/a_file'", '--out .*a_file: is a file, not a folder'),
+    ('beta-gate --n-test 0', 'argument --n-test: must be an integer > 0'),
+    ("beta-gate --out '{tmp}/a_file'", '--out .*a_file: is a file, not a folder'),
     ("optimize --out '{tmp}/a_file'", '--out .*a_file: is a file, not a'),
     ("reproduce --out '{tmp}/a_file/sub'", '--out .*: cannot create this'),
     ("evaluate --out '{tmp}/ev' --seeds 7", '--seeds 7: no shipped ppo agent of that seed \\(have 0, 1, 2\\)'),
@@ -666,7 +668,8 @@ def test_every_entry_point_and_sub_command_is_swept():
 
 # --- the command line's help and names --------------------------------------------------------
 @pytest.mark.parametrize("command", ["", "optimize", "reproduce", "train", "tune", "evaluate",
-                                     "compare", "headroom", "lanechange"])  # fmt: skip
+                                     "compare", "headroom", "beta-gate",
+                                     "lanechange"])  # fmt: skip
 def test_every_sub_command_help_exits_0(command, capsys):
     from experiments.cli import COMMANDS, main
 
