@@ -21,21 +21,33 @@ The gates (one entry each in :data:`GATES`), their signal x:
 - ``yaw_deficit``: 1 - r / (U kappa) where abs(U kappa) > 0.02 rad/s, else 0;
 - ``steer_ratio``: abs(delta_f - delta_r) / (L abs(kappa)) where L abs(kappa) > 0.003 rad,
   else 0: the road wheels' steer over the kinematic steer (L the wheelbase a + b);
-- ``demand``: U^2 max(abs(kappa), abs(previews)) / (mu g), the coming demand on the road's
-  adhesion; the one gate that reads mu.
+- ``lateral_acc``: U^2 max(abs(kappa), abs(previews)) / g, the coming lateral acceleration
+  in g (the curvature at the car and at its two preview distances);
+- ``demand``: ``lateral_acc`` / mu, the coming demand on the road's adhesion; the one gate
+  that reads mu.
 
 A gate that reads mu refuses an env that does not observe it (``observe_mu=False``).
+
+``state-feedback-gated`` (``agents.load_policy``) is the law with the gate that
+``fourws beta-gate --write-baseline`` selects on a selection set of the curve's randomised
+distribution (seeds from ``SELECTION_SEED``, disjoint from the training, validation and test
+seeds), among the gates that read no mu: the most scenarios completed, then the least
+mean J over the scenarios every such gate completes. Its file,
+``agents/pretrained/state_feedback_gated.json``, records the selection.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from fourws_gym.envs import layout
 
+from .registry import pretrained_file
 from .state_feedback import StateFeedbackPolicy
 
 G = 9.81
@@ -76,10 +88,14 @@ def _steer_ratio(obs, params):
     return np.where(big, steer / np.where(big, kinematic, 1.0), 0.0)
 
 
-def _demand(obs, params):
+def _lateral_acc(obs, params):
     kappa = np.maximum.reduce([np.abs(_q(obs, k)) for k in
                                ("kappa", "kappa_preview_1", "kappa_preview_2")])  # fmt: skip
-    return _q(obs, "U") ** 2 * kappa / (_q(obs, "mu") * G)
+    return _q(obs, "U") ** 2 * kappa / G
+
+
+def _demand(obs, params):
+    return _lateral_acc(obs, params) / _q(obs, "mu")
 
 
 @dataclass(frozen=True)
@@ -98,6 +114,7 @@ GATES = {
     "lateral_error": Gate(_lateral_error),
     "yaw_deficit": Gate(_yaw_deficit),
     "steer_ratio": Gate(_steer_ratio),
+    "lateral_acc": Gate(_lateral_acc),
     "demand": Gate(_demand, reads_mu=True),
 }
 
@@ -108,14 +125,22 @@ def gate_value(x, onset: float, width: float) -> np.ndarray:
 
 
 class GatedStateFeedbackPolicy(StateFeedbackPolicy):
-    """``state-feedback`` (the curve's shipped gains unless ``gains=`` / ``path=``) with its
-    sideslip term weighted by the gate ``gate`` (:data:`GATES`) of ``onset`` and ``width``
-    (in the signal's units), in an env of ``action_mode="delta_r"``."""
+    """``state-feedback`` (the curve's shipped gains unless ``gains=``) with its sideslip term
+    weighted by the gate ``gate`` (:data:`GATES`) of ``onset`` and ``width`` (in the
+    signal's units), in an env of ``action_mode="delta_r"``. Without ``gate``: the gate of
+    ``path`` (default the shipped ``agents/pretrained/state_feedback_gated.json``, the
+    setting ``fourws beta-gate --write-baseline`` selected)."""
 
     name = "state-feedback-gated"
+    GATE_FILE = "state_feedback_gated.json"
 
-    def __init__(self, env, gate: str = "none", onset: float = 0.0, width: float = 1.0,
+    def __init__(self, env, gate: str | None = None, onset: float = 0.0, width: float = 1.0,
                  gains: dict | None = None, path=None):  # fmt: skip
+        if gate is None:
+            data = json.loads(Path(path or pretrained_file(self.GATE_FILE)).read_text())
+            gate, onset, width = data["gate"], data["onset"], data["width"]
+        elif path is not None:
+            raise ValueError("give the gate or the path of a gate file, not both")
         if gate not in GATES:
             raise ValueError(f"gate must be one of {', '.join(GATES)}, got {gate!r}")
         for field, v in (("onset", onset), ("width", width)):
@@ -123,7 +148,7 @@ class GatedStateFeedbackPolicy(StateFeedbackPolicy):
                 raise ValueError(f"{field} must be a finite number, got {v!r}")
         if not width > 0:
             raise ValueError(f"width must be > 0, got {width!r}")
-        super().__init__(env, gains=gains, path=path)
+        super().__init__(env, gains=gains)
         if GATES[gate].reads_mu and not self.config.observation.observe_mu:
             raise ValueError(f"gate {gate!r} reads mu, and this env does not observe it "
                              "(observe_mu=False): make it with observe_mu=True")  # fmt: skip

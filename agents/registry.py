@@ -12,6 +12,7 @@ files are written by ``fourws optimize`` (the ``command`` each file records):
 | box-scheduled-<family> | <family> | scheduled | box_scheduled_<family>.json (..._hidden.json) |
 | state-feedback | curve | state-feedback | state_feedback.json |
 | state-feedback-<family> | <family> | state-feedback | state_feedback_<family>.json |
+| state-feedback-gated | curve | gated-state-feedback | state_feedback_gated.json (its gate) |
 | box-obstacle | obstacle | pass-constant | box_obstacle.json (for the pass speed) |
 | box-scheduled-obstacle | obstacle | pass-scheduled | box_scheduled_obstacle.json (U alone) |
 | state-feedback-obstacle | obstacle | state-feedback | state_feedback_obstacle.json (pass speed) |
@@ -37,6 +38,7 @@ KINDS = {
     "constant": "baselines:BoxTunedPolicy",
     "scheduled": "baselines:BoxScheduledPolicy",
     "state-feedback": "state_feedback:StateFeedbackPolicy",
+    "gated-state-feedback": "beta_gate:GatedStateFeedbackPolicy",
     "oracle": "baselines:BoxOraclePolicy",
     "2ws": "baselines:TwoWSPolicy",
     "zero-sideslip": "baselines:ZeroSideslipPolicy",
@@ -55,7 +57,8 @@ class Baseline:
     file : its shipped file in ``agents/pretrained/`` (None: nothing tuned).
     hidden_file : the file of the hidden-mu setting, for a law that reads mu (scheduled).
     tuned_on : ``"training"`` (the family's training scenarios), ``"nominal"``, ``"pass
-        speed"`` (:mod:`agents.limit`) or ``""``.
+        speed"`` (:mod:`agents.limit`), ``"selection"`` (a gate selected on a selection set,
+        :mod:`agents.beta_gate`) or ``""``.
     env_kwargs : env arguments it needs (the action mode of a law of the rear angle).
     """
 
@@ -78,6 +81,10 @@ def _entries():
                    "box_scheduled_hidden.json", "training")  # fmt: skip
     yield Baseline("state-feedback", "curve", "state-feedback", "state_feedback.json",
                    tuned_on="training", env_kwargs={"action_mode": "delta_r"})  # fmt: skip
+    # state-feedback whose sideslip feedback a gate fades out (agents.beta_gate)
+    yield Baseline("state-feedback-gated", "curve", "gated-state-feedback",
+                   "state_feedback_gated.json", tuned_on="selection",
+                   env_kwargs={"action_mode": "delta_r"})  # fmt: skip
     for fam in FAMILIES[1:]:
         yield Baseline(f"box-{fam}", fam, "constant", f"box_{fam}.json", tuned_on="training")
         yield Baseline(f"box-scheduled-{fam}", fam, "scheduled", f"box_scheduled_{fam}.json",
@@ -133,7 +140,8 @@ def load_baseline(name: str, env):
     if env is None:
         raise ValueError(f"load_policy({name!r}) needs the env it will drive")
     cls = policy_class(b.kind)
-    if b.kind in ("constant", "state-feedback", "pass-constant", "pass-scheduled"):
+    if b.kind in ("constant", "state-feedback", "gated-state-feedback", "pass-constant",
+                  "pass-scheduled"):  # fmt: skip
         policy = cls(env, path=pretrained_file(b.file))
     elif b.kind == "scheduled":
         policy = cls(env, path=pretrained_file(b.file),

@@ -122,3 +122,37 @@ def test_the_command_s_rows_and_table(tmp_path):
     assert by["off", "below"]["dJ_vs_oracle"] > by["none", "below"]["dJ_vs_oracle"] > 0
     text = table(rows)
     assert text.count("\n| none |") == 2 and "nan" not in text
+
+
+def test_the_shipped_gate_is_the_selection_s_and_the_selection_reproduces_it():
+    """state-feedback-gated loads the gate its file records; that file is what
+    ``fourws beta-gate --write-baseline`` selects: among the gates that read no mu, the most
+    completed on the selection set, then the least mean J."""
+    import json
+
+    from agents import load_policy
+    from agents.registry import pretrained_file
+    from experiments.beta_gate import COMMAND, N_SELECTION, SELECTION_SEED, select, table
+    from experiments.runs import VALIDATION_SEED
+    from experiments.study.family import TEST_SEED
+
+    data = json.loads(pretrained_file("state_feedback_gated.json").read_text())
+    env = gym.make("FourWS-CurveRandom-v0", **HIDDEN)
+    pol = load_policy("state-feedback-gated", env)
+    assert (pol.name, pol.gate, pol.onset, pol.width) == (
+        "state-feedback-gated", data["gate"], data["onset"], data["width"])
+    assert not GATES[pol.gate].reads_mu and data["command"] == COMMAND
+    assert (data["selection_seed"], data["selection_scenarios"]) == (SELECTION_SEED,
+                                                                      N_SELECTION)  # fmt: skip
+    # the selection set is disjoint from the validation and test seeds
+    assert not {VALIDATION_SEED, TEST_SEED} & set(range(SELECTION_SEED, SELECTION_SEED + 10**5))
+    rows = select()
+    (pick,) = [r for r in rows if r["selected"]]
+    assert (pick["gate"], pick["onset"], pick["width"]) == (data["gate"], data["onset"],
+                                                            data["width"])  # fmt: skip
+    assert pick["completed"] == max(r["completed"] for r in rows)
+    assert all(r["mean_J"] >= pick["mean_J"] for r in rows if r["mean_J"] is not None)
+    assert all(not GATES[r["gate"]].reads_mu for r in rows)
+    assert "`state-feedback-gated`: gate `" in table([], rows)
+    with pytest.raises(ValueError, match="give the gate or the path of a gate file, not both"):
+        GatedStateFeedbackPolicy(env, "none", path=pretrained_file("state_feedback_gated.json"))

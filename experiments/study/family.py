@@ -50,7 +50,8 @@ def setting_of(env_kwargs: dict[str, Any]) -> str:
 #: ``ppo-residual-lanechange``, of ``box-scheduled-lanechange``). The ``sac`` agents
 #: (mu told) and ``sac-lanechange`` are loadable but not the study's: their rear steer
 #: chatters, its rate RMS above 1.5x their family's PPO's (docs/STUDY.md, "A fair SAC").
-CURVE_CONTROLLERS = ("box", "box-scheduled", "state-feedback", "box-oracle", "2ws",
+CURVE_CONTROLLERS = ("box", "box-scheduled", "state-feedback", "state-feedback-gated",
+                     "box-oracle", "2ws",
                      "zero-sideslip", "ppo", "ppo-curve", "sac-curve",
                      "ppo-residual-curve")  # fmt: skip
 
