@@ -174,6 +174,32 @@ def test_lane_change_reset_options_are_checked():
         env.reset(options={"speed": 40.0, "mu": 0.3})
 
 
+def test_the_limit_share_of_the_draws_lies_above_limit_demand_and_the_rest_draws_as_before():
+    """limit_share = 0 (the default) draws number for number as before; with a share, that
+    share of the draws (a Bernoulli draw each) is held above limit_demand, and every draw
+    stays within max_lateral_acc."""
+    def demands(**kw):
+        env = gym.make("FourWS-CurveRandom-v0", **kw).unwrapped
+        scn = env.scenario_class(env.config, env.params)
+        scs = [env.scenario_of(9_000_000 + i) for i in range(600)]
+        return scs, np.array([scn.demand(sc) for sc in scs])
+
+    plain, d0 = demands()
+    same, _ = demands(limit_share=0.0, limit_demand=0.5)
+    assert same == plain  # (limit_demand unused without a share)
+    _, d1 = demands(limit_share=1.0)
+    assert d1.min() > 0.75 and d1.max() <= 0.9 + 1e-12
+    _, dq = demands(limit_share=0.25)
+    p = 0.25 + 0.75 * np.mean(d0 > 0.75)  # the share, and the rest as the plain draws
+    assert abs(np.mean(dq > 0.75) - p) < 4 * np.sqrt(p * (1 - p) / len(dq))
+    assert dq.max() <= 0.9 + 1e-12 and np.mean(d0 > 0.75) < 0.2
+    # the same seed, the same draw
+    _, again = demands(limit_share=0.25)
+    np.testing.assert_array_equal(dq, again)
+    with pytest.raises(ValueError, match="limit_share must be 0 on the obstacle avoidance"):
+        gym.make("FourWS-ObstacleAvoidanceRandom-v0", limit_share=0.25)
+
+
 # --- split-mu ---------------------------------------------------------------------------------
 def test_split_mu_curve_lowers_the_friction_on_its_patch_only():
     wet = drive(gym.make("FourWS-CurveSplitMu-v0"))  # (20 m/s: 0.82 of the patch's adhesion)

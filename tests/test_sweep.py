@@ -258,6 +258,8 @@ BAD = [
     ("make", {"preview_distances": (-1.0, 5.0)}, ValueError, r"preview_distances\[0\] must be >="),
     ("make", {"radius_range": (5.0, 100.0)}, ValueError, r"radius_range\[0\] must be >= 10"),
     ("make", {"max_lateral_acc": 2.0}, ValueError, r"max_lateral_acc must be <= 1"),
+    ("make", {"limit_share": 1.5}, ValueError, r"limit_share must be <= 1"),
+    ("make", {"limit_share": 0.5, "max_lateral_acc": 0.7}, ValueError, r"limit_demand must be < max_lateral_acc where limit_share > 0 \(no draw lies between them\), got limit_demand = 0.75, max_lateral_acc = 0.7$"),
     ("make", {"arc_angle_deg": 400.0}, ValueError, r"arc_angle_deg must be <= 360"),
     ("make", {"arc_angle_deg": 0.0}, ValueError, r"arc_angle_deg must be > 0"),
     ("make", {"entry": -1.0}, ValueError, r"entry must be >= 0"),

@@ -260,14 +260,20 @@ class RandomConfig(_Section):
     speed and mu uniformly over the ranges (rejecting draws whose steady lateral acceleration
     exceeds ``max_lateral_acc`` mu g, mu on the course's slipperiest friction patch: by
     default 0.9 mu g, up to the adhesion limit; ``Scenario.demand``), and its side with
-    ``randomize_direction``. A scenario may override the rule (the obstacle
-    avoidance draws without rejection)."""
+    ``randomize_direction``. With ``limit_share`` > 0, that share of the draws (each
+    decided by one more number from the rng) is also rejected until its demand exceeds
+    ``limit_demand``: a training distribution weighted toward the limit (on the curve,
+    ``limit_share=0.25`` puts about a third of the draws above 0.75 mu g, as in the study's
+    test sets); 0 (the default) draws as before, number for number. A scenario may override
+    the rule (the obstacle avoidance draws without rejection, and refuses ``limit_share``)."""
 
     randomize: bool = False
     speed_range: tuple = (15.0, 35.0)
     mu_range: tuple = (0.5, 1.0)
     max_lateral_acc: float = 0.9
     randomize_direction: bool = True
+    limit_share: float = 0.0
+    limit_demand: float = 0.75
 
     def check(self):
         boolean("randomize", self.randomize)
@@ -275,6 +281,13 @@ class RandomConfig(_Section):
         pair("speed_range", self.speed_range, *SPEED_LIMITS)
         pair("mu_range", self.mu_range, *MU_LIMITS)
         num("max_lateral_acc", self.max_lateral_acc, 0.0, 1.0, lo_open=True)
+        num("limit_share", self.limit_share, 0.0, 1.0)
+        num("limit_demand", self.limit_demand, 0.0, 1.0, lo_open=True)
+        if self.limit_share > 0 and not self.limit_demand < self.max_lateral_acc:
+            raise ValueError(f"limit_demand must be < max_lateral_acc where limit_share > 0 "
+                             f"(no draw lies between them), got limit_demand = "
+                             f"{self.limit_demand!r}, max_lateral_acc = "
+                             f"{self.max_lateral_acc!r}")  # fmt: skip
 
 
 #: Flat argument names that differ from their field's name: flat name -> (section, field).

@@ -163,6 +163,7 @@ class FourWSCurveEnv(FourWSEnv):
     | randomization | ``randomize``, ``randomize_direction`` | False, True |
     |  | ``speed_range``, ``radius_range`` | (15, 35) m/s, (60, 250) m |
     |  | ``mu_range``, ``max_lateral_acc`` | (0.5, 1.0), 0.9 |
+    |  | ``limit_share``, ``limit_demand`` (a share of draws above it) | 0, 0.75 |
 
     ``road_mu_factor``: the road's mu is this factor times the scenario's mu, which the told-mu
     observation reports (a plant the controller does not know). ``render_mode``:

@@ -155,9 +155,9 @@ class FourWSLaneChangeEnv(FourWSEnv):
     (22.2 m/s), ``mu``, ``direction`` ("left": lane 3 to the left), ``lane_offset``
     (3.5 m), ``overlap`` (4 m), ``run_up``, ``run_out`` (20 m), ``band`` (1.5 m),
     ``preview_distances``, ``road_mu_factor``; the randomization section ``randomize``,
-    ``speed_range`` ((16.7, 25) m/s), ``mu_range``, ``max_lateral_acc``,
-    ``randomize_direction``. The driver's defaults differ from the curve's (above). The lanes
-    follow the car's width: ``vehicle="vw_vanagon"`` gets wider lanes.
+    ``speed_range`` ((16.7, 25) m/s), ``mu_range``, ``max_lateral_acc``, ``limit_share``,
+    ``limit_demand``, ``randomize_direction``. The driver's defaults differ from the curve's
+    (above). The lanes follow the car's width: ``vehicle="vw_vanagon"`` gets wider lanes.
 """,
         version_history="""
     * v0: initial release.

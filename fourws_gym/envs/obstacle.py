@@ -83,6 +83,9 @@ class ObstacleRandom(RandomConfig):
 
     def check(self):
         super().check()
+        if self.limit_share > 0:
+            raise ValueError(f"limit_share must be 0 on the obstacle avoidance (its draws have "
+                             f"no demand rule), got {self.limit_share!r}")  # fmt: skip
         pair("speed_range", self.speed_range, 1.0, MAX_SPEED)
         integer("curriculum_episodes", self.curriculum_episodes, 0)
         if self.curriculum_episodes > 0:

@@ -112,26 +112,31 @@ class Scenario:
     def draw(self, rng: np.random.Generator | None) -> dict[str, Any]:
         """The scenario of one episode: nominal, or drawn from ``rng``: uniform over the
         ranges, rejected until its :meth:`demand` is at most ``max_lateral_acc`` (on a course
-        with a friction patch, the patch's mu bounds it)."""
+        with a friction patch, the patch's mu bounds it) and, for the draws of the limit
+        share (``limit_share``), above ``limit_demand``."""
         rc = self.config.randomization
         if not rc.randomize:
             return dict(self.nominal)
-        for _ in range(1000):
+        # (a draw of the limit share: one more number, only where the share is set)
+        floor = rc.limit_demand if rc.limit_share > 0 and rng.random() < rc.limit_share else 0
+        for _ in range(1000 if floor == 0 else 100_000):
             sc = {"speed": rng.uniform(*rc.speed_range)}
             sc.update(self.draw_keys(rng))
             sc["mu"] = rng.uniform(*rc.mu_range)
             d = self.nominal["direction"]
             # demand(sc) <= max_lateral_acc as a product: on a course without friction
             # patches, the plain rule U^2 kappa <= max_lateral_acc mu g bit for bit
-            if self.lateral_acc(sc) <= rc.max_lateral_acc * sc["mu"] * self.friction_floor() * G:
+            acc = self.lateral_acc(sc)
+            if acc <= rc.max_lateral_acc * sc["mu"] * self.friction_floor() * G and (
+                    floor == 0 or acc > floor * sc["mu"] * self.friction_floor() * G):
                 if rc.randomize_direction:
                     d = 1 if rng.random() < 0.5 else -1
                 sc["direction"] = d
                 return {k: sc[k] for k in ("speed", *self.keys, "mu", "direction")}
         raise ValueError(
             "randomisation ranges admit no scenario whose peak steady demand (lateral "
-            f"acceleration / (mu g), on the course's slipperiest patch) is <= max_lateral_acc: "
-            f"{rc}"
+            "acceleration / (mu g), on the course's slipperiest patch) is <= max_lateral_acc"
+            + (" and > limit_demand" if floor else "") + f": {rc}"
         )
 
     def from_options(self, scenario: dict[str, Any], options: dict) -> dict[str, Any]:
