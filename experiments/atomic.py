@@ -6,7 +6,8 @@ fsynced, then renamed over the destination with :func:`os.replace` (atomic on PO
 Windows within one file system), and the folder is fsynced. A kill at any moment leaves
 either the old file or the new one, never a truncated one; what may be left is a
 temporary file named ``.<name>.<random>.tmp`` (:data:`TEMP_GLOB`), which no reader takes
-for a result.
+for a result. Ctrl-C and SIGTERM wait for a write to end (:func:`experiments.checks.signals_held`):
+raised inside a writer (torch's zip writer), they could break it with an error of its own.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
+
+from experiments.checks import signals_held
 
 #: The names of the temporary files :func:`write` may leave behind after a kill.
 TEMP_GLOB = ".*.tmp"
@@ -49,18 +52,19 @@ def write(path: str | Path, fill: Callable[[IO[bytes]], Any]) -> Path:
     opened in ``path``'s folder), which then replaces ``path``. On an exception in ``fill``
     the temporary file is removed and ``path`` is left as it was."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.chmod(tmp, 0o666 & ~_umask())  # (mkstemp's 0600): the mode open() would give
-        with os.fdopen(fd, "wb") as f:
-            fill(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)
+    with signals_held():  # (a Ctrl-C or SIGTERM in a writer, e.g. torch's, can break it)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            os.chmod(tmp, 0o666 & ~_umask())  # (mkstemp's 0600): the mode open() would give
+            with os.fdopen(fd, "wb") as f:
+                fill(f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        _fsync_dir(path.parent)
     return path
 
 

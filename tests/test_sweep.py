@@ -715,6 +715,29 @@ def test_evaluate_accepts_every_controller_name_its_error_lists(tmp_path):
 
 
 # --- faults: result files are written whole or not at all -------------------------------------
+def test_a_ctrl_c_during_a_result_write_comes_after_the_file_is_whole(tmp_path):
+    """A signal that lands inside a writer (torch's zip writer broke on one with an error of
+    its own) waits until the file is written and in place."""
+    import os
+    import signal
+
+    from experiments import atomic
+
+    def fill(f):
+        f.write(b"first half, ")
+        os.kill(os.getpid(), signal.SIGINT)
+        f.write(b"second half")
+
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            atomic.write(tmp_path / "result.bin", fill)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert (tmp_path / "result.bin").read_bytes() == b"first half, second half"
+    assert not list(tmp_path.glob(atomic.TEMP_GLOB))
+
+
 def test_a_result_file_is_whole_after_a_failure_or_a_kill_in_its_write(tmp_path):
     import os
     import subprocess
