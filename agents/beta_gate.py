@@ -46,11 +46,11 @@ from pathlib import Path
 import numpy as np
 
 from fourws_gym.envs import layout
+from fourws_gym.params import G
 
 from .registry import pretrained_file
 from .state_feedback import StateFeedbackPolicy
 
-G = 9.81
 #: Below this |U kappa| (rad/s) the yaw-rate deficit reads 0 (no curve to fall short of).
 MIN_PATH_YAW_RATE = 0.02
 #: Below this kinematic steer L |kappa| (rad) the steer ratio reads 0.

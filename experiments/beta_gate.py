@@ -2,8 +2,9 @@
 
 On the curve's held-out test set (``Family.test_set``: the study's, a third above 0.75 mu g)
 it drives the curve's ``state-feedback`` law with its sideslip feedback faded out by each
-gate of a grid (:mod:`agents.beta_gate`: gates on sensed signals, which a car has, and the
-gate on the coming demand U^2 kappa / (mu g), which needs mu) beside ``box-oracle``. Per
+gate of a grid (:mod:`agents.beta_gate`: gates on the car's response, on the coming lateral
+acceleration U^2 kappa / g, and on the coming demand U^2 kappa / (mu g), the one that needs
+mu) beside ``box-oracle``. Per
 gate and stratum it reports how many scenarios the law completes and its J against the
 oracle's, paired over the scenarios both complete (the change of the summed J, and the
 median of the per-scenario changes).

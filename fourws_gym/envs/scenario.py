@@ -118,8 +118,8 @@ class Scenario:
         if not rc.randomize:
             return dict(self.nominal)
         # (a draw of the limit share: one more number, only where the share is set)
-        floor = rc.limit_demand if rc.limit_share > 0 and rng.random() < rc.limit_share else 0
-        for _ in range(1000 if floor == 0 else 100_000):
+        least = rc.limit_demand if rc.limit_share > 0 and rng.random() < rc.limit_share else 0
+        for _ in range(1000 if least == 0 else 100_000):
             sc = {"speed": rng.uniform(*rc.speed_range)}
             sc.update(self.draw_keys(rng))
             sc["mu"] = rng.uniform(*rc.mu_range)
@@ -128,7 +128,7 @@ class Scenario:
             # patches, the plain rule U^2 kappa <= max_lateral_acc mu g bit for bit
             acc = self.lateral_acc(sc)
             if acc <= rc.max_lateral_acc * sc["mu"] * self.friction_floor() * G and (
-                    floor == 0 or acc > floor * sc["mu"] * self.friction_floor() * G):
+                    least == 0 or acc > least * sc["mu"] * self.friction_floor() * G):
                 if rc.randomize_direction:
                     d = 1 if rng.random() < 0.5 else -1
                 sc["direction"] = d
@@ -136,7 +136,7 @@ class Scenario:
         raise ValueError(
             "randomisation ranges admit no scenario whose peak steady demand (lateral "
             "acceleration / (mu g), on the course's slipperiest patch) is <= max_lateral_acc"
-            + (" and > limit_demand" if floor else "") + f": {rc}"
+            + (" and > limit_demand" if least else "") + f": {rc}"
         )
 
     def from_options(self, scenario: dict[str, Any], options: dict) -> dict[str, Any]:
